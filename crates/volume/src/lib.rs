@@ -1,0 +1,22 @@
+//! Volume data for sortfirst.
+//!
+//! A [`Volume`] holds point samples on a regular grid in their stored type (u8, u16, i16, f32):
+//! a 16-bit CT stays 16-bit. The [`formats`] readers and writers move volumes between files and
+//! memory, the [`generate`] module makes deterministic test volumes of any size, and [`bricks`]
+//! cuts a volume into uniform bricks with ghost voxels and per-brick value bitmasks (paper §4.1).
+//!
+//! Architecture invariant: every reader either returns a valid volume or a [`VolumeError`] that
+//! names the file and the field; no input makes it panic or allocate more than the memory limit.
+
+pub mod bricks;
+pub mod error;
+pub mod formats;
+pub mod generate;
+pub mod memory;
+pub mod scalar;
+pub mod volume;
+
+pub use bricks::{BinMask, Brick, BrickGrid, BrickedVolume, N_BINS};
+pub use error::VolumeError;
+pub use scalar::{Scalar, ScalarType, VoxelData};
+pub use volume::{ValueScale, Volume, VolumeHeader};

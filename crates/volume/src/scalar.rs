@@ -1,0 +1,207 @@
+//! The voxel types a volume may hold, each kept in its own type in memory.
+
+use serde::{Deserialize, Serialize};
+
+/// The stored type of a volume's samples.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ScalarType {
+    U8,
+    U16,
+    I16,
+    F32,
+}
+
+impl ScalarType {
+    pub const ALL: [ScalarType; 4] = [ScalarType::U8, ScalarType::U16, ScalarType::I16, ScalarType::F32];
+
+    /// Bytes per sample.
+    pub fn size_bytes(self) -> usize {
+        match self {
+            ScalarType::U8 => 1,
+            ScalarType::U16 | ScalarType::I16 => 2,
+            ScalarType::F32 => 4,
+        }
+    }
+
+    /// The project's name of the type (`u8`, `u16`, `i16`, `f32`), as in sidecars and on the CLI.
+    pub fn name(self) -> &'static str {
+        match self {
+            ScalarType::U8 => "u8",
+            ScalarType::U16 => "u16",
+            ScalarType::I16 => "i16",
+            ScalarType::F32 => "f32",
+        }
+    }
+
+    /// Parses the project's names and the common aliases (`uint8`, `uchar`, `float`, ...).
+    pub fn parse(s: &str) -> Option<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "u8" | "uint8" | "uchar" | "unsigned char" | "uint8_t" => Some(ScalarType::U8),
+            "u16" | "uint16" | "ushort" | "unsigned short" | "uint16_t" => Some(ScalarType::U16),
+            "i16" | "int16" | "short" | "signed short" | "int16_t" => Some(ScalarType::I16),
+            "f32" | "float32" | "float" => Some(ScalarType::F32),
+            _ => None,
+        }
+    }
+}
+
+impl std::fmt::Display for ScalarType {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A voxel type. Interpolation and classification read samples as `f32`.
+pub trait Scalar: Copy + Send + Sync + Default + PartialOrd + std::fmt::Debug + 'static {
+    const TYPE: ScalarType;
+    /// The sample as a float, for interpolation.
+    fn to_f32(self) -> f32;
+    /// The nearest representable sample to `v` (clamped, rounded), for generators and tests.
+    fn from_f32(v: f32) -> Self;
+    /// Decodes one sample from `bytes` (exactly `size_bytes` long).
+    fn from_bytes(bytes: &[u8], big_endian: bool) -> Self;
+    /// Appends the sample's bytes in the given byte order.
+    fn write_bytes(self, out: &mut Vec<u8>, big_endian: bool);
+    /// Wraps a vector of this type.
+    fn wrap(data: Vec<Self>) -> VoxelData;
+    /// The vector inside `data`, when it holds this type.
+    fn slice(data: &VoxelData) -> Option<&[Self]>;
+}
+
+macro_rules! impl_scalar {
+    ($t:ty, $variant:ident, $n:expr, $from:expr) => {
+        impl Scalar for $t {
+            const TYPE: ScalarType = ScalarType::$variant;
+            #[inline(always)]
+            fn to_f32(self) -> f32 {
+                self as f32
+            }
+            #[inline]
+            fn from_f32(v: f32) -> Self {
+                let conv: fn(f32) -> $t = $from;
+                conv(v)
+            }
+            #[inline]
+            fn from_bytes(bytes: &[u8], big_endian: bool) -> Self {
+                let mut b = [0u8; $n];
+                b.copy_from_slice(&bytes[..$n]);
+                if big_endian {
+                    <$t>::from_be_bytes(b)
+                } else {
+                    <$t>::from_le_bytes(b)
+                }
+            }
+            #[inline]
+            fn write_bytes(self, out: &mut Vec<u8>, big_endian: bool) {
+                if big_endian {
+                    out.extend_from_slice(&self.to_be_bytes());
+                } else {
+                    out.extend_from_slice(&self.to_le_bytes());
+                }
+            }
+            fn wrap(data: Vec<Self>) -> VoxelData {
+                VoxelData::$variant(data)
+            }
+            fn slice(data: &VoxelData) -> Option<&[Self]> {
+                match data {
+                    VoxelData::$variant(v) => Some(v),
+                    _ => None,
+                }
+            }
+        }
+    };
+}
+
+impl_scalar!(u8, U8, 1, |v| v.round().clamp(0.0, 255.0) as u8);
+impl_scalar!(u16, U16, 2, |v| v.round().clamp(0.0, 65535.0) as u16);
+impl_scalar!(i16, I16, 2, |v| v.round().clamp(-32768.0, 32767.0) as i16);
+impl_scalar!(f32, F32, 4, |v| v);
+
+/// The samples of a volume (or a brick), in their stored type, `i` fastest, then `j`, then `k`.
+#[derive(Clone, Debug, PartialEq)]
+pub enum VoxelData {
+    U8(Vec<u8>),
+    U16(Vec<u16>),
+    I16(Vec<i16>),
+    F32(Vec<f32>),
+}
+
+/// Runs `$body` with `$v` bound to the typed slice inside a [`VoxelData`]; the body is
+/// monomorphised per type, so hot loops stay generic over [`Scalar`].
+#[macro_export]
+macro_rules! with_voxels {
+    ($data:expr, |$v:ident| $body:expr) => {
+        match $data {
+            $crate::VoxelData::U8($v) => $body,
+            $crate::VoxelData::U16($v) => $body,
+            $crate::VoxelData::I16($v) => $body,
+            $crate::VoxelData::F32($v) => $body,
+        }
+    };
+}
+
+impl VoxelData {
+    /// A zero-filled vector of `len` samples of type `t`.
+    pub fn zeros(t: ScalarType, len: usize) -> Self {
+        match t {
+            ScalarType::U8 => VoxelData::U8(vec![0; len]),
+            ScalarType::U16 => VoxelData::U16(vec![0; len]),
+            ScalarType::I16 => VoxelData::I16(vec![0; len]),
+            ScalarType::F32 => VoxelData::F32(vec![0.0; len]),
+        }
+    }
+
+    /// Decodes `bytes` (a whole number of samples) of type `t` in the given byte order.
+    pub fn from_bytes(t: ScalarType, bytes: &[u8], big_endian: bool) -> Self {
+        fn decode<T: Scalar>(bytes: &[u8], big_endian: bool) -> VoxelData {
+            let n = T::TYPE.size_bytes();
+            T::wrap(bytes.chunks_exact(n).map(|c| T::from_bytes(c, big_endian)).collect())
+        }
+        match t {
+            ScalarType::U8 => VoxelData::U8(bytes.to_vec()),
+            ScalarType::U16 => decode::<u16>(bytes, big_endian),
+            ScalarType::I16 => decode::<i16>(bytes, big_endian),
+            ScalarType::F32 => decode::<f32>(bytes, big_endian),
+        }
+    }
+
+    /// The samples as bytes in the given byte order.
+    pub fn to_bytes(&self, big_endian: bool) -> Vec<u8> {
+        with_voxels!(self, |v| {
+            let mut out = Vec::with_capacity(v.len() * self.scalar_type().size_bytes());
+            for &x in v.iter() {
+                x.write_bytes(&mut out, big_endian);
+            }
+            out
+        })
+    }
+
+    pub fn scalar_type(&self) -> ScalarType {
+        match self {
+            VoxelData::U8(_) => ScalarType::U8,
+            VoxelData::U16(_) => ScalarType::U16,
+            VoxelData::I16(_) => ScalarType::I16,
+            VoxelData::F32(_) => ScalarType::F32,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        with_voxels!(self, |v| v.len())
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Sample `idx` as a float.
+    #[inline]
+    pub fn get_f32(&self, idx: usize) -> f32 {
+        with_voxels!(self, |v| v[idx].to_f32())
+    }
+
+    /// Bytes held in memory.
+    pub fn size_bytes(&self) -> usize {
+        self.len() * self.scalar_type().size_bytes()
+    }
+}

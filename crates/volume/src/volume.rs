@@ -1,0 +1,302 @@
+//! A volume in memory: point samples on a regular grid (conventions: sample `(i, j, k)` sits at
+//! `origin + (i, j, k) * spacing`; `i` varies fastest).
+
+use crate::error::VolumeError;
+use crate::memory;
+use crate::scalar::{Scalar, ScalarType, VoxelData};
+use crate::with_voxels;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The largest extent accepted along one axis. Larger values are taken as a corrupt header.
+pub const MAX_DIM: u64 = 1 << 20;
+
+/// The linear map from stored values to data units (NIfTI's `scl_slope`/`scl_inter`):
+/// `data = slope * stored + inter`. Transfer functions are written in data units.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ValueScale {
+    pub slope: f64,
+    pub inter: f64,
+}
+
+impl Default for ValueScale {
+    fn default() -> Self {
+        Self {
+            slope: 1.0,
+            inter: 0.0,
+        }
+    }
+}
+
+impl ValueScale {
+    /// Stored value to data units.
+    pub fn to_data(&self, stored: f64) -> f64 {
+        self.slope * stored + self.inter
+    }
+
+    /// Data units to stored value.
+    pub fn to_stored(&self, data: f64) -> f64 {
+        (data - self.inter) / self.slope
+    }
+}
+
+/// What a file header says about a volume, before any sample is read.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VolumeHeader {
+    pub dims: [usize; 3],
+    pub spacing: [f32; 3],
+    pub origin: [f32; 3],
+    pub scalar_type: ScalarType,
+    pub value_scale: ValueScale,
+}
+
+impl VolumeHeader {
+    pub fn voxel_count(&self) -> u64 {
+        self.dims.iter().map(|&d| d as u64).product()
+    }
+
+    /// Bytes the samples take in memory.
+    pub fn data_bytes(&self) -> u64 {
+        self.voxel_count() * self.scalar_type.size_bytes() as u64
+    }
+
+    /// Checks the header of `path` describes a volume that can exist and fits in memory: every
+    /// dimension in `1..=MAX_DIM`, finite positive spacing, finite origin, a usable value scale.
+    pub fn validate(&self, path: &Path, dims_field: &str, spacing_field: &str) -> Result<(), VolumeError> {
+        for (axis, &d) in self.dims.iter().enumerate() {
+            if d == 0 || d as u64 > MAX_DIM {
+                return Err(VolumeError::field(
+                    path,
+                    dims_field,
+                    format!(
+                        "dimension {axis} is {d}; each dimension must be between 1 and {MAX_DIM}"
+                    ),
+                ));
+            }
+        }
+        for (axis, &s) in self.spacing.iter().enumerate() {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(VolumeError::field(
+                    path,
+                    spacing_field,
+                    format!("spacing {axis} is {s}; spacing must be finite and positive"),
+                ));
+            }
+        }
+        if self.origin.iter().any(|o| !o.is_finite()) {
+            return Err(VolumeError::field(path, "origin", "origin must be finite"));
+        }
+        let vs = self.value_scale;
+        if !(vs.slope.is_finite() && vs.slope != 0.0 && vs.inter.is_finite()) {
+            return Err(VolumeError::field(
+                path,
+                "value scale",
+                format!("slope {} / intercept {} must be finite, slope non-zero", vs.slope, vs.inter),
+            ));
+        }
+        memory::check_fits(&format!("{} ({:?} {})", path.display(), self.dims, self.scalar_type), self.data_bytes())
+    }
+}
+
+/// A volume in memory, samples in their stored type.
+///
+/// Invariants: `data.len() == dims[0] * dims[1] * dims[2]`; float data holds no NaN or Inf
+/// (see [`Volume::new`]); `value_range` is the stored minimum and maximum.
+#[derive(Clone, Debug)]
+pub struct Volume {
+    dims: [usize; 3],
+    spacing: [f32; 3],
+    origin: [f32; 3],
+    value_scale: ValueScale,
+    data: VoxelData,
+    value_range: [f32; 2],
+    nonfinite_replaced: u64,
+}
+
+impl Volume {
+    /// Builds a volume from its samples.
+    ///
+    /// Float data: NaN samples are replaced by the smallest finite value of the volume, `+Inf`
+    /// by the largest and `-Inf` by the smallest (all-non-finite data becomes 0). The count is
+    /// kept in [`Volume::nonfinite_replaced`]. So NaN and Inf never reach interpolation or the image.
+    pub fn new(header: &VolumeHeader, mut data: VoxelData) -> Result<Self, VolumeError> {
+        let expected = header.voxel_count();
+        if data.len() as u64 != expected {
+            return Err(VolumeError::Invalid(format!(
+                "{} samples for dims {:?} ({} expected)",
+                data.len(),
+                header.dims,
+                expected
+            )));
+        }
+        if data.scalar_type() != header.scalar_type {
+            return Err(VolumeError::Invalid(format!(
+                "header says {} but the data is {}",
+                header.scalar_type,
+                data.scalar_type()
+            )));
+        }
+        let nonfinite_replaced = match &mut data {
+            VoxelData::F32(v) => sanitize_floats(v),
+            _ => 0,
+        };
+        let value_range = with_voxels!(&data, |v| min_max(v));
+        Ok(Self {
+            dims: header.dims,
+            spacing: header.spacing,
+            origin: header.origin,
+            value_scale: header.value_scale,
+            data,
+            value_range,
+            nonfinite_replaced,
+        })
+    }
+
+    /// A volume from a typed vector, unit spacing, origin 0 (for generators and tests).
+    pub fn from_vec<T: Scalar>(dims: [usize; 3], spacing: [f32; 3], data: Vec<T>) -> Result<Self, VolumeError> {
+        let header = VolumeHeader {
+            dims,
+            spacing,
+            origin: [0.0; 3],
+            scalar_type: T::TYPE,
+            value_scale: ValueScale::default(),
+        };
+        Self::new(&header, T::wrap(data))
+    }
+
+    pub fn header(&self) -> VolumeHeader {
+        VolumeHeader {
+            dims: self.dims,
+            spacing: self.spacing,
+            origin: self.origin,
+            scalar_type: self.data.scalar_type(),
+            value_scale: self.value_scale,
+        }
+    }
+
+    pub fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+
+    pub fn spacing(&self) -> [f32; 3] {
+        self.spacing
+    }
+
+    pub fn origin(&self) -> [f32; 3] {
+        self.origin
+    }
+
+    pub fn value_scale(&self) -> ValueScale {
+        self.value_scale
+    }
+
+    pub fn scalar_type(&self) -> ScalarType {
+        self.data.scalar_type()
+    }
+
+    pub fn data(&self) -> &VoxelData {
+        &self.data
+    }
+
+    /// Stored minimum and maximum sample.
+    pub fn value_range(&self) -> [f32; 2] {
+        self.value_range
+    }
+
+    /// How many NaN/Inf float samples were replaced on construction.
+    pub fn nonfinite_replaced(&self) -> u64 {
+        self.nonfinite_replaced
+    }
+
+    pub fn voxel_count(&self) -> usize {
+        self.dims[0] * self.dims[1] * self.dims[2]
+    }
+
+    /// Linear index of sample `(i, j, k)`.
+    #[inline]
+    pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
+        i + self.dims[0] * (j + self.dims[1] * k)
+    }
+
+    /// Sample `(i, j, k)` as a float.
+    #[inline]
+    pub fn get(&self, i: usize, j: usize, k: usize) -> f32 {
+        self.data.get_f32(self.index(i, j, k))
+    }
+
+    /// The world-space corners of the volume's box: `origin` and `origin + (dims - 1) * spacing`.
+    pub fn world_bounds(&self) -> ([f32; 3], [f32; 3]) {
+        let hi = std::array::from_fn(|a| self.origin[a] + (self.dims[a] as f32 - 1.0) * self.spacing[a]);
+        (self.origin, hi)
+    }
+
+    /// The smallest spacing: the default opacity unit distance (conventions).
+    pub fn min_spacing(&self) -> f32 {
+        self.spacing.iter().copied().fold(f32::INFINITY, f32::min)
+    }
+}
+
+fn min_max<T: Scalar>(v: &[T]) -> [f32; 2] {
+    let mut lo = f32::INFINITY;
+    let mut hi = f32::NEG_INFINITY;
+    for &x in v {
+        let x = x.to_f32();
+        lo = lo.min(x);
+        hi = hi.max(x);
+    }
+    if lo > hi {
+        [0.0, 0.0]
+    } else {
+        [lo, hi]
+    }
+}
+
+/// Replaces NaN and ±Inf as documented on [`Volume::new`]; returns how many were replaced.
+fn sanitize_floats(v: &mut [f32]) -> u64 {
+    let mut lo = f32::INFINITY;
+    let mut hi = f32::NEG_INFINITY;
+    let mut bad = 0u64;
+    for &x in v.iter() {
+        if x.is_finite() {
+            lo = lo.min(x);
+            hi = hi.max(x);
+        } else {
+            bad += 1;
+        }
+    }
+    if bad == 0 {
+        return 0;
+    }
+    if lo > hi {
+        lo = 0.0;
+        hi = 0.0;
+    }
+    for x in v.iter_mut() {
+        if x.is_nan() {
+            *x = lo;
+        } else if *x == f32::INFINITY {
+            *x = hi;
+        } else if *x == f32::NEG_INFINITY {
+            *x = lo;
+        }
+    }
+    bad
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nan_and_inf_are_replaced_by_the_finite_extremes() {
+        let v = Volume::from_vec([5, 1, 1], [1.0; 3], vec![1.0f32, f32::NAN, 3.0, f32::INFINITY, f32::NEG_INFINITY]).unwrap();
+        assert_eq!(v.data(), &VoxelData::F32(vec![1.0, 1.0, 3.0, 3.0, 1.0]));
+        assert_eq!(v.nonfinite_replaced(), 3);
+        assert_eq!(v.value_range(), [1.0, 3.0]);
+    }
+
+    #[test]
+    fn wrong_sample_count_is_an_error() {
+        assert!(Volume::from_vec([2, 2, 2], [1.0; 3], vec![0u8; 7]).is_err());
+    }
+}
