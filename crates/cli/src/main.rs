@@ -1,1 +1,60 @@
-fn main() {}
+//! `sortfirst`: the command-line tool of the sortfirst volume renderer.
+
+mod cmd;
+mod output;
+mod pipeline;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "sortfirst", version, about = "Sort-first parallel direct volume rendering")]
+struct Cli {
+    /// Worker threads (default: all cores).
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Generate a data set, render it, write PNGs and print the timings (no download needed).
+    Demo(cmd::demo::DemoArgs),
+    /// Write a deterministic test volume of any size.
+    Generate(cmd::generate::GenerateArgs),
+    /// Describe a volume: dims, type, spacing, value range, histogram, brick statistics.
+    Info(cmd::info::InfoArgs),
+    /// Render one image of a volume.
+    Render(cmd::render::RenderArgs),
+    /// Benchmarks (they print ratios measured side by side in one run).
+    #[command(subcommand)]
+    Bench(cmd::bench::BenchCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    if let Some(n) = cli.threads {
+        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
+            eprintln!("error: cannot start {n} threads: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    let result = match cli.command {
+        Command::Demo(a) => cmd::demo::run(a),
+        Command::Generate(a) => cmd::generate::run(a),
+        Command::Info(a) => cmd::info::run(a),
+        Command::Render(a) => cmd::render::run(a),
+        Command::Bench(b) => cmd::bench::run(b),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            ExitCode::FAILURE
+        }
+    }
+}

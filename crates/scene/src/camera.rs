@@ -2,8 +2,8 @@
 //! optional parallel projection with `parallel_scale` = half the view height), and the ray of
 //! each pixel (conventions: through the pixel centre, row 0 at the top).
 
-use crate::error::{read_json, SceneError};
-use glam::Vec3;
+use crate::error::{read_json, write_json, SceneError};
+use glam::{DQuat, DVec3, Vec3};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -60,15 +60,9 @@ impl CameraFrame {
         let x = (2.0 * (px as f32 + 0.5) / self.width as f32 - 1.0) * aspect * self.half_height;
         let y = (1.0 - 2.0 * (py as f32 + 0.5) / self.height as f32) * self.half_height;
         if self.parallel {
-            Ray {
-                origin: self.position + x * self.right + y * self.up,
-                dir: self.forward,
-            }
+            Ray { origin: self.position + x * self.right + y * self.up, dir: self.forward }
         } else {
-            Ray {
-                origin: self.position,
-                dir: (self.forward + x * self.right + y * self.up).normalize(),
-            }
+            Ray { origin: self.position, dir: (self.forward + x * self.right + y * self.up).normalize() }
         }
     }
 }
@@ -81,26 +75,39 @@ impl Camera {
         Ok(cam)
     }
 
+    /// Writes the camera as JSON (the format [`Camera::from_json_file`] reads), atomically: a
+    /// temporary file beside `path`, then a rename.
+    pub fn to_json_file(&self, path: &Path) -> Result<(), SceneError> {
+        write_json(path, self)
+    }
+
     /// Checks the camera is usable: finite values, position away from the focal point, view up
     /// not parallel to the view direction, a view angle in (0, 180), a positive parallel scale.
     pub fn validate(&self, path: &Path) -> Result<(), SceneError> {
+        self.validate_as(path, "")
+    }
+
+    /// [`Camera::validate`] for a camera nested in another file: `prefix` (e.g.
+    /// `keyframes[3].camera.`) goes before each field name in errors.
+    pub(crate) fn validate_as(&self, path: &Path, prefix: &str) -> Result<(), SceneError> {
+        let bad = |field: &str, message: String| SceneError::field(path, format!("{prefix}{field}"), message);
         let all = self.position.iter().chain(&self.focal_point).chain(&self.view_up);
         if all.clone().any(|v| !v.is_finite()) {
-            return Err(SceneError::field(path, "position/focal_point/view_up", "values must be finite"));
+            return Err(bad("position/focal_point/view_up", "values must be finite".into()));
         }
         let fwd = Vec3::from(self.focal_point) - Vec3::from(self.position);
         if fwd.length() <= f32::EPSILON {
-            return Err(SceneError::field(path, "focal_point", "must differ from `position`"));
+            return Err(bad("focal_point", "must differ from `position`".into()));
         }
         let up = Vec3::from(self.view_up);
         if up.length() <= f32::EPSILON || fwd.normalize().cross(up.normalize()).length() < 1e-6 {
-            return Err(SceneError::field(path, "view_up", "must be non-zero and not parallel to the view direction"));
+            return Err(bad("view_up", "must be non-zero and not parallel to the view direction".into()));
         }
         if !(self.view_angle > 0.0 && self.view_angle < 180.0) {
-            return Err(SceneError::field(path, "view_angle", format!("{} is not in (0, 180) degrees", self.view_angle)));
+            return Err(bad("view_angle", format!("{} is not in (0, 180) degrees", self.view_angle)));
         }
         if self.parallel_projection && !(self.parallel_scale > 0.0 && self.parallel_scale.is_finite()) {
-            return Err(SceneError::field(path, "parallel_scale", "must be positive with parallel_projection"));
+            return Err(bad("parallel_scale", "must be positive with parallel_projection".into()));
         }
         Ok(())
     }
@@ -111,21 +118,9 @@ impl Camera {
         let forward = (Vec3::from(self.focal_point) - position).normalize();
         let right = forward.cross(Vec3::from(self.view_up)).normalize();
         let up = right.cross(forward);
-        let half_height = if self.parallel_projection {
-            self.parallel_scale
-        } else {
-            (self.view_angle.to_radians() * 0.5).tan()
-        };
-        CameraFrame {
-            position,
-            forward,
-            right,
-            up,
-            half_height,
-            parallel: self.parallel_projection,
-            width,
-            height,
-        }
+        let half_height =
+            if self.parallel_projection { self.parallel_scale } else { (self.view_angle.to_radians() * 0.5).tan() };
+        CameraFrame { position, forward, right, up, half_height, parallel: self.parallel_projection, width, height }
     }
 
     /// A camera looking at the centre of the box `[lo, hi]` from direction `dir` (from the
@@ -135,6 +130,19 @@ impl Camera {
         let hi = Vec3::from(hi);
         let centre = (lo + hi) * 0.5;
         let radius = (hi - lo).length() * 0.5;
+        Self::looking_at_sphere(centre.into(), radius, dir, view_up, view_angle)
+    }
+
+    /// A camera looking at `centre` from direction `dir` (from the centre towards the camera),
+    /// far enough that the sphere of `radius` around it fills the view.
+    pub fn looking_at_sphere(
+        centre: [f32; 3],
+        radius: f32,
+        dir: [f32; 3],
+        view_up: [f32; 3],
+        view_angle: f32,
+    ) -> Camera {
+        let centre = Vec3::from(centre);
         let dist = radius / (view_angle.to_radians() * 0.5).sin();
         let position = centre + Vec3::from(dir).normalize() * dist;
         Camera {
@@ -146,6 +154,122 @@ impl Camera {
             parallel_scale: radius,
         }
     }
+
+    /// Distance from the position to the focal point.
+    pub fn distance(&self) -> f32 {
+        (Vec3::from(self.focal_point) - Vec3::from(self.position)).length()
+    }
+
+    // Camera manipulation with the semantics of VTK's vtkCamera, so that a camera script written
+    // against ParaView/VTK moves our camera the same way. Computed in f64 so that long chains
+    // (hundreds of path frames) do not drift; angles are in degrees, positive by the right-hand
+    // rule about the stated axis.
+
+    /// Rotates the position about the view-up vector through the focal point (vtkCamera::Azimuth:
+    /// positive moves the camera to its right). The view up is unchanged.
+    pub fn azimuth(&mut self, deg: f32) -> &mut Self {
+        let axis = to_f64(self.view_up);
+        self.orbit_about(axis, deg, false)
+    }
+
+    /// Rotates the position about `-(forward × view_up)` through the focal point
+    /// (vtkCamera::Elevation: positive moves the camera up), and rotates the orthogonalised view
+    /// up with it. That is VTK's Elevation followed by OrthogonalizeViewUp (what ParaView's
+    /// interactor does) as long as the view does not pass over the view-up pole; past it, VTK
+    /// flips the image and this keeps turning smoothly.
+    pub fn elevation(&mut self, deg: f32) -> &mut Self {
+        let f = self.basis();
+        self.orbit_about(-f.right, deg, true)
+    }
+
+    /// Rotates the view up about the direction of projection (vtkCamera::Roll).
+    pub fn roll(&mut self, deg: f32) -> &mut Self {
+        let f = self.basis();
+        let up = DQuat::from_axis_angle(f.forward, f64::from(deg).to_radians()) * to_f64(self.view_up);
+        self.view_up = to_f32(up);
+        self
+    }
+
+    /// Moves the position towards the focal point to `distance / factor` (vtkCamera::Dolly:
+    /// `factor > 1` comes closer). A factor that is not positive and finite is ignored, as in VTK.
+    pub fn dolly(&mut self, factor: f32) -> &mut Self {
+        if factor > 0.0 && factor.is_finite() {
+            let f = self.basis();
+            let fp = to_f64(self.focal_point);
+            self.position = to_f32(fp - f.forward * (f.distance / f64::from(factor)));
+        }
+        self
+    }
+
+    /// Narrows the view angle by `factor` (or divides the parallel scale, for parallel
+    /// projection), as vtkCamera::Zoom; the view angle is clamped to VTK's [1e-8, 179] degrees.
+    /// A factor that is not positive and finite is ignored.
+    pub fn zoom(&mut self, factor: f32) -> &mut Self {
+        if factor > 0.0 && factor.is_finite() {
+            if self.parallel_projection {
+                self.parallel_scale /= factor;
+            } else {
+                self.view_angle = (self.view_angle / factor).clamp(1e-8, 179.0);
+            }
+        }
+        self
+    }
+
+    /// Moves position and focal point by `dx` along the image's right and `dy` along its up
+    /// (world units in the view plane), so the view direction is unchanged.
+    pub fn pan(&mut self, dx: f32, dy: f32) -> &mut Self {
+        let f = self.basis();
+        let delta = f.right * f64::from(dx) + f.up * f64::from(dy);
+        self.position = to_f32(to_f64(self.position) + delta);
+        self.focal_point = to_f32(to_f64(self.focal_point) + delta);
+        self
+    }
+
+    /// Makes `view_up` a unit vector orthogonal to the view direction, in the plane of the view
+    /// direction and the old view up (vtkCamera::OrthogonalizeViewUp).
+    pub fn orthogonalize_view_up(&mut self) -> &mut Self {
+        self.view_up = to_f32(self.basis().up);
+        self
+    }
+
+    /// Rotates the position (and, when `with_up`, the orthogonalised view up) by `deg` about
+    /// `axis` through the focal point.
+    fn orbit_about(&mut self, axis: DVec3, deg: f32, with_up: bool) -> &mut Self {
+        let q = DQuat::from_axis_angle(axis.normalize(), f64::from(deg).to_radians());
+        let fp = to_f64(self.focal_point);
+        if with_up {
+            self.view_up = to_f32(q * self.basis().up);
+        }
+        self.position = to_f32(fp + q * (to_f64(self.position) - fp));
+        self
+    }
+
+    /// The camera's orthonormal frame in f64.
+    fn basis(&self) -> Basis {
+        let offset = to_f64(self.focal_point) - to_f64(self.position);
+        let distance = offset.length();
+        let forward = offset / distance;
+        let right = forward.cross(to_f64(self.view_up)).normalize();
+        Basis { forward, right, up: right.cross(forward), distance }
+    }
+}
+
+/// Orthonormal camera frame in f64, for manipulation.
+struct Basis {
+    forward: DVec3,
+    right: DVec3,
+    up: DVec3,
+    distance: f64,
+}
+
+/// A stored (f32) vector in f64, for computation.
+pub(crate) fn to_f64(v: [f32; 3]) -> DVec3 {
+    Vec3::from(v).as_dvec3()
+}
+
+/// A computed vector back in the stored precision.
+pub(crate) fn to_f32(v: DVec3) -> [f32; 3] {
+    v.as_vec3().into()
 }
 
 #[cfg(test)]

@@ -5,9 +5,11 @@
 //! [`SceneError`] naming the file and field, never panics.
 
 pub mod camera;
+pub mod camera_path;
 pub mod error;
 pub mod tf;
 
-pub use camera::{Camera, Ray};
+pub use camera::{Camera, CameraFrame, Ray};
+pub use camera_path::{CameraPath, Keyframe};
 pub use error::SceneError;
-pub use tf::TransferFunction;
+pub use tf::{ColorSpace, TransferFunction};

@@ -90,8 +90,9 @@ impl BinMapping {
         if self.max <= self.min {
             return 0;
         }
-        let b = ((v - self.min) / (self.max - self.min) * N_BINS as f32).floor();
-        (b.max(0.0) as usize).min(N_BINS - 1)
+        // Float-to-int casts saturate, so values below the range land in bin 0.
+        let b = (v - self.min) / (self.max - self.min) * N_BINS as f32;
+        (b as usize).min(N_BINS - 1)
     }
 
     /// The stored-value interval `[lo, hi)` of bin `b` (the last bin includes `max`).
@@ -118,16 +119,11 @@ impl BrickGrid {
                 "brick size {brick_size}: a brick needs at least 2 cells per axis"
             )));
         }
-        if dims.iter().any(|&d| d == 0) {
+        if dims.contains(&0) {
             return Err(VolumeError::Invalid(format!("dims {dims:?}: every dimension must be at least 1")));
         }
         let counts = dims.map(|d| (d.saturating_sub(1)).div_ceil(brick_size).max(1));
-        Ok(Self {
-            dims,
-            brick_size,
-            ghost,
-            counts,
-        })
+        Ok(Self { dims, brick_size, ghost, counts })
     }
 
     pub fn dims(&self) -> [usize; 3] {
@@ -225,7 +221,13 @@ impl Brick {
         with_voxels!(volume.data(), |v| Self::from_slice(v, volume.dims(), grid, mapping, c))
     }
 
-    fn from_slice<T: Scalar>(src: &[T], dims: [usize; 3], grid: &BrickGrid, mapping: &BinMapping, c: [usize; 3]) -> Brick {
+    fn from_slice<T: Scalar>(
+        src: &[T],
+        dims: [usize; 3],
+        grid: &BrickGrid,
+        mapping: &BinMapping,
+        c: [usize; 3],
+    ) -> Brick {
         let (owned_lo, owned_hi) = grid.owned(c);
         let (stored_lo, stored_dims) = grid.stored(c);
         let [sx, sy, sz] = stored_dims;
@@ -236,37 +238,29 @@ impl Brick {
                 data.extend_from_slice(&src[start..start + sx]);
             }
         }
-        let bins = cell_bins(&data, stored_dims, mapping);
-        let range = data.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |r, &x| {
-            [r[0].min(x.to_f32()), r[1].max(x.to_f32())]
-        });
-        let macro_counts: [usize; 3] =
-            std::array::from_fn(|a| (owned_hi[a] - owned_lo[a]).div_ceil(MACROCELL).max(1));
+        let cells = CellRanges::new(&data, stored_dims);
+        let bins = cells.bins(mapping);
+        let range = cells
+            .lo
+            .iter()
+            .zip(&cells.hi)
+            .fold([f32::INFINITY, f32::NEG_INFINITY], |r, (&l, &h)| [r[0].min(l), r[1].max(h)]);
+        let macro_counts: [usize; 3] = std::array::from_fn(|a| (owned_hi[a] - owned_lo[a]).div_ceil(MACROCELL).max(1));
         let mut macro_ranges = Vec::with_capacity(macro_counts.iter().product());
         for mz in 0..macro_counts[2] {
             for my in 0..macro_counts[1] {
                 for mx in 0..macro_counts[0] {
                     let m = [mx, my, mz];
-                    // Voxels [start - 1, end + 1] of the macrocell, in stored coordinates.
+                    // Cells [start - 1, end] of the macrocell (its voxels widened by one on
+                    // every side), in stored coordinates, clamped to the stored cells.
                     let lo: [usize; 3] = std::array::from_fn(|a| {
                         (owned_lo[a] + m[a] * MACROCELL).saturating_sub(1).max(stored_lo[a]) - stored_lo[a]
                     });
                     let hi: [usize; 3] = std::array::from_fn(|a| {
-                        ((owned_lo[a] + (m[a] + 1) * MACROCELL).min(owned_hi[a]) + 1).min(stored_lo[a] + stored_dims[a] - 1)
-                            - stored_lo[a]
+                        let end = (owned_lo[a] + (m[a] + 1) * MACROCELL).min(owned_hi[a]) + 1;
+                        (end.min(stored_lo[a] + stored_dims[a] - 1) - stored_lo[a]).min(cells.dims[a]).max(lo[a] + 1)
                     });
-                    let mut r = [f32::INFINITY, f32::NEG_INFINITY];
-                    for k in lo[2]..=hi[2] {
-                        for j in lo[1]..=hi[1] {
-                            let row = sx * (j + sy * k);
-                            for &x in &data[row + lo[0]..=row + hi[0]] {
-                                let x = x.to_f32();
-                                r[0] = r[0].min(x);
-                                r[1] = r[1].max(x);
-                            }
-                        }
-                    }
-                    macro_ranges.push(r);
+                    macro_ranges.push(cells.range_over(lo, hi));
                 }
             }
         }
@@ -290,34 +284,96 @@ impl Brick {
     }
 }
 
-/// The union over the cells of a stored block of the bins spanned by each cell's corners.
-fn cell_bins<T: Scalar>(data: &[T], ext: [usize; 3], mapping: &BinMapping) -> BinMask {
-    let [sx, sy, sz] = ext;
-    let mut mask = BinMask::default();
-    // A block thinner than one cell along an axis still has samples: treat its voxels as cells.
-    let cx = sx.saturating_sub(1).max(1);
-    let cy = sy.saturating_sub(1).max(1);
-    let cz = sz.saturating_sub(1).max(1);
-    let at = |i: usize, j: usize, k: usize| data[i.min(sx - 1) + sx * (j.min(sy - 1) + sy * k.min(sz - 1))].to_f32();
-    for k in 0..cz {
-        for j in 0..cy {
-            for i in 0..cx {
-                let mut lo = f32::INFINITY;
-                let mut hi = f32::NEG_INFINITY;
-                for dk in 0..2 {
-                    for dj in 0..2 {
-                        for di in 0..2 {
-                            let x = at(i + di, j + dj, k + dk);
-                            lo = lo.min(x);
-                            hi = hi.max(x);
-                        }
-                    }
+/// The value range of every cell (2×2×2 voxels) of a stored block. A block thinner than one
+/// cell along an axis has one cell of its voxels there.
+struct CellRanges {
+    dims: [usize; 3],
+    lo: Vec<f32>,
+    hi: Vec<f32>,
+}
+
+impl CellRanges {
+    fn new<T: Scalar>(data: &[T], ext: [usize; 3]) -> Self {
+        let [sx, sy, sz] = ext;
+        let dims = ext.map(|e| e.saturating_sub(1).max(1));
+        let [cx, cy, cz] = dims;
+        let n = cx * cy * cz;
+        let mut lo = Vec::with_capacity(n);
+        let mut hi = Vec::with_capacity(n);
+        // Per row pair and slice pair: the min/max of the four voxels at each x, then of two
+        // neighbouring x.
+        let mut lo4 = vec![T::default(); sx];
+        let mut hi4 = vec![T::default(); sx];
+        let min = |a: T, b: T| if b < a { b } else { a };
+        let max = |a: T, b: T| if b > a { b } else { a };
+        for k in 0..cz {
+            let k1 = (k + 1).min(sz - 1);
+            for j in 0..cy {
+                let j1 = (j + 1).min(sy - 1);
+                let r = [sx * (j + sy * k), sx * (j1 + sy * k), sx * (j + sy * k1), sx * (j1 + sy * k1)];
+                let rows = r.map(|r| &data[r..r + sx]);
+                for i in 0..sx {
+                    let v = [rows[0][i], rows[1][i], rows[2][i], rows[3][i]];
+                    lo4[i] = min(min(v[0], v[1]), min(v[2], v[3]));
+                    hi4[i] = max(max(v[0], v[1]), max(v[2], v[3]));
                 }
-                mask.set_range(mapping.bin(lo), mapping.bin(hi));
+                for i in 0..cx {
+                    let i1 = (i + 1).min(sx - 1);
+                    lo.push(min(lo4[i], lo4[i1]).to_f32());
+                    hi.push(max(hi4[i], hi4[i1]).to_f32());
+                }
             }
         }
+        Self { dims, lo, hi }
     }
-    mask
+
+    /// The bins spanned by the cells' ranges: for each start bin the farthest end bin, then
+    /// one sweep, so a cell costs two table lookups rather than a bit-range update.
+    fn bins(&self, mapping: &BinMapping) -> BinMask {
+        let mut reach = [-1i32; N_BINS];
+        for (&l, &h) in self.lo.iter().zip(&self.hi) {
+            let (a, b) = (mapping.bin(l), mapping.bin(h) as i32);
+            if b > reach[a] {
+                reach[a] = b;
+            }
+        }
+        let mut mask = BinMask::default();
+        let mut cur = -1i32;
+        for (bin, &r) in reach.iter().enumerate() {
+            cur = cur.max(r);
+            if cur >= bin as i32 {
+                mask.set(bin);
+            }
+        }
+        mask
+    }
+
+    /// The value range over cells `lo..hi` (exclusive) per axis.
+    fn range_over(&self, lo: [usize; 3], hi: [usize; 3]) -> ValueRange {
+        let [cx, cy, _] = self.dims;
+        let mut r = [f32::INFINITY, f32::NEG_INFINITY];
+        for k in lo[2]..hi[2] {
+            for j in lo[1]..hi[1] {
+                let row = cx * (j + cy * k);
+                for i in row + lo[0]..row + hi[0] {
+                    r[0] = r[0].min(self.lo[i]);
+                    r[1] = r[1].max(self.hi[i]);
+                }
+            }
+        }
+        r
+    }
+}
+
+/// Where bricks come from: the geometry of the bricked volume and the bricks that are resident.
+/// The whole in-memory volume is one source; a render unit's resident set is another.
+pub trait BrickSource: Sync {
+    fn grid(&self) -> &BrickGrid;
+    /// World spacing and origin of the volume.
+    fn spacing(&self) -> [f32; 3];
+    fn origin(&self) -> [f32; 3];
+    /// Brick `brick_idx` if it is resident.
+    fn brick(&self, brick_idx: usize) -> Option<&Brick>;
 }
 
 /// A volume cut into bricks, all resident in memory.
@@ -345,42 +401,38 @@ impl BrickedVolume {
             .into_par_iter()
             .map(|b| Brick::from_volume(volume, &grid, &mapping, grid.coords(b)))
             .collect();
-        Ok(Self {
-            grid,
-            mapping,
-            spacing: volume.spacing(),
-            origin: volume.origin(),
-            bricks,
-        })
-    }
-
-    pub fn grid(&self) -> &BrickGrid {
-        &self.grid
+        Ok(Self { grid, mapping, spacing: volume.spacing(), origin: volume.origin(), bricks })
     }
 
     pub fn mapping(&self) -> &BinMapping {
         &self.mapping
     }
 
-    pub fn spacing(&self) -> [f32; 3] {
-        self.spacing
-    }
-
-    pub fn origin(&self) -> [f32; 3] {
-        self.origin
-    }
-
     pub fn bricks(&self) -> &[Brick] {
         &self.bricks
-    }
-
-    pub fn brick(&self, brick_idx: usize) -> &Brick {
-        &self.bricks[brick_idx]
     }
 
     /// Bytes of all stored samples.
     pub fn size_bytes(&self) -> u64 {
         self.bricks.iter().map(|b| b.size_bytes() as u64).sum()
+    }
+}
+
+impl BrickSource for BrickedVolume {
+    fn grid(&self) -> &BrickGrid {
+        &self.grid
+    }
+
+    fn spacing(&self) -> [f32; 3] {
+        self.spacing
+    }
+
+    fn origin(&self) -> [f32; 3] {
+        self.origin
+    }
+
+    fn brick(&self, brick_idx: usize) -> Option<&Brick> {
+        self.bricks.get(brick_idx)
     }
 }
 
@@ -434,7 +486,7 @@ mod tests {
         data[7] = 255;
         let vol = Volume::from_vec([2, 2, 2], [1.0; 3], data).unwrap();
         let bv = BrickedVolume::from_volume(&vol, 4).unwrap();
-        assert_eq!(bv.brick(0).bins.count(), N_BINS as u32);
+        assert_eq!(bv.bricks()[0].bins.count(), N_BINS as u32);
     }
 
     #[test]

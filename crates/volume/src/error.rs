@@ -13,30 +13,13 @@ pub enum VolumeError {
         source: std::io::Error,
     },
     #[error("{path}: file is truncated: the header promises {expected} bytes of voxel data, the file holds {found}")]
-    Truncated {
-        path: PathBuf,
-        expected: u64,
-        found: u64,
-    },
+    Truncated { path: PathBuf, expected: u64, found: u64 },
     #[error("{path}: data size disagrees with the header ({field}): expected {expected} bytes, found {found}")]
-    SizeMismatch {
-        path: PathBuf,
-        field: String,
-        expected: u64,
-        found: u64,
-    },
+    SizeMismatch { path: PathBuf, field: String, expected: u64, found: u64 },
     #[error("{path}: field `{field}`: {message}")]
-    BadField {
-        path: PathBuf,
-        field: String,
-        message: String,
-    },
+    BadField { path: PathBuf, field: String, message: String },
     #[error("{path}: field `{field}`: unknown voxel type `{value}` (supported: u8, u16, i16, f32)")]
-    UnknownType {
-        path: PathBuf,
-        field: String,
-        value: String,
-    },
+    UnknownType { path: PathBuf, field: String, value: String },
     #[error("{path}: gzip data is corrupt: {source}")]
     BadGzip {
         path: PathBuf,
@@ -52,13 +35,7 @@ pub enum VolumeError {
     #[error("{path}: unsupported input: {message}")]
     Unsupported { path: PathBuf, message: String },
     #[error("{what} needs {bytes} bytes ({human}), more than the memory limit of {limit} bytes ({limit_human}); set SORTFIRST_MEMORY_LIMIT (e.g. 16GiB) if more memory is really available, or convert the volume to a bricked store")]
-    TooLarge {
-        what: String,
-        bytes: u64,
-        human: String,
-        limit: u64,
-        limit_human: String,
-    },
+    TooLarge { what: String, bytes: u64, human: String, limit: u64, limit_human: String },
     #[error("invalid volume: {0}")]
     Invalid(String),
 }
@@ -66,18 +43,11 @@ pub enum VolumeError {
 impl VolumeError {
     /// An I/O error on `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Self::Io {
-            path: path.into(),
-            source,
-        }
+        Self::Io { path: path.into(), source }
     }
 
     /// A malformed or out-of-range header field of `path`.
     pub fn field(path: impl Into<PathBuf>, field: impl Into<String>, message: impl Into<String>) -> Self {
-        Self::BadField {
-            path: path.into(),
-            field: field.into(),
-            message: message.into(),
-        }
+        Self::BadField { path: path.into(), field: field.into(), message: message.into() }
     }
 }

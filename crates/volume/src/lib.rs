@@ -16,7 +16,7 @@ pub mod memory;
 pub mod scalar;
 pub mod volume;
 
-pub use bricks::{BinMask, Brick, BrickGrid, BrickedVolume, N_BINS};
+pub use bricks::{BinMask, Brick, BrickGrid, BrickSource, BrickedVolume, N_BINS};
 pub use error::VolumeError;
 pub use scalar::{Scalar, ScalarType, VoxelData};
 pub use volume::{ValueScale, Volume, VolumeHeader};

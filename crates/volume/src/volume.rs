@@ -21,10 +21,7 @@ pub struct ValueScale {
 
 impl Default for ValueScale {
     fn default() -> Self {
-        Self {
-            slope: 1.0,
-            inter: 0.0,
-        }
+        Self { slope: 1.0, inter: 0.0 }
     }
 }
 
@@ -68,9 +65,7 @@ impl VolumeHeader {
                 return Err(VolumeError::field(
                     path,
                     dims_field,
-                    format!(
-                        "dimension {axis} is {d}; each dimension must be between 1 and {MAX_DIM}"
-                    ),
+                    format!("dimension {axis} is {d}; each dimension must be between 1 and {MAX_DIM}"),
                 ));
             }
         }
@@ -154,13 +149,8 @@ impl Volume {
 
     /// A volume from a typed vector, unit spacing, origin 0 (for generators and tests).
     pub fn from_vec<T: Scalar>(dims: [usize; 3], spacing: [f32; 3], data: Vec<T>) -> Result<Self, VolumeError> {
-        let header = VolumeHeader {
-            dims,
-            spacing,
-            origin: [0.0; 3],
-            scalar_type: T::TYPE,
-            value_scale: ValueScale::default(),
-        };
+        let header =
+            VolumeHeader { dims, spacing, origin: [0.0; 3], scalar_type: T::TYPE, value_scale: ValueScale::default() };
         Self::new(&header, T::wrap(data))
     }
 
@@ -289,7 +279,8 @@ mod tests {
 
     #[test]
     fn nan_and_inf_are_replaced_by_the_finite_extremes() {
-        let v = Volume::from_vec([5, 1, 1], [1.0; 3], vec![1.0f32, f32::NAN, 3.0, f32::INFINITY, f32::NEG_INFINITY]).unwrap();
+        let v = Volume::from_vec([5, 1, 1], [1.0; 3], vec![1.0f32, f32::NAN, 3.0, f32::INFINITY, f32::NEG_INFINITY])
+            .unwrap();
         assert_eq!(v.data(), &VoxelData::F32(vec![1.0, 1.0, 3.0, 3.0, 1.0]));
         assert_eq!(v.nonfinite_replaced(), 3);
         assert_eq!(v.value_range(), [1.0, 3.0]);

@@ -1,11 +1,44 @@
-//! File formats. (Being written: see the formats helper's task.)
+//! File formats: volumes in and out of raw + JSON sidecar, NIfTI-1, NRRD and MetaImage files.
+//!
+//! Every format is read and written for u8, u16, i16 and f32 samples, each kept in its own type
+//! (a 16-bit CT stays 16-bit; nothing is converted to f32). The format is chosen from the file
+//! name ([`Format::from_path`]) and, when reading a file whose name says nothing, from its first
+//! bytes.
+//!
+//! Reading follows the crate's invariant: a reader returns a valid [`Volume`] or a
+//! [`VolumeError`] naming the file and the field at fault. The header is checked
+//! ([`VolumeHeader::validate`], which includes the memory limit) before the sample buffer is
+//! allocated, and voxel data is read with a size cap (the header's byte count), so a corrupt
+//! header or a gzip bomb cannot make a reader allocate without bound. A data file longer or
+//! shorter than its header says is an error, not silently cropped or padded.
+//!
+//! All formats are read as axis-aligned grids (conventions): rotations (NIfTI sform/qform, NRRD
+//! `space directions`, MetaImage `TransformMatrix`) are not applied; NRRD direction vectors give
+//! the spacing by their length.
+//!
+//! Writing streams whole z-planes through a [`SlabWriter`] into a temporary file in the
+//! destination's directory, renamed into place by [`SlabWriter::finish`]: a reader never sees a
+//! half-written file under the final name.
+
+mod metaimage;
+mod nifti;
+mod nrrd;
+mod output;
+mod payload;
+mod raw;
+mod text;
+
 use crate::error::VolumeError;
 use crate::scalar::VoxelData;
 use crate::volume::{Volume, VolumeHeader};
-use std::path::Path;
+use std::io::Read;
+use std::path::{Path, PathBuf};
 
 /// Streams a volume to a file slab by slab (whole z-planes, `i` fastest), so a generator never
 /// needs the whole volume in memory. Writes to a temporary name; `finish` renames it into place.
+///
+/// Dropping a writer without calling `finish` removes the temporary file, leaving nothing at the
+/// final path.
 pub trait SlabWriter {
     /// Appends the next whole z-planes, in the header's type.
     fn write_slab(&mut self, data: &VoxelData) -> Result<(), VolumeError>;
@@ -13,16 +46,247 @@ pub trait SlabWriter {
     fn finish(self: Box<Self>) -> Result<(), VolumeError>;
 }
 
-pub fn create_writer(_path: &Path, _header: &VolumeHeader) -> Result<Box<dyn SlabWriter>, VolumeError> {
-    Err(VolumeError::Invalid("formats not written yet".into()))
+/// The file formats the crate reads and writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Format {
+    /// Headerless samples `X.raw` described by a JSON sidecar `X.raw.json` (or `X.json`).
+    Raw,
+    /// NIfTI-1 single file, `.nii` or gzip-compressed `.nii.gz`.
+    Nifti,
+    /// NRRD, attached header `.nrrd` or detached header `.nhdr` plus data file.
+    Nrrd,
+    /// MetaImage, detached header `.mhd` plus data file or attached `.mha`.
+    MetaImage,
 }
 
-pub fn read_volume(_path: &Path) -> Result<Volume, VolumeError> {
-    Err(VolumeError::Invalid("formats not written yet".into()))
+impl Format {
+    pub const ALL: [Format; 4] = [Format::Raw, Format::Nifti, Format::Nrrd, Format::MetaImage];
+
+    /// The format a file name stands for (case-insensitive): `.raw`/`.json` raw + sidecar,
+    /// `.nii`/`.nii.gz` NIfTI, `.nrrd`/`.nhdr` NRRD, `.mhd`/`.mha` MetaImage.
+    pub fn from_path(path: &Path) -> Option<Format> {
+        let name = path.file_name()?.to_string_lossy().to_ascii_lowercase();
+        let ends = |suffixes: &[&str]| suffixes.iter().any(|s| name.ends_with(s));
+        if ends(&[".raw", ".json"]) {
+            Some(Format::Raw)
+        } else if ends(&[".nii", ".nii.gz"]) {
+            Some(Format::Nifti)
+        } else if ends(&[".nrrd", ".nhdr"]) {
+            Some(Format::Nrrd)
+        } else if ends(&[".mhd", ".mha"]) {
+            Some(Format::MetaImage)
+        } else {
+            None
+        }
+    }
+
+    /// A short human name, for messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Raw => "raw + JSON sidecar",
+            Format::Nifti => "NIfTI-1",
+            Format::Nrrd => "NRRD",
+            Format::MetaImage => "MetaImage",
+        }
+    }
+
+    /// The format of an existing file: from its name, else from its first bytes.
+    fn detect(path: &Path) -> Result<Format, VolumeError> {
+        if let Some(f) = Format::from_path(path) {
+            return Ok(f);
+        }
+        let mut head = Vec::with_capacity(348);
+        std::fs::File::open(path)
+            .and_then(|f| f.take(348).read_to_end(&mut head))
+            .map_err(|e| VolumeError::io(path, e))?;
+        let text = String::from_utf8_lossy(&head);
+        if head.starts_with(b"NRRD") {
+            Ok(Format::Nrrd)
+        } else if head.starts_with(&[0x1f, 0x8b]) || head.get(344..348) == Some(b"n+1\0") {
+            Ok(Format::Nifti)
+        } else if ["ObjectType", "NDims"].iter().any(|k| text.trim_start().starts_with(k)) {
+            Ok(Format::MetaImage)
+        } else {
+            Err(unknown_format(path))
+        }
+    }
 }
 
+fn unknown_format(path: &Path) -> VolumeError {
+    VolumeError::Unsupported {
+        path: path.to_path_buf(),
+        message: "unknown file format; use .raw (+ .raw.json sidecar), .nii, .nii.gz, .nrrd, \
+                  .nhdr, .mhd or .mha"
+            .into(),
+    }
+}
+
+/// Choices a writer makes beyond what the file name says.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct WriteOptions {
+    /// Write multi-byte samples most significant byte first (default: little endian).
+    pub big_endian: bool,
+    /// Compress the samples: NRRD `encoding: gzip`, MetaImage `CompressedData = True` (zlib).
+    /// NIfTI compresses exactly when the name ends `.nii.gz`; asking to compress a `.nii` or a
+    /// raw file is an error, so the name never lies about the content.
+    pub compress: bool,
+}
+
+/// The compression of stored voxel data.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Compression {
+    None,
+    /// gzip members (NIfTI `.nii.gz`, NRRD `encoding: gzip`).
+    Gzip,
+    /// A zlib stream (MetaImage `CompressedData = True`).
+    Zlib,
+}
+
+/// What a format's header parser found: the header, the header fields to name in errors, and
+/// where the samples lie.
+pub(crate) struct Layout {
+    /// The file holding the header (the sidecar for raw files), named in header errors.
+    pub header_path: PathBuf,
+    pub header: VolumeHeader,
+    /// The header field that sets the dimensions (`dims`, `dim`, `sizes`, `DimSize`).
+    pub dims_field: &'static str,
+    /// The header field that set the spacing.
+    pub spacing_field: &'static str,
+    pub payload: payload::Payload,
+}
+
+/// Checks a header's shape, spacing, origin and value scale with
+/// [`VolumeHeader::validate`], but not the memory limit: a header may describe a volume larger
+/// than memory (to be bricked or streamed); only allocating it in memory must fit.
+pub(crate) fn check_shape(
+    header: &VolumeHeader,
+    path: &Path,
+    dims_field: &str,
+    spacing_field: &str,
+) -> Result<(), VolumeError> {
+    match header.validate(path, dims_field, spacing_field) {
+        Err(VolumeError::TooLarge { .. }) => Ok(()),
+        other => other,
+    }
+}
+
+/// Dimensions from signed header values: a negative extent is reported as such (and zero or
+/// huge extents are left to [`VolumeHeader::validate`]), so no reader casts a negative number
+/// into a huge unsigned one.
+pub(crate) fn signed_dims(path: &Path, field: &str, values: &[i64]) -> Result<[usize; 3], VolumeError> {
+    if values.len() != 3 {
+        return Err(VolumeError::field(path, field, format!("expected 3 dimensions, found {}", values.len())));
+    }
+    let mut dims = [0usize; 3];
+    for (axis, &v) in values.iter().enumerate() {
+        if v < 0 {
+            return Err(VolumeError::field(
+                path,
+                field,
+                format!("dimension {axis} is {v}; dimensions must be positive"),
+            ));
+        }
+        dims[axis] = usize::try_from(v).unwrap_or(usize::MAX);
+    }
+    Ok(dims)
+}
+
+fn layout(path: &Path) -> Result<Layout, VolumeError> {
+    match Format::detect(path)? {
+        Format::Raw => raw::layout(path),
+        Format::Nifti => nifti::layout(path),
+        Format::Nrrd => nrrd::layout(path),
+        Format::MetaImage => metaimage::layout(path),
+    }
+}
+
+/// Reads the header of a volume file without reading any sample. The header is checked
+/// (dimensions, spacing, origin, value scale) but not against the memory limit, so this works
+/// for volumes larger than memory.
+pub fn read_header(path: &Path) -> Result<VolumeHeader, VolumeError> {
+    Ok(layout(path)?.header)
+}
+
+/// Reads a whole volume into memory, in its stored type. The format comes from the name (and
+/// the first bytes when the name has no known extension).
+pub fn read_volume(path: &Path) -> Result<Volume, VolumeError> {
+    let l = layout(path)?;
+    l.header.validate(&l.header_path, l.dims_field, l.spacing_field)?;
+    let data = payload::read_samples(&l.payload, &l.header)?;
+    Volume::new(&l.header, data)
+}
+
+/// A writer for a volume described by `header`, in the format the name of `path` says, with
+/// default [`WriteOptions`] (little endian, compressed only for `.nii.gz`).
+pub fn create_writer(path: &Path, header: &VolumeHeader) -> Result<Box<dyn SlabWriter>, VolumeError> {
+    create_writer_with(path, header, WriteOptions::default())
+}
+
+/// A writer for a volume described by `header`, in the format the name of `path` says.
+///
+/// What each name writes: `X.raw` (or `X.json`) the samples in `X.raw` plus the sidecar
+/// `X.raw.json` (or `X.json`); `.nii`/`.nii.gz` a NIfTI-1 single file; `.nrrd` an attached NRRD;
+/// `.nhdr` a detached NRRD header plus `X.raw` (`X.raw.gz` when compressed); `.mha` an attached
+/// MetaImage; `.mhd` a detached MetaImage header plus `X.raw` (`X.zraw` when compressed).
+/// NRRD and MetaImage have no field for a [`crate::ValueScale`]: writing a scaled volume to
+/// them is an error rather than a silent change of its data units.
+pub fn create_writer_with(
+    path: &Path,
+    header: &VolumeHeader,
+    options: WriteOptions,
+) -> Result<Box<dyn SlabWriter>, VolumeError> {
+    check_shape(header, path, "dims", "spacing")?;
+    let format = Format::from_path(path).ok_or_else(|| unknown_format(path))?;
+    let spec = match format {
+        Format::Raw => raw::writer(path, header, options)?,
+        Format::Nifti => nifti::writer(path, header, options)?,
+        Format::Nrrd => nrrd::writer(path, header, options)?,
+        Format::MetaImage => metaimage::writer(path, header, options)?,
+    };
+    Ok(Box::new(output::StreamWriter::create(spec, header)?))
+}
+
+/// Writes a whole volume, in the format the name of `path` says (see [`create_writer`]).
 pub fn write_volume(path: &Path, volume: &Volume) -> Result<(), VolumeError> {
-    let mut w = create_writer(path, &volume.header())?;
+    write_volume_with(path, volume, WriteOptions::default())
+}
+
+/// Writes a whole volume with the given [`WriteOptions`].
+pub fn write_volume_with(path: &Path, volume: &Volume, options: WriteOptions) -> Result<(), VolumeError> {
+    let mut w = create_writer_with(path, &volume.header(), options)?;
     w.write_slab(volume.data())?;
     w.finish()
+}
+
+/// An error for a format that cannot hold a non-default value scale (NRRD, MetaImage).
+pub(crate) fn refuse_value_scale(path: &Path, header: &VolumeHeader, format: Format) -> Result<(), VolumeError> {
+    if header.value_scale != crate::ValueScale::default() {
+        return Err(VolumeError::Unsupported {
+            path: path.to_path_buf(),
+            message: format!(
+                "field `value scale`: {} has no field for a value scale (slope {}, intercept {}); \
+                 write NIfTI or raw + sidecar to keep the data units",
+                format.name(),
+                header.value_scale.slope,
+                header.value_scale.inter
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// An error for a compression request a format or file name cannot honour.
+pub(crate) fn refuse_compression(path: &Path, why: &str) -> VolumeError {
+    VolumeError::Unsupported { path: path.to_path_buf(), message: format!("compression: {why}") }
+}
+
+/// `dir/name` for a data file named in a header, relative to the header's directory unless
+/// absolute.
+pub(crate) fn beside(header_path: &Path, name: &str) -> PathBuf {
+    let p = Path::new(name);
+    if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        header_path.parent().unwrap_or(Path::new("")).join(p)
+    }
 }

@@ -1,0 +1,34 @@
+//! `sortfirst bench ...`: benchmarks that measure side by side in one run and print ratios with
+//! the absolute numbers and the machine.
+
+pub mod machine;
+pub mod render;
+
+use anyhow::Result;
+use clap::Subcommand;
+
+#[derive(Subcommand)]
+pub enum BenchCommand {
+    /// Ray-caster speed: the MRI head and a 512³ Shepp–Logan, low/high opacity, ERT and culling
+    /// on and off, against the reference marcher.
+    Render(render::BenchRenderArgs),
+}
+
+pub fn run(cmd: BenchCommand) -> Result<()> {
+    match cmd {
+        BenchCommand::Render(a) => render::run(a),
+    }
+}
+
+/// The median of repeated timings (ms).
+pub fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}

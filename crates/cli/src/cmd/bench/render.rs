@@ -1,0 +1,259 @@
+//! `sortfirst bench render`: frame time of the ray caster on the MRI head and a 512³
+//! Shepp–Logan phantom at 1024², for a low- and a high-opacity transfer function, early ray
+//! termination and culling each on and off, against the reference marcher in the same run.
+
+use super::{machine, median};
+use crate::output::write_text;
+use crate::pipeline::{self, ms, PrepareOptions, DEFAULT_BRICK_SIZE};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use sortfirst_render::reference::{self, ReferenceParams};
+use sortfirst_render::{render, RenderParams, Visibility};
+use sortfirst_scene::{Camera, TransferFunction};
+use sortfirst_volume::generate::{self, GeneratorKind};
+use sortfirst_volume::{formats, ScalarType, Volume};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Args)]
+pub struct BenchRenderArgs {
+    /// The MRI head (default: $SORTFIRST_TEST_DATA/mni152_t1_1mm.nii.gz, then data/).
+    #[arg(long)]
+    pub head: Option<PathBuf>,
+    /// Edge of the generated Shepp–Logan cube.
+    #[arg(long, default_value_t = 512)]
+    pub phantom_dims: usize,
+    /// Image edge (square images).
+    #[arg(long, default_value_t = 1024)]
+    pub size: usize,
+    /// Timed repetitions per configuration (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    /// Image edge of the reference marcher's render (its time is scaled to --size by pixel
+    /// count when smaller).
+    #[arg(long, default_value_t = 1024)]
+    pub reference_size: usize,
+    /// Brick sizes to compare on the head's default view.
+    #[arg(long, value_delimiter = ',', default_value = "16,32,64")]
+    pub brick_sizes: Vec<usize>,
+    /// Write the results as Markdown here.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+}
+
+/// Where the MRI head is looked for when --head is not given.
+pub fn find_head(explicit: Option<&Path>) -> Result<PathBuf> {
+    if let Some(p) = explicit {
+        return Ok(p.to_path_buf());
+    }
+    let name = "mni152_t1_1mm.nii.gz";
+    let mut candidates = Vec::new();
+    if let Some(dir) = std::env::var_os("SORTFIRST_TEST_DATA") {
+        candidates.push(PathBuf::from(dir).join(name));
+    }
+    candidates.push(PathBuf::from("data").join(name));
+    candidates.into_iter().find(|p| p.exists()).with_context(|| {
+        format!(
+            "the MRI head {name} was not found: pass --head, set SORTFIRST_TEST_DATA, or run scripts/fetch-mri-head.sh"
+        )
+    })
+}
+
+/// The benchmark's two transfer functions for u8 data 0..255: `high` is the grey ramp of the
+/// VTK comparison (opacity 0 at 40 to 0.8 at 255); `low` is ten times more transparent.
+fn bench_tfs() -> Result<[(&'static str, TransferFunction); 2]> {
+    let high = TransferFunction::builtin("grey-ramp").context("built-in grey-ramp")?;
+    let text = r#"{"Name":"low","RGBPoints":[0,0,0,0, 255,1,1,1],"Points":[0,0,0.5,0, 40,0,0.5,0, 255,0.08,0.5,0]}"#;
+    let low = TransferFunction::from_json_str(text, None, Path::new("bench low-opacity preset"))?;
+    Ok([("low", low), ("high", high)])
+}
+
+/// The VTK comparison's view: 400 world units in front of the volume's centre (+y, the face
+/// of the MNI head), z up, 30° view angle.
+fn bench_camera(vol: &Volume) -> Camera {
+    let (lo, hi) = vol.world_bounds();
+    let c: [f32; 3] = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]));
+    let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f32::max);
+    // 400 for the 197..233-voxel head; the same framing for other sizes.
+    let dist = 400.0 * extent / 232.0;
+    Camera {
+        position: [c[0], c[1] + dist, c[2]],
+        focal_point: c,
+        view_up: [0.0, 0.0, 1.0],
+        view_angle: 30.0,
+        parallel_projection: false,
+        parallel_scale: 1.0,
+    }
+}
+
+struct Row {
+    volume: String,
+    tf: &'static str,
+    ert: bool,
+    culling: bool,
+    ms: f64,
+    msamples: f64,
+    ms_per_core: f64,
+    ref_ms: f64,
+}
+
+pub fn run(args: BenchRenderArgs) -> Result<()> {
+    if args.repeats == 0 || args.size == 0 || args.reference_size == 0 {
+        bail!("--repeats, --size and --reference-size must be positive");
+    }
+    let head_path = find_head(args.head.as_deref())?;
+    let head = formats::read_volume(&head_path).with_context(|| format!("reading {}", head_path.display()))?;
+    let n = args.phantom_dims;
+    eprintln!("generating a {n}^3 Shepp–Logan phantom ...");
+    let phantom = generate::generate(GeneratorKind::SheppLogan, [n, n, n], ScalarType::U8)?;
+    let threads = rayon::current_num_threads();
+    let tfs = bench_tfs()?;
+    let mut rows = Vec::new();
+    let ert_threshold = sortfirst_render::DEFAULT_ERT_THRESHOLD;
+    for (vname, vol) in [("MRI head 197x233x189 u8".to_string(), &head), (format!("Shepp-Logan {n}^3 u8"), &phantom)] {
+        let cam = bench_camera(vol);
+        for (tname, tf) in &tfs {
+            let prep = pipeline::prepare(vol, tf, &PrepareOptions::default())?;
+            let all = Visibility::all(&prep.bricked);
+            // The reference marcher, once, with early ray termination like the fast path.
+            let rs = args.reference_size.min(args.size);
+            let t = Instant::now();
+            let rparams = ReferenceParams {
+                sample_distance: prep.classifier.sample_distance(),
+                unit_distance: vol.min_spacing(),
+                ert_threshold,
+                shading: None,
+                background: [0.0; 3],
+            };
+            reference::render(vol, tf, &cam.frame(rs, rs), &rparams);
+            let ref_ms = ms(t.elapsed()) * (args.size * args.size) as f64 / (rs * rs) as f64;
+            for ert in [true, false] {
+                for culling in [true, false] {
+                    let params = RenderParams {
+                        ert_threshold: if ert { ert_threshold } else { 1.0 },
+                        ..RenderParams::default()
+                    };
+                    let vis = if culling { &prep.visibility } else { &all };
+                    let frame = cam.frame(args.size, args.size);
+                    let mut times = Vec::new();
+                    let mut samples = 0;
+                    for _ in 0..args.repeats {
+                        let t = Instant::now();
+                        let (_, s) = render(&prep.bricked, vis, &prep.classifier, &frame, &params);
+                        times.push(ms(t.elapsed()));
+                        samples = s.samples;
+                    }
+                    let m = median(times);
+                    let row = Row {
+                        volume: vname.clone(),
+                        tf: tname,
+                        ert,
+                        culling,
+                        ms: m,
+                        msamples: samples as f64 / 1e6,
+                        ms_per_core: samples as f64 / 1e6 / (m / 1e3) / threads as f64,
+                        ref_ms,
+                    };
+                    eprintln!(
+                        "{:<28} {:<5} ert {:<3} culling {:<3} {:>8.1} ms  {:>7.1} Msamples/s/core  reference {:>8.0} ms  ({:.1}x)",
+                        row.volume,
+                        row.tf,
+                        on_off(ert),
+                        on_off(culling),
+                        row.ms,
+                        row.ms_per_core,
+                        row.ref_ms,
+                        row.ref_ms / row.ms
+                    );
+                    rows.push(row);
+                }
+            }
+        }
+    }
+    // Brick sizes on the VTK comparison view.
+    let high = &tfs[1].1;
+    let cam = bench_camera(&head);
+    let mut brick_rows = Vec::new();
+    for &bs in &args.brick_sizes {
+        let prep = pipeline::prepare(&head, high, &PrepareOptions { brick_size: bs, ..PrepareOptions::default() })?;
+        let frame = cam.frame(args.size, args.size);
+        let times: Vec<f64> = (0..args.repeats)
+            .map(|_| {
+                let t = Instant::now();
+                render(&prep.bricked, &prep.visibility, &prep.classifier, &frame, &RenderParams::default());
+                ms(t.elapsed())
+            })
+            .collect();
+        let m = median(times);
+        eprintln!(
+            "brick size {bs:>3}: {m:.1} ms ({} of {} bricks non-empty)",
+            prep.visibility.n_nonempty(),
+            prep.bricked.bricks().len()
+        );
+        brick_rows.push((bs, m, prep.visibility.n_nonempty(), prep.bricked.bricks().len()));
+    }
+    let report = report(&args, &rows, &brick_rows, &head_path);
+    println!("{report}");
+    if let Some(p) = &args.output {
+        write_text(p, &report)?;
+    }
+    Ok(())
+}
+
+fn on_off(b: bool) -> &'static str {
+    if b {
+        "on"
+    } else {
+        "off"
+    }
+}
+
+/// VTK 9.7's fixed-point ray cast mapper on this view, measured on the same kind of machine.
+const VTK_MS: f64 = 730.0;
+
+fn report(args: &BenchRenderArgs, rows: &[Row], bricks: &[(usize, f64, usize, usize)], head: &Path) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# `sortfirst bench render`\n");
+    let _ = writeln!(s, "Machine: {}.  ", machine::describe());
+    let _ = writeln!(
+        s,
+        "Command: `sortfirst bench render --size {} --repeats {} --reference-size {}` (head: `{}`); median of {} runs, brick size {DEFAULT_BRICK_SIZE}, sample distance 0.5, ERT threshold {}.\n",
+        args.size,
+        args.repeats,
+        args.reference_size,
+        head.display(),
+        args.repeats,
+        sortfirst_render::DEFAULT_ERT_THRESHOLD
+    );
+    let _ = writeln!(s, "| volume | TF | ERT | culling | ms/frame | M samples | M samples/s/core | reference ms | speed-up vs reference |");
+    let _ = writeln!(s, "|---|---|---|---|---:|---:|---:|---:|---:|");
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.0} | {:.1}x |",
+            r.volume,
+            r.tf,
+            on_off(r.ert),
+            on_off(r.culling),
+            r.ms,
+            r.msamples,
+            r.ms_per_core,
+            r.ref_ms,
+            r.ref_ms / r.ms
+        );
+    }
+    if let Some(v) = rows.iter().find(|r| r.volume.starts_with("MRI") && r.tf == "high" && r.ert && r.culling) {
+        let _ = writeln!(
+            s,
+            "\nThe VTK comparison view (head, high TF, ERT and culling on): {:.1} ms against VTK 9.7 `vtkFixedPointVolumeRayCastMapper`'s {VTK_MS:.0} ms: {:.1}x faster.",
+            v.ms,
+            VTK_MS / v.ms
+        );
+    }
+    let _ = writeln!(s, "\n| brick size | ms/frame (head, high TF) | non-empty bricks |\n|---:|---:|---:|");
+    for (bs, m, ne, n) in bricks {
+        let _ = writeln!(s, "| {bs} | {m:.1} | {ne} / {n} |");
+    }
+    s
+}

@@ -1,0 +1,71 @@
+//! `sortfirst generate KIND --dims X,Y,Z [--type T] -o FILE`: a deterministic test volume,
+//! streamed to the file slab by slab (the volume is never whole in memory).
+
+use anyhow::{Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use sortfirst_volume::generate::{self, GeneratorKind};
+use sortfirst_volume::ScalarType;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args)]
+pub struct GenerateArgs {
+    /// shepp-logan (CT-like, high occlusion), marschner-lobb (sampling quality), cloud (fractal
+    /// noise, low occlusion) or shells (nested shells, for visibility tests).
+    pub kind: GeneratorKind,
+    /// Samples per axis, e.g. 256,256,256.
+    #[arg(long, value_parser = parse_dims)]
+    pub dims: [usize; 3],
+    /// Stored type: u8, u16 (12-bit values, CT-like), i16 (Hounsfield-like) or f32 (0..1).
+    #[arg(long = "type", default_value = "u8", value_parser = parse_type)]
+    pub scalar_type: ScalarType,
+    /// Output file: .raw (+ .raw.json sidecar), .nii, .nii.gz, .nrrd, .nhdr, .mhd or .mha.
+    #[arg(short, long)]
+    pub output: PathBuf,
+}
+
+pub fn parse_dims(s: &str) -> Result<[usize; 3], String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    if parts.len() != 3 {
+        return Err(format!("`{s}`: expected three numbers X,Y,Z"));
+    }
+    let mut dims = [0usize; 3];
+    for (d, p) in dims.iter_mut().zip(parts) {
+        *d = p.trim().parse().map_err(|_| format!("`{p}` is not a positive whole number"))?;
+        if *d == 0 {
+            return Err("every dimension must be at least 1".into());
+        }
+    }
+    Ok(dims)
+}
+
+pub fn parse_type(s: &str) -> Result<ScalarType, String> {
+    ScalarType::parse(s).ok_or_else(|| format!("`{s}`: expected u8, u16, i16 or f32"))
+}
+
+pub fn run(args: GenerateArgs) -> Result<()> {
+    let t = Instant::now();
+    let bar = ProgressBar::new(args.dims[2] as u64).with_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} planes ({eta} left)")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(format!("{}", args.kind));
+    generate::generate_to_file(args.kind, args.dims, args.scalar_type, &args.output, &mut |done, _| {
+        bar.set_position(done as u64)
+    })
+    .with_context(|| format!("generating {} into {}", args.kind, args.output.display()))?;
+    bar.finish_and_clear();
+    let bytes = args.dims.iter().map(|&d| d as u64).product::<u64>() * args.scalar_type.size_bytes() as u64;
+    println!(
+        "wrote {} ({} {:?} {}, {}) in {:.2} s",
+        args.output.display(),
+        args.kind,
+        args.dims,
+        args.scalar_type,
+        sortfirst_volume::memory::human_bytes(bytes),
+        t.elapsed().as_secs_f64()
+    );
+    Ok(())
+}

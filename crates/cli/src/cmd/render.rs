@@ -1,0 +1,155 @@
+//! `sortfirst render VOLUME --tf TF --camera CAMERA.json --size WxH -o OUT.png`: one image,
+//! with the load, bricking and render times and the sampling rate.
+
+use crate::output::{write_png, write_text};
+use crate::pipeline::{self, ms, PrepareOptions, DEFAULT_BRICK_SIZE};
+use anyhow::{Context, Result};
+use clap::Args;
+use serde::Serialize;
+use sortfirst_render::{render, RenderParams, Shading};
+use sortfirst_volume::formats;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args)]
+pub struct RenderArgs {
+    pub volume: PathBuf,
+    /// Transfer function: a ParaView preset JSON file, or a built-in name (ct-bone, ct-skin,
+    /// mri-brain, cloud, grey-ramp).
+    #[arg(long)]
+    pub tf: String,
+    /// Preset name inside the --tf file (default: the first).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Camera JSON (VTK names); default: the whole volume from the front right.
+    #[arg(long)]
+    pub camera: Option<PathBuf>,
+    #[arg(long, default_value = "1024x1024")]
+    pub size: String,
+    #[arg(long, default_value_t = DEFAULT_BRICK_SIZE)]
+    pub brick_size: usize,
+    /// World distance between samples (default: half the smallest spacing).
+    #[arg(long)]
+    pub sample_distance: Option<f32>,
+    /// Opacity unit distance (default: the smallest spacing).
+    #[arg(long)]
+    pub unit_distance: Option<f32>,
+    /// Blinn–Phong shading from gradients (headlight).
+    #[arg(long)]
+    pub shade: bool,
+    /// Early ray termination threshold; 1 disables it.
+    #[arg(long, default_value_t = sortfirst_render::DEFAULT_ERT_THRESHOLD)]
+    pub ert: f32,
+    /// Skip empty bricks and macrocells (never changes the image).
+    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
+    pub culling: String,
+    /// Background colour r,g,b in [0, 1].
+    #[arg(long, value_parser = parse_rgb, default_value = "0,0,0")]
+    pub background: [f32; 3],
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Write the frame's statistics as JSON.
+    #[arg(long)]
+    pub stats: Option<PathBuf>,
+}
+
+fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f32>().map_err(|_| format!("`{p}` is not a number")))
+        .collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [r, g, b] if v.iter().all(|c| (0.0..=1.0).contains(c)) => Ok([*r, *g, *b]),
+        _ => Err(format!("`{s}`: expected three numbers in [0, 1]")),
+    }
+}
+
+/// The statistics of one rendered frame (`--stats`).
+#[derive(Serialize)]
+struct FrameStats {
+    volume: String,
+    dims: [usize; 3],
+    image: [usize; 2],
+    threads: usize,
+    brick_size: usize,
+    bricks: usize,
+    bricks_nonempty: usize,
+    load_ms: f64,
+    brick_ms: f64,
+    classify_ms: f64,
+    render_ms: f64,
+    samples: u64,
+    rays_in_volume: u64,
+    rays_terminated: u64,
+    brick_segments: u64,
+    culled_segments: u64,
+    macro_segments: u64,
+    macro_skipped: u64,
+    msamples_per_s: f64,
+}
+
+pub fn run(args: RenderArgs) -> Result<()> {
+    let (w, h) = pipeline::parse_size(&args.size)?;
+    let tf = pipeline::transfer_function(&args.tf, args.preset.as_deref())?;
+    let t = Instant::now();
+    let vol = formats::read_volume(&args.volume).with_context(|| format!("reading {}", args.volume.display()))?;
+    let load_time = t.elapsed();
+    let camera = pipeline::camera(args.camera.as_deref(), vol.world_bounds())?;
+    let prep = pipeline::prepare(
+        &vol,
+        &tf,
+        &PrepareOptions {
+            brick_size: args.brick_size,
+            sample_distance: args.sample_distance,
+            unit_distance: args.unit_distance,
+            culling: args.culling == "on",
+        },
+    )?;
+    let params = RenderParams {
+        ert_threshold: args.ert,
+        shading: args.shade.then(Shading::default),
+        background: args.background,
+        ..RenderParams::default()
+    };
+    let t = Instant::now();
+    let (image, rs) = render(&prep.bricked, &prep.visibility, &prep.classifier, &camera.frame(w, h), &params);
+    let render_time = t.elapsed();
+    write_png(&args.output, &image)?;
+    let stats = FrameStats {
+        volume: args.volume.display().to_string(),
+        dims: vol.dims(),
+        image: [w, h],
+        threads: rayon::current_num_threads(),
+        brick_size: args.brick_size,
+        bricks: prep.bricked.bricks().len(),
+        bricks_nonempty: prep.visibility.n_nonempty(),
+        load_ms: ms(load_time),
+        brick_ms: ms(prep.brick_time),
+        classify_ms: ms(prep.classify_time),
+        render_ms: ms(render_time),
+        samples: rs.samples,
+        rays_in_volume: rs.rays_in_volume,
+        rays_terminated: rs.rays_terminated,
+        brick_segments: rs.brick_segments,
+        culled_segments: rs.culled_segments,
+        macro_segments: rs.macro_segments,
+        macro_skipped: rs.macro_skipped,
+        msamples_per_s: rs.samples as f64 / render_time.as_secs_f64() / 1e6,
+    };
+    println!(
+        "load {:.1} ms, bricking {:.1} ms ({} of {} bricks non-empty), render {:.1} ms on {} threads: {:.1} M samples, {:.1} M samples/s",
+        stats.load_ms,
+        stats.brick_ms + stats.classify_ms,
+        stats.bricks_nonempty,
+        stats.bricks,
+        stats.render_ms,
+        stats.threads,
+        rs.samples as f64 / 1e6,
+        stats.msamples_per_s
+    );
+    println!("wrote {}", args.output.display());
+    if let Some(p) = &args.stats {
+        write_text(p, &serde_json::to_string_pretty(&stats)?)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,113 @@
+//! What the commands share: resolving a transfer function and a camera from the command line,
+//! and preparing a volume for rendering (bricks, classifier, visibility) with its timings.
+
+use anyhow::{bail, Context, Result};
+use sortfirst_render::{Classifier, Visibility};
+use sortfirst_scene::{Camera, TransferFunction};
+use sortfirst_volume::{BrickedVolume, Volume};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// Default brick edge in cells; see docs/benchmarks.md for the measurement that chose it.
+pub const DEFAULT_BRICK_SIZE: usize = 32;
+
+/// A transfer function from a preset file (`--tf FILE [--preset NAME]`) or a built-in name.
+pub fn transfer_function(tf: &str, preset: Option<&str>) -> Result<TransferFunction> {
+    let path = Path::new(tf);
+    if path.exists() {
+        return TransferFunction::from_json_file(path, preset)
+            .with_context(|| format!("reading transfer function {tf}"));
+    }
+    if let Some(t) = TransferFunction::builtin(tf) {
+        return Ok(t);
+    }
+    bail!(
+        "--tf {tf}: no such file, and not a built-in preset (built-ins: {})",
+        TransferFunction::builtin_names().join(", ")
+    )
+}
+
+/// The camera of `--camera FILE`, or the default view: the whole volume from the front right,
+/// z up, 30° view angle.
+pub fn camera(path: Option<&Path>, volume_bounds: ([f32; 3], [f32; 3])) -> Result<Camera> {
+    match path {
+        Some(p) => Camera::from_json_file(p).with_context(|| format!("reading camera {}", p.display())),
+        None => Ok(Camera::looking_at_box(volume_bounds.0, volume_bounds.1, [0.6, 1.0, 0.35], [0.0, 0.0, 1.0], 30.0)),
+    }
+}
+
+/// Parses `WxH`.
+pub fn parse_size(s: &str) -> Result<(usize, usize)> {
+    let (w, h) =
+        s.split_once(['x', 'X']).with_context(|| format!("--size {s}: expected WIDTHxHEIGHT, e.g. 1024x1024"))?;
+    let w: usize = w.trim().parse().with_context(|| format!("--size {s}: bad width"))?;
+    let h: usize = h.trim().parse().with_context(|| format!("--size {s}: bad height"))?;
+    if w == 0 || h == 0 || w > 32768 || h > 32768 {
+        bail!("--size {s}: width and height must be between 1 and 32768");
+    }
+    Ok((w, h))
+}
+
+/// A volume ready to render for one transfer function and sample distance.
+pub struct Prepared {
+    pub bricked: BrickedVolume,
+    pub classifier: Classifier,
+    pub visibility: Visibility,
+    pub brick_time: Duration,
+    pub classify_time: Duration,
+}
+
+/// Settings for [`prepare`].
+pub struct PrepareOptions {
+    pub brick_size: usize,
+    /// World distance between samples; default half the smallest spacing.
+    pub sample_distance: Option<f32>,
+    /// Opacity unit distance; default the smallest spacing.
+    pub unit_distance: Option<f32>,
+    /// Empty-space skipping by bricks and macrocells.
+    pub culling: bool,
+}
+
+impl Default for PrepareOptions {
+    fn default() -> Self {
+        Self { brick_size: DEFAULT_BRICK_SIZE, sample_distance: None, unit_distance: None, culling: true }
+    }
+}
+
+/// Bricks `volume` and classifies the bricks for `tf`.
+pub fn prepare(volume: &Volume, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared> {
+    let t = Instant::now();
+    let bricked = BrickedVolume::from_volume(volume, opts.brick_size).context("bricking the volume")?;
+    let brick_time = t.elapsed();
+    let t = Instant::now();
+    let classifier = classifier_for(volume, &bricked, tf, opts)?;
+    let visibility = if opts.culling { Visibility::classify(&bricked, &classifier) } else { Visibility::all(&bricked) };
+    Ok(Prepared { bricked, classifier, visibility, brick_time, classify_time: t.elapsed() })
+}
+
+/// The classifier of `tf` for `volume` bricked as `bricked`.
+pub fn classifier_for(
+    volume: &Volume,
+    bricked: &BrickedVolume,
+    tf: &TransferFunction,
+    opts: &PrepareOptions,
+) -> Result<Classifier> {
+    let dt = opts.sample_distance.unwrap_or(volume.min_spacing() * 0.5);
+    let unit = opts.unit_distance.unwrap_or(volume.min_spacing());
+    if !(dt.is_finite() && dt > 0.0) {
+        bail!("--sample-distance {dt}: must be positive");
+    }
+    if !(unit.is_finite() && unit > 0.0) {
+        bail!("opacity unit distance {unit}: must be positive");
+    }
+    let steps = volume.dims().iter().map(|&d| d as f32).fold(0.0, f32::max) * volume.min_spacing() / dt;
+    if steps > 1e6 {
+        bail!("--sample-distance {dt}: over a million samples per ray; use a larger distance");
+    }
+    Ok(Classifier::new(tf, volume.value_range(), volume.value_scale(), bricked.mapping(), dt, unit))
+}
+
+/// Milliseconds of a duration, for reports.
+pub fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
