@@ -50,7 +50,10 @@ impl FromStr for Balancer {
 
     /// `cost`, `performance` or `static` (ASCII case ignored).
     fn from_str(s: &str) -> Result<Self, UnknownBalancer> {
-        Balancer::ALL.into_iter().find(|b| b.name().eq_ignore_ascii_case(s)).ok_or_else(|| UnknownBalancer { given: s.to_owned() })
+        Balancer::ALL
+            .into_iter()
+            .find(|b| b.name().eq_ignore_ascii_case(s))
+            .ok_or_else(|| UnknownBalancer { given: s.to_owned() })
     }
 }
 

@@ -1,4 +1,4 @@
-//! The reduced-resolution grid the per-pixel rendering cost arrives on (paper §4.3 and §6.5:
+//! The reduced-resolution grid the per-pixel rendering cost arrives on (paper §4.3 and §6.6:
 //! "the resolution set to one quarter of the image resolution").
 
 use serde::{Deserialize, Serialize};
@@ -16,7 +16,10 @@ pub const MAX_CELLS: usize = 1 << 26;
 /// Why a cost grid cannot be built.
 #[derive(Clone, Debug, PartialEq, Eq, Error)]
 pub enum GridError {
-    #[error("screen {width}x{height} at {factor} pixels per cell: need a non-empty screen of at most u32::MAX on a side, factor ≥ 1 and at most {MAX_CELLS} cells")]
+    #[error(
+        "screen {width}x{height} at {factor} pixels per cell: need a screen of 1 to u32::MAX pixels \
+         on a side, factor ≥ 1 and at most {MAX_CELLS} cells"
+    )]
     BadDims { width: usize, height: usize, factor: usize },
     #[error("a {gw}x{gh} cost grid needs {} cells, got {got}", gw * gh)]
     WrongCellCount { gw: usize, gh: usize, got: usize },
@@ -126,7 +129,8 @@ impl CostGrid {
 
     /// A grid with cell `(gx, gy)` costing `cost(gx, gy)`.
     pub fn from_fn(dims: GridDims, mut cost: impl FnMut(usize, usize) -> f32) -> Self {
-        let cells = (0..dims.gh()).flat_map(|gy| (0..dims.gw()).map(move |gx| (gx, gy))).map(|(x, y)| cost(x, y)).collect();
+        let cells =
+            (0..dims.gh()).flat_map(|gy| (0..dims.gw()).map(move |gx| (gx, gy))).map(|(x, y)| cost(x, y)).collect();
         Self { dims, cells }
     }
 

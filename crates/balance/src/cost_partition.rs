@@ -1,5 +1,6 @@
-//! The cost-based partition (paper §4.3, after Moloney et al. 2007), computed from the summed-area
-//! table of the whole cost grid; [`crate::staged`] computes the same partition in two stages.
+//! The cost-based partition (paper §4.3, the authors’ earlier method, ref. \[1\]), computed from
+//! the summed-area table of the whole cost grid; [`crate::staged`] computes the same partition in
+//! two stages.
 
 use crate::cost_grid::{CostGrid, GridDims};
 use crate::mesh::{assert_valid_shape, cumulative, equal_parts};
@@ -155,7 +156,11 @@ pub(crate) mod tests {
             // The cell j with prefix[j] ≤ target/whole ≤ prefix[j + 1].
             let j = prefix.partition_point(|&p| whole * p as u128 <= target).clamp(1, prefix.len() - 1) - 1;
             let cell = (prefix[j + 1] - prefix[j]) as u128;
-            assert!(2 * miss <= whole * cell, "line {k} at {} misses target by {miss}/{whole}, cell {j} costs {cell}", bounds[k]);
+            assert!(
+                2 * miss <= whole * cell,
+                "line {k} at {} misses target by {miss}/{whole}, cell {j} costs {cell}",
+                bounds[k]
+            );
         }
     }
 

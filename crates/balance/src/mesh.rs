@@ -54,7 +54,10 @@ fn spread(n: usize, rows: usize) -> Vec<usize> {
 /// # Panics
 /// If the shape breaks it (a caller's bug, not a runtime condition).
 pub(crate) fn assert_valid_shape(shape: &[usize]) {
-    assert!(!shape.is_empty() && shape.iter().all(|&n| n >= 1), "a mesh shape needs bands of at least one unit: {shape:?}");
+    assert!(
+        !shape.is_empty() && shape.iter().all(|&n| n >= 1),
+        "a mesh shape needs bands of at least one unit: {shape:?}"
+    );
 }
 
 /// Cumulative weights `0, s0, s0 + s1, …, N` of a shape: the horizontal split line `k` sits at the

@@ -1,7 +1,7 @@
 //! [`Partition`]: the two-level mesh of screen regions, one per render unit (paper §4.3, Fig. 5c).
 
 use crate::mesh::{assert_valid_shape, cumulative, equal_parts};
-use crate::split_lines::{identity_prefix, place_by_prefix};
+use crate::split_lines::uniform_bounds;
 use crate::wire::{DecodeError, Reader, Writer, TAG_BYTES, TAG_PARTITION, U32_BYTES};
 use serde::{Deserialize, Serialize};
 use sortfirst_render::Rect;
@@ -85,7 +85,10 @@ impl Partition {
             return Err(PartitionError::BadRowBounds { bounds: row_bounds, height });
         }
         if col_bounds.len() != row_bounds.len() - 1 {
-            return Err(PartitionError::RowCountMismatch { n_rows: row_bounds.len() - 1, n_col_rows: col_bounds.len() });
+            return Err(PartitionError::RowCountMismatch {
+                n_rows: row_bounds.len() - 1,
+                n_col_rows: col_bounds.len(),
+            });
         }
         if let Some(row) = col_bounds.iter().position(|c| !is_split(c, width)) {
             return Err(PartitionError::BadColumnBounds { row, bounds: col_bounds[row].clone(), width });
@@ -94,23 +97,29 @@ impl Partition {
     }
 
     /// For split lines the balancers computed (valid by construction).
-    pub(crate) fn from_valid_bounds(width: usize, height: usize, row_bounds: Vec<usize>, col_bounds: Vec<Vec<usize>>) -> Self {
+    pub(crate) fn from_valid_bounds(
+        width: usize,
+        height: usize,
+        row_bounds: Vec<usize>,
+        col_bounds: Vec<Vec<usize>>,
+    ) -> Self {
         let p = Self::from_bounds(width, height, row_bounds, col_bounds);
         p.expect("balancers produce valid split lines")
     }
 
     /// The static split: bands with pixel rows in proportion to their unit counts, and equal
-    /// pixel columns within each band (split lines at the nearest pixel, halves rounded down).
-    /// Every region is non-empty when `height ≥ shape.len()` and `width ≥ max(shape)`
-    /// ([`crate::mesh_shape`] guarantees both when the screen has at least `N` pixels).
+    /// pixel columns within each band (split lines at the nearest pixel, halves rounded down,
+    /// moved by as little as needed to keep regions non-empty). Every region is non-empty when
+    /// `height ≥ shape.len()` and `width ≥ max(shape)` ([`crate::mesh_shape`] guarantees both
+    /// when the screen has at least `N` pixels).
     ///
     /// # Panics
     /// If the screen is empty or larger than `u32::MAX` on a side, or `shape` has no band or a
     /// band of no units.
     pub fn uniform(width: usize, height: usize, shape: &[usize]) -> Self {
         assert_valid_shape(shape);
-        let row_bounds = place_by_prefix(&identity_prefix(height), &cumulative(shape));
-        let col_bounds = shape.iter().map(|&n| place_by_prefix(&identity_prefix(width), &equal_parts(n))).collect();
+        let row_bounds = uniform_bounds(height, &cumulative(shape));
+        let col_bounds = shape.iter().map(|&n| uniform_bounds(width, &equal_parts(n))).collect();
         Self::from_bounds(width, height, row_bounds, col_bounds).expect("a screen of at least 1x1 pixel")
     }
 
@@ -169,7 +178,9 @@ impl Partition {
 
     /// Every unit's region, in unit order.
     pub fn regions(&self) -> Vec<Rect> {
-        (0..self.n_rows()).flat_map(|row| (0..self.col_bounds[row].len() - 1).map(move |col| self.rect(row, col))).collect()
+        (0..self.n_rows())
+            .flat_map(|row| (0..self.col_bounds[row].len() - 1).map(move |col| self.rect(row, col)))
+            .collect()
     }
 
     /// The unit whose region holds pixel `(x, y)`; `None` outside the screen.
@@ -277,12 +288,33 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn tall_narrow_screens_keep_regions() {
+        for (w, h, n) in [(2, 20, 39), (1, 7, 7), (3, 5, 14), (300, 2, 450)] {
+            let p = Partition::uniform(w, h, &mesh_shape(n, w, h));
+            assert!(p.regions().iter().all(|r| !r.is_empty()), "{p:?}");
+            assert_covers_screen(&p);
+        }
+    }
+
+    #[test]
     fn rejects_bad_lines() {
-        assert!(matches!(Partition::from_bounds(0, 4, vec![0, 4], vec![vec![0, 0]]), Err(PartitionError::BadScreen { .. })));
-        assert!(matches!(Partition::from_bounds(4, 4, vec![0, 3], vec![vec![0, 4]]), Err(PartitionError::BadRowBounds { .. })));
-        assert!(matches!(Partition::from_bounds(4, 4, vec![0, 4], vec![]), Err(PartitionError::RowCountMismatch { .. })));
+        assert!(matches!(
+            Partition::from_bounds(0, 4, vec![0, 4], vec![vec![0, 0]]),
+            Err(PartitionError::BadScreen { .. })
+        ));
+        assert!(matches!(
+            Partition::from_bounds(4, 4, vec![0, 3], vec![vec![0, 4]]),
+            Err(PartitionError::BadRowBounds { .. })
+        ));
+        assert!(matches!(
+            Partition::from_bounds(4, 4, vec![0, 4], vec![]),
+            Err(PartitionError::RowCountMismatch { .. })
+        ));
         let crossing = vec![vec![0, 3, 2, 4]];
-        assert!(matches!(Partition::from_bounds(4, 4, vec![0, 4], crossing), Err(PartitionError::BadColumnBounds { .. })));
+        assert!(matches!(
+            Partition::from_bounds(4, 4, vec![0, 4], crossing),
+            Err(PartitionError::BadColumnBounds { .. })
+        ));
     }
 
     #[test]
@@ -335,6 +367,13 @@ pub(crate) mod tests {
                     }
                 }
             }
+        }
+
+        #[test]
+        fn small_screens_keep_regions_when_they_can(w in 1usize..12, h in 1usize..12, n in 1usize..40) {
+            let p = Partition::uniform(w, h, &mesh_shape(n, w, h));
+            assert_covers_screen(&p);
+            prop_assert_eq!(p.regions().iter().all(|r| !r.is_empty()), n <= w * h);
         }
 
         #[test]

@@ -6,8 +6,8 @@ use crate::mesh::{assert_valid_shape, cumulative, equal_parts};
 use crate::partition::Partition;
 use crate::split_lines::damped_by_prefix;
 
-/// The damping the paper's comparison suggests as a default: lines move half-way to where the
-/// last frame's times say they belong.
+/// The default damping (the paper gives none): lines move half-way to where the last frame's
+/// times say they belong.
 pub const DEFAULT_DAMPING: f64 = 0.5;
 
 /// The next partition from the previous one and each unit's render time in it.
@@ -95,7 +95,12 @@ mod tests {
     fn times(p: &Partition, cost: &impl Fn(usize, usize) -> f64) -> Vec<f64> {
         p.regions()
             .iter()
-            .map(|r| (r.y0..r.y0 + r.height).flat_map(|y| (r.x0..r.x0 + r.width).map(move |x| (x, y))).map(|(x, y)| cost(x, y)).sum())
+            .map(|r| {
+                (r.y0..r.y0 + r.height)
+                    .flat_map(|y| (r.x0..r.x0 + r.width).map(move |x| (x, y)))
+                    .map(|(x, y)| cost(x, y))
+                    .sum()
+            })
             .collect()
     }
 
@@ -154,15 +159,16 @@ mod tests {
         let end = imbalance(&times(&p, &cost));
         println!("imbalance (max/mean − 1): start {start:.3}, end {end:.3}; history {history:.3?}");
         assert!(start > 1.0 && end < 0.1, "start {start}, end {end}");
-        // Settled: the last frames barely move.
-        let later = performance_partition(&p, &times(&p, &cost), w, h, &shape, DEFAULT_DAMPING);
-        let moved = p.row_bounds().iter().zip(later.row_bounds()).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
-        assert!(moved <= 2, "horizontal lines still move by {moved} px");
+        // Settled: a fixed point (every line's damped move rounds to zero).
+        assert!(history[history.len() - 10..].windows(2).all(|h| h[0] == h[1]));
+        assert_eq!(performance_partition(&p, &times(&p, &cost), w, h, &shape, DEFAULT_DAMPING), p);
     }
 
     proptest! {
         #[test]
-        fn covers_every_pixel_once(p in arb_partition(), seed in any::<u64>(), damping in 0.05f64..=1.0, kind in 0u8..3) {
+        fn covers_every_pixel_once(
+            p in arb_partition(), seed in any::<u64>(), damping in 0.05f64..=1.0, kind in 0u8..3,
+        ) {
             let n = p.n_units();
             let t: Vec<f64> = (0..n).map(|u| match kind {
                 0 => 0.0,

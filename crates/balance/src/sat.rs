@@ -1,4 +1,4 @@
-//! [`Sat`]: summed-area tables of quantised costs (paper §4.3, after Moloney et al. 2007).
+//! [`Sat`]: summed-area tables of quantised costs (paper §4.3, the authors’ earlier method, ref. \[1\]).
 //!
 //! **Why integers.** The staged computation (Fig. 5) adds up pieces of per-unit tables whose
 //! grouping depends on the previous frame's partition; the full computation adds the same costs
@@ -134,13 +134,15 @@ mod tests {
     proptest! {
         #[test]
         fn sums_match_direct_addition(
-            (w, h, cells) in (1usize..12, 1usize..12).prop_flat_map(|(w, h)| (Just(w), Just(h), prop::collection::vec(0.0f32..100.0, w * h))),
+            (w, h, cells) in (1usize..12, 1usize..12)
+                .prop_flat_map(|(w, h)| (Just(w), Just(h), prop::collection::vec(0.0f32..100.0, w * h))),
             a in (0usize..12, 0usize..12), b in (0usize..12, 0usize..12),
         ) {
             let s = Sat::new(&cells, w, h);
             let (x0, x1) = (a.0.min(b.0).min(w), a.0.max(b.0).min(w));
             let (y0, y1) = (a.1.min(b.1).min(h), a.1.max(b.1).min(h));
-            let direct: u64 = (y0..y1).flat_map(|y| (x0..x1).map(move |x| (x, y))).map(|(x, y)| quantize_cost(cells[y * w + x])).sum();
+            let cell = |(x, y): (usize, usize)| quantize_cost(cells[y * w + x]);
+            let direct: u64 = (y0..y1).flat_map(|y| (x0..x1).map(move |x| (x, y))).map(cell).sum();
             prop_assert_eq!(s.sum(x0, y0, x1, y1), direct);
         }
     }

@@ -24,6 +24,31 @@ fn round_half_down(num: u128, den: u128) -> u128 {
     q + u128::from(2 * r > den)
 }
 
+/// The boundary nearest the uniform position `g · cum[k] / cum[n]` of line `k` (halves down).
+fn uniform_position(g: usize, cum: &[u64], k: usize) -> usize {
+    round_half_down(g as u128 * cum[k] as u128, cum[cum.len() - 1] as u128) as usize
+}
+
+/// Boundaries `0, b1, …, b(n−1), g`, line `k` placed by `place(k, b(k−1))`, top to bottom.
+fn lines(g: usize, n: usize, mut place: impl FnMut(usize, usize) -> usize) -> Vec<usize> {
+    let mut bounds = vec![0; n + 1];
+    bounds[n] = g;
+    for k in 1..n {
+        bounds[k] = place(k, bounds[k - 1]);
+    }
+    bounds
+}
+
+/// The uniform split: line `k` at the boundary nearest `g · cum[k] / cum[n]` (halves rounded
+/// down), moved into [`feasible_range`] so that no part is empty when `g ≥ n`.
+pub(crate) fn uniform_bounds(g: usize, cum: &[u64]) -> Vec<usize> {
+    let n = cum.len() - 1;
+    lines(g, n, |k, prev| {
+        let (lo, hi) = feasible_range(prev, k, n, g);
+        uniform_position(g, cum, k).clamp(lo, hi)
+    })
+}
+
 /// Boundaries (`n + 1`, from `0` to `g`) that cut an axis with integer cost prefix `prefix`
 /// (`prefix[b]` = cost of `0..b`, non-decreasing, `g + 1` entries) into parts with cost shares
 /// `cum[k + 1] − cum[k]` out of `cum[n]`.
@@ -36,18 +61,15 @@ fn round_half_down(num: u128, den: u128) -> u128 {
 /// 2. then the boundary nearest the uniform position `g · cum[k] / cum[n]`;
 /// 3. then the smaller boundary.
 ///
-/// So all-zero costs give the uniform split, and cost-free margins are shared out evenly. A part
-/// is empty only when `g < n` or when no closest boundary leaves room (a single unit of length
-/// holds about a part's share of the cost or more). The choice depends only on the integers in
-/// `prefix`, which is what makes the staged and the full computation agree exactly.
+/// So all-zero costs give [`uniform_bounds`], and cost-free margins are shared out evenly. A
+/// part is empty only when `g < n` or when no closest boundary leaves room (a single unit of
+/// length holds about a part's share of the cost or more). The choice depends only on the
+/// integers in `prefix`, which is what makes the staged and the full computation agree exactly.
 pub(crate) fn place_by_prefix(prefix: &[u64], cum: &[u64]) -> Vec<usize> {
     let g = prefix.len() - 1;
     let n = cum.len() - 1;
     let (total, whole) = (prefix[g] as u128, cum[n] as u128);
-    let mut bounds = vec![0; n + 1];
-    bounds[n] = g;
-    for k in 1..n {
-        let prev = bounds[k - 1];
+    lines(g, n, |k, prev| {
         let target = total * cum[k] as u128; // in units of 1 / whole
         let scaled = |p: u64| whole * p as u128;
         let distance = |p: u64| scaled(p).abs_diff(target);
@@ -69,24 +91,17 @@ pub(crate) fn place_by_prefix(prefix: &[u64], cum: &[u64]) -> Vec<usize> {
         let s_lo = prefix.partition_point(|&p| p < v_lo);
         let s_hi = prefix.partition_point(|&p| p <= v_hi) - 1;
         let (lo, hi) = feasible_range(prev, k, n, g);
-        let (lo, hi) = if s_lo.max(lo) <= s_hi.min(hi) && s_hi > g {
+        let (lo, hi) = if s_lo.max(lo) <= s_hi.min(hi) {
             (s_lo.max(lo), s_hi.min(hi))
         } else {
-            // Closest boundaries at or after `prev` always exist (targets increase with k); keep
-            // the lines monotone even if a caller passed a decreasing prefix.
+            // Closest boundaries at or after `prev` always exist (targets increase with k, and
+            // `prev` is closest for line k − 1); keep the lines monotone even for a bad prefix.
             debug_assert!(s_hi >= prev, "closest boundaries lie behind the previous line");
             let hi = s_hi.max(prev);
             (s_lo.max(prev).min(hi), hi)
         };
-        let uniform = round_half_down(g as u128 * cum[k] as u128, whole) as usize;
-        bounds[k] = uniform.clamp(lo, hi);
-    }
-    bounds
-}
-
-/// `0, 1, …, g`: the prefix of a unit cost per unit of length (the uniform split).
-pub(crate) fn identity_prefix(g: usize) -> Vec<u64> {
-    (0..=g as u64).collect()
+        uniform_position(g, cum, k).clamp(lo, hi)
+    })
 }
 
 /// Boundaries (`n + 1`, from `0` to `g`) moved from `old` towards the positions where the real
@@ -98,16 +113,13 @@ pub(crate) fn damped_by_prefix(prefix: &[f64], cum: &[u64], old: &[usize], dampi
     let n = cum.len() - 1;
     debug_assert_eq!(old.len(), n + 1);
     let total = prefix[g];
-    let mut bounds = vec![0; n + 1];
-    bounds[n] = g;
-    for k in 1..n {
+    lines(g, n, |k, prev| {
         let from = old[k] as f64;
         let ideal = if total > 0.0 { crossing(prefix, total * cum[k] as f64 / cum[n] as f64) } else { from };
         let moved = (from + damping * (ideal - from)).round().max(0.0) as usize;
-        let (lo, hi) = feasible_range(bounds[k - 1], k, n, g);
-        bounds[k] = moved.clamp(lo, hi);
-    }
-    bounds
+        let (lo, hi) = feasible_range(prev, k, n, g);
+        moved.clamp(lo, hi)
+    })
 }
 
 /// The real position where the piecewise-linear `prefix` first reaches `target`.
@@ -127,12 +139,29 @@ fn crossing(prefix: &[f64], target: f64) -> f64 {
 mod tests {
     use super::*;
 
+    /// `0, 1, …, g`: the prefix of a unit cost per unit of length.
+    fn identity_prefix(g: usize) -> Vec<u64> {
+        (0..=g as u64).collect()
+    }
+
     #[test]
     fn uniform_positions_round_half_down() {
+        assert_eq!(uniform_bounds(10, &[0, 1, 2, 3, 4]), vec![0, 2, 5, 7, 10]);
+        assert_eq!(uniform_bounds(3, &[0, 1, 2]), vec![0, 1, 3]);
+        // A unit cost everywhere: the closest boundaries are the nearest ones.
         assert_eq!(place_by_prefix(&identity_prefix(10), &[0, 1, 2, 3, 4]), vec![0, 2, 5, 7, 10]);
-        assert_eq!(place_by_prefix(&identity_prefix(3), &[0, 1, 2]), vec![0, 1, 3]);
         // Fewer units of length than parts: empty parts, monotone lines.
-        assert_eq!(place_by_prefix(&identity_prefix(2), &[0, 1, 2, 3, 4]), vec![0, 0, 1, 1, 2]);
+        assert_eq!(uniform_bounds(2, &[0, 1, 2, 3, 4]), vec![0, 0, 1, 1, 2]);
+    }
+
+    #[test]
+    fn parts_kept_non_empty() {
+        // Shares 3 : 1 : 1 of 3 units: nearest positions 1.8 → 2 and 2.4 → 2 would empty part 1.
+        assert_eq!(uniform_bounds(3, &[0, 3, 4, 5]), vec![0, 1, 2, 3]);
+        // Zero cost: every boundary is closest, so the non-empty one is taken.
+        assert_eq!(place_by_prefix(&[0, 0, 0, 0], &[0, 3, 4, 5]), vec![0, 1, 2, 3]);
+        // A unit cost: boundary 2 alone is closest to 1.8 and to 2.4; part 1 stays empty.
+        assert_eq!(place_by_prefix(&identity_prefix(3), &[0, 3, 4, 5]), vec![0, 2, 2, 3]);
     }
 
     #[test]

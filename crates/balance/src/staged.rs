@@ -266,8 +266,13 @@ impl Stage2 {
     /// top to bottom, one entry per cell column.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, DecodeError> {
         let mut r = Reader::new(bytes, TAG_STAGE2)?;
-        let [x0, y0, width, height, n_rows] =
-            [r.u32("cells x0")?, r.u32("cells y0")?, r.u32("cells width")?, r.u32("cells height")?, r.u32("row count")?];
+        let [x0, y0, width, height, n_rows] = [
+            r.u32("cells x0")?,
+            r.u32("cells y0")?,
+            r.u32("cells width")?,
+            r.u32("cells height")?,
+            r.u32("row count")?,
+        ];
         let cells = Rect::new(x0, y0, width, height);
         if n_rows > height || (cells.is_empty() && n_rows > 0) {
             return Err(DecodeError::Malformed { what: "more table rows than cell rows" });
@@ -319,7 +324,8 @@ pub fn cost_partition_staged(grid: &CostGrid, prev: &Partition, shape: &[usize])
     let sent1: Vec<Vec<u8>> = unit_tables.iter().map(|(cells, sat)| stage1_payload(sat, *cells).to_bytes()).collect();
     let stage1: Vec<Stage1> = sent1.iter().map(|b| Stage1::from_bytes(b).expect(VALID)).collect();
     let rows = rows_from_stage1(&stage1, dims, shape).expect(VALID);
-    let sent2: Vec<Vec<u8>> = unit_tables.iter().map(|(cells, sat)| stage2_payload(sat, *cells, &rows).to_bytes()).collect();
+    let sent2: Vec<Vec<u8>> =
+        unit_tables.iter().map(|(cells, sat)| stage2_payload(sat, *cells, &rows).to_bytes()).collect();
     let stage2: Vec<Stage2> = sent2.iter().map(|b| Stage2::from_bytes(b).expect(VALID)).collect();
     let partition = partition_from_stage2(&stage2, &rows, dims, shape).expect(VALID);
     StagedOutcome {
@@ -345,7 +351,8 @@ mod tests {
             let (w, h) = (grid.width(), grid.height());
             let scale = |v: usize, from: usize, to: usize| v * to / from;
             let rows = p.row_bounds().iter().map(|&y| scale(y, p.height(), h)).collect();
-            let cols = (0..p.n_rows()).map(|r| p.col_bounds(r).iter().map(|&x| scale(x, p.width(), w)).collect()).collect();
+            let cols =
+                (0..p.n_rows()).map(|r| p.col_bounds(r).iter().map(|&x| scale(x, p.width(), w)).collect()).collect();
             (grid, Partition::from_bounds(w, h, rows, cols).unwrap())
         })
     }
@@ -374,10 +381,16 @@ mod tests {
             assert_eq!(Stage1::from_bytes(&b1).unwrap(), s1);
             assert_eq!(Stage2::from_bytes(&b2).unwrap(), s2);
             for n in 0..b1.len() {
-                assert!(matches!(Stage1::from_bytes(&b1[..n]), Err(DecodeError::Truncated { .. })), "stage 1, {n} bytes");
+                assert!(
+                    matches!(Stage1::from_bytes(&b1[..n]), Err(DecodeError::Truncated { .. })),
+                    "stage 1, {n} bytes"
+                );
             }
             for n in 0..b2.len() {
-                assert!(matches!(Stage2::from_bytes(&b2[..n]), Err(DecodeError::Truncated { .. })), "stage 2, {n} bytes");
+                assert!(
+                    matches!(Stage2::from_bytes(&b2[..n]), Err(DecodeError::Truncated { .. })),
+                    "stage 2, {n} bytes"
+                );
             }
             assert!(matches!(Stage1::from_bytes(&b2), Err(DecodeError::WrongTag { .. })));
             let mut long = b2.clone();
@@ -406,7 +419,10 @@ mod tests {
         assert_eq!(rows_from_stage1(&overflow, dims, &[1]), Err(StageError::Overflow));
         let rows = RowSplits::from_row_prefix(&[0, 1, 2, 3, 4], &[1, 1]);
         let missing = Stage2 { cells: Rect::new(0, 0, 4, 4), rows: vec![(4, vec![0; 4])] };
-        assert!(matches!(partition_from_stage2(&[missing], &rows, dims, &[1, 1]), Err(StageError::MissingRow { row: 2, .. })));
+        assert!(matches!(
+            partition_from_stage2(&[missing], &rows, dims, &[1, 1]),
+            Err(StageError::MissingRow { row: 2, .. })
+        ));
         assert!(matches!(partition_from_stage2(&[], &rows, dims, &[1, 1, 1]), Err(StageError::BadRowSplits { .. })));
     }
 
@@ -416,7 +432,11 @@ mod tests {
         // cost partition of a slightly shifted cost, as with good frame-to-frame coherence.
         let (w, h, n) = (1920, 1080, 16);
         let dims = GridDims::new(w, h, 4).unwrap();
-        let blob = |cx: f32| move |x: usize, y: usize| (-(((x as f32 - cx) / 90.0).powi(2) + ((y as f32 - 135.0) / 70.0).powi(2))).exp() * 400.0;
+        let blob = |cx: f32| {
+            move |x: usize, y: usize| {
+                (-(((x as f32 - cx) / 90.0).powi(2) + ((y as f32 - 135.0) / 70.0).powi(2))).exp() * 400.0
+            }
+        };
         let shape = mesh_shape(n, w, h);
         let prev = cost_partition_full(&CostGrid::from_fn(dims, blob(230.0)), &shape);
         let grid = CostGrid::from_fn(dims, blob(250.0));
@@ -425,7 +445,12 @@ mod tests {
         let (s1, s2) = (outcome.stage1_bytes.iter().sum::<usize>(), outcome.stage2_bytes.iter().sum::<usize>());
         let full = full_sat_bytes(dims);
         let max2 = outcome.stage2_bytes.iter().max().unwrap();
-        println!("1920x1080, factor 4, {n} units {shape:?}: stage 1 {s1} B, stage 2 {s2} B (largest unit {max2} B), total {} B; whole SAT {full} B ({:.1}x less)", s1 + s2, full as f64 / (s1 + s2) as f64);
+        let ratio = full as f64 / (s1 + s2) as f64;
+        println!(
+            "1920x1080, factor 4, {n} units {shape:?}: stage 1 {s1} B, stage 2 {s2} B (largest unit {max2} B), \
+             total {} B; whole SAT {full} B ({ratio:.1}x less)",
+            s1 + s2
+        );
         assert_eq!(full, 480 * 270 * 8);
         assert!(20 * (s1 + s2) < full, "staged {} B vs whole table {full} B", s1 + s2);
         // From a uniform previous partition, too.
@@ -437,7 +462,12 @@ mod tests {
 
     proptest! {
         #[test]
-        fn staged_equals_full((grid, prev) in arb_grid_and_prev(), n in 1usize..40, random_shape in prop::collection::vec(1usize..9, 1..6), use_mesh in any::<bool>()) {
+        fn staged_equals_full(
+            (grid, prev) in arb_grid_and_prev(),
+            n in 1usize..40,
+            random_shape in prop::collection::vec(1usize..9, 1..6),
+            use_mesh in any::<bool>(),
+        ) {
             let shape = if use_mesh { mesh_shape(n, grid.width(), grid.height()) } else { random_shape };
             let outcome = cost_partition_staged(&grid, &prev, &shape);
             prop_assert_eq!(&outcome.partition, &cost_partition_full(&grid, &shape));

@@ -19,8 +19,14 @@
 //! ```
 
 use sortfirst_comm::{mpi_rank_and_size, run_mpi_with, Communicator, MpiOptions};
+use std::io::Write;
 use std::process::ExitCode;
 use std::time::Duration;
+
+/// One line on stderr in a single write, so ranks' lines do not interleave.
+fn report(line: &str) {
+    let _ = std::io::stderr().write_all(format!("{line}\n").as_bytes());
+}
 
 fn unit(c: &dyn Communicator, mode: &str) -> Result<(), String> {
     let me = c.rank();
@@ -30,11 +36,7 @@ fn unit(c: &dyn Communicator, mode: &str) -> Result<(), String> {
     c.barrier().map_err(|e| e.to_string())?;
     match mode {
         "agree" => {
-            let local = if me == 2 {
-                Err("rank 2 could not load its data (on purpose)".to_string())
-            } else {
-                Ok(())
-            };
+            let local = if me == 2 { Err("rank 2 could not load its data (on purpose)".to_string()) } else { Ok(()) };
             c.agree(local).map_err(|e| e.to_string())?;
             Err("agree did not report rank 2's failure".into())
         }
@@ -65,16 +67,14 @@ fn unit(c: &dyn Communicator, mode: &str) -> Result<(), String> {
 fn main() -> ExitCode {
     let mode = std::env::args().nth(1).unwrap_or_else(|| "return".into());
     let rank = mpi_rank_and_size().map_or(0, |(r, _)| r);
-    let options = MpiOptions {
-        failure_timeout: Duration::from_secs(3),
-    };
+    let options = MpiOptions { failure_timeout: Duration::from_secs(3) };
     match run_mpi_with(options, |c: &dyn Communicator| unit(c, &mode)) {
         Ok(()) => {
             println!("rank {rank}: no failure (mode {mode})");
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("rank {rank}: error: {e}");
+            report(&format!("rank {rank}: error: {e}"));
             ExitCode::from(3)
         }
     }

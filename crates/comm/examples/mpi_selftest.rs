@@ -8,7 +8,13 @@
 //! ```
 
 use sortfirst_comm::{mpi_rank_and_size, run_mpi, selftest, CommError, Communicator};
+use std::io::Write;
 use std::process::ExitCode;
+
+/// One line on stderr in a single write, so ranks' lines do not interleave.
+fn report(line: &str) {
+    let _ = std::io::stderr().write_all(format!("{line}\n").as_bytes());
+}
 
 fn checks(c: &dyn Communicator) -> Result<(usize, usize), String> {
     let me = c.rank();
@@ -41,7 +47,7 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("rank {rank}: mpi selftest failed: {e}");
+            report(&format!("rank {rank}: mpi selftest failed: {e}"));
             ExitCode::FAILURE
         }
     }

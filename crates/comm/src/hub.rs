@@ -231,10 +231,7 @@ impl Hub {
                 };
             }
             let epoch = st.epoch;
-            st.units[rank].blocked = Some(Blocked {
-                seen_epoch: epoch,
-                what: what(),
-            });
+            st.units[rank].blocked = Some(Blocked { seen_epoch: epoch, what: what() });
             if let Some(d) = Self::deadlock(&st) {
                 self.poison_locked(&mut st, CommError::Deadlock(d));
                 continue;
@@ -293,12 +290,8 @@ impl Hub {
         Self::check_poison(&st)?;
         let seq = st.next_seq[rank];
         st.next_seq[rank] += 1;
-        let slot = st.slots.entry(seq).or_insert_with(|| Slot {
-            kind,
-            parts: vec![None; n],
-            joined: vec![false; n],
-            left: 0,
-        });
+        let slot =
+            st.slots.entry(seq).or_insert_with(|| Slot { kind, parts: vec![None; n], joined: vec![false; n], left: 0 });
         if slot.kind != kind {
             let e = CommError::Mismatch(format!(
                 "collective #{seq}: unit {rank} called {kind} but another unit called {}",
@@ -359,14 +352,10 @@ impl Hub {
         check_rank(root, self.n)?;
         let kind = Kind::Broadcast { root };
         if rank == root {
-            let data = data.ok_or_else(|| {
-                CommError::Mismatch(format!("broadcast: root {root} passed no data"))
-            })?;
+            let data = data.ok_or_else(|| CommError::Mismatch(format!("broadcast: root {root} passed no data")))?;
             self.collective(rank, kind, Some(data), Wait::Nothing, |_| data.to_vec())
         } else {
-            self.collective(rank, kind, None, Wait::Root(root), |slot| {
-                slot.parts[root].clone().unwrap_or_default()
-            })
+            self.collective(rank, kind, None, Wait::Root(root), |slot| slot.parts[root].clone().unwrap_or_default())
         }
     }
 
@@ -378,10 +367,7 @@ impl Hub {
         check_rank(dest, self.n)?;
         let mut st = self.lock();
         Self::check_poison(&st)?;
-        st.mailboxes
-            .entry((rank, dest, tag))
-            .or_default()
-            .push_back(data.to_vec());
+        st.mailboxes.entry((rank, dest, tag)).or_default().push_back(data.to_vec());
         self.bump(&mut st);
         Ok(())
     }
@@ -397,9 +383,7 @@ impl Hub {
             } else if st.units[src].finished {
                 Poll::Ready(Err(CommError::PeerFailed {
                     rank: src,
-                    message: format!(
-                        "returned without sending the message with tag {tag} that unit {rank} waits for"
-                    ),
+                    message: format!("returned without sending the message with tag {tag} that unit {rank} waits for"),
                 }))
             } else {
                 Poll::Pending
@@ -544,10 +528,7 @@ where
                 Ok(h) => handles.push(Some(h)),
                 Err(e) => {
                     // The unit never runs: fail the group so nobody waits on it.
-                    hub.poison(CommError::PeerFailed {
-                        rank,
-                        message: format!("could not start its thread: {e}"),
-                    });
+                    hub.poison(CommError::PeerFailed { rank, message: format!("could not start its thread: {e}") });
                     hub.finish(rank);
                     handles.push(None);
                 }
@@ -574,31 +555,24 @@ where
     F: Fn(&dyn Communicator) -> Result<T, E>,
 {
     hub.start(rank);
-    let comm = HubComm {
-        hub,
-        rank,
-        backend,
-        recorder: CallRecorder::new(),
-    };
+    let comm = HubComm { hub, rank, backend, recorder: CallRecorder::new() };
     comm.recorder.restart_clock();
     let result = catch_unwind(AssertUnwindSafe(|| f(&comm)));
     let stats = comm.recorder.totals();
     let result = match result {
         Ok(Ok(value)) => Ok(value),
         Ok(Err(e)) => {
-            let cause = comm.recorder.peer_failure().unwrap_or_else(|| CommError::PeerFailed {
-                rank,
-                message: e.to_string(),
-            });
+            let cause =
+                comm.recorder.peer_failure().unwrap_or_else(|| CommError::PeerFailed { rank, message: e.to_string() });
             hub.poison(cause);
             Err(UnitError::Returned(e))
         }
         Err(payload) => {
             let message = panic_message(payload.as_ref());
-            let cause = comm.recorder.peer_failure().unwrap_or_else(|| CommError::PeerFailed {
-                rank,
-                message: format!("panicked: {message}"),
-            });
+            let cause = comm
+                .recorder
+                .peer_failure()
+                .unwrap_or_else(|| CommError::PeerFailed { rank, message: format!("panicked: {message}") });
             hub.poison(cause);
             Err(UnitError::Panicked(message))
         }

@@ -36,9 +36,9 @@ pub mod sequential;
 pub mod threads;
 
 pub use crate::hub::{UnitError, UnitOutcome};
+pub use crate::mpi::mpi_rank_and_size;
 #[cfg(feature = "mpi")]
 pub use crate::mpi::{run_mpi, run_mpi_with, MpiCommunicator, MpiOptions};
-pub use crate::mpi::mpi_rank_and_size;
 pub use crate::network::{NetworkChoice, NetworkModel};
 pub use crate::sequential::run_sequential;
 pub use crate::threads::run_threads;
@@ -166,11 +166,7 @@ impl Traffic {
     pub fn gather(rank: usize, root: usize, own_len: usize, parts: Option<&[Vec<u8>]>) -> Self {
         match parts {
             Some(parts) => Self::receive_from_others(rank, parts),
-            None if rank != root => Self {
-                messages_sent: 1,
-                bytes_sent: own_len as u64,
-                ..Self::default()
-            },
+            None if rank != root => Self { messages_sent: 1, bytes_sent: own_len as u64, ..Self::default() },
             None => Self::default(),
         }
     }
@@ -191,36 +187,20 @@ impl Traffic {
             Self::default()
         } else if rank == root {
             let others = (n - 1) as u64;
-            Self {
-                messages_sent: others,
-                bytes_sent: len as u64 * others,
-                ..Self::default()
-            }
+            Self { messages_sent: others, bytes_sent: len as u64 * others, ..Self::default() }
         } else {
-            Self {
-                messages_received: 1,
-                bytes_received: len as u64,
-                ..Self::default()
-            }
+            Self { messages_received: 1, bytes_received: len as u64, ..Self::default() }
         }
     }
 
     /// A point-to-point send of `len` bytes.
     pub fn send(len: usize) -> Self {
-        Self {
-            messages_sent: 1,
-            bytes_sent: len as u64,
-            ..Self::default()
-        }
+        Self { messages_sent: 1, bytes_sent: len as u64, ..Self::default() }
     }
 
     /// A point-to-point receive of `len` bytes.
     pub fn recv(len: usize) -> Self {
-        Self {
-            messages_received: 1,
-            bytes_received: len as u64,
-            ..Self::default()
-        }
+        Self { messages_received: 1, bytes_received: len as u64, ..Self::default() }
     }
 
     fn receive_from_others(rank: usize, parts: &[Vec<u8>]) -> Self {
@@ -229,11 +209,7 @@ impl Traffic {
             .enumerate()
             .filter(|(r, _)| *r != rank)
             .fold((0u64, 0u64), |(m, b), (_, p)| (m + 1, b + p.len() as u64));
-        Self {
-            messages_received: messages,
-            bytes_received: bytes,
-            ..Self::default()
-        }
+        Self { messages_received: messages, bytes_received: bytes, ..Self::default() }
     }
 }
 
@@ -290,10 +266,7 @@ impl CallRecorder {
 
     /// Runs one communication call `op`, which returns its result and its
     /// logical traffic; records time always and traffic on success.
-    pub fn record<R>(
-        &self,
-        op: impl FnOnce() -> Result<(R, Traffic), CommError>,
-    ) -> Result<R, CommError> {
+    pub fn record<R>(&self, op: impl FnOnce() -> Result<(R, Traffic), CommError>) -> Result<R, CommError> {
         let start = Instant::now();
         {
             let mut st = self.lock();
@@ -464,10 +437,7 @@ pub trait Communicator: Send + Sync {
             match p.split_first() {
                 Some((0, [])) => {}
                 Some((1, message)) => {
-                    let e = CommError::PeerFailed {
-                        rank,
-                        message: String::from_utf8_lossy(message).into_owned(),
-                    };
+                    let e = CommError::PeerFailed { rank, message: String::from_utf8_lossy(message).into_owned() };
                     self.recorder().note_failure(&e);
                     return Err(e);
                 }

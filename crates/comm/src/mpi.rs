@@ -5,20 +5,21 @@
 //! MPI, whether this process was started by an MPI launcher, so a binary
 //! built with MPI still runs as one ordinary process.
 //!
-//! With the feature, [`run_mpi`] initialises MPI once, runs the unit function
-//! on this rank's [`MpiCommunicator`], and makes failures terminate every
-//! rank instead of hanging:
+//! With the feature, `run_mpi` initialises MPI once, runs the unit function
+//! on this rank's `MpiCommunicator`, and makes failures terminate every rank
+//! instead of hanging:
 //!
 //! * the unit function **panics** → this rank prints the panic and calls
 //!   `MPI_Abort` on the world communicator (exit code 101), so the launcher
 //!   kills every rank;
 //! * it **returns an error** → the ranks agree on the outcome on a separate
 //!   duplicate communicator (so the agreement cannot match a collective of
-//!   the unit code), and every rank returns [`CommError::PeerFailed`] naming
-//!   the failed rank. If the other ranks do not reach the agreement within
-//!   [`MpiOptions::failure_timeout`] (they wait in a collective that the
-//!   failed rank left), the failed rank prints its error and aborts (exit
-//!   code 1).
+//!   the unit code), and every rank returns [`crate::CommError::PeerFailed`]
+//!   naming the failed rank; each rank also prints that error on stderr, and
+//!   all have printed before any returns. If the other ranks do not reach
+//!   the agreement within `MpiOptions::failure_timeout` (they wait in a
+//!   collective that the failed rank left), the failed rank prints its error
+//!   and aborts (exit code 1).
 //!
 //! Ranks that succeed wait for the agreement without a timeout: one rank may
 //! legitimately finish much later than the others (writing output).
@@ -121,11 +122,31 @@ mod imp {
         }
     }
 
+    /// A zero-length slice whose pointer is a real address.
+    ///
+    /// An empty Rust slice points at the dangling address 1, and Open MPI's
+    /// `MPI_IN_PLACE` *is* `(void *)1`: an empty payload would be taken for
+    /// "in place" (an error at a non-root, silent misbehaviour at the root).
+    static PAD: [u8; 1] = [0];
+
+    fn real_ptr(data: &[u8]) -> &[u8] {
+        if data.is_empty() {
+            &PAD[..0]
+        } else {
+            data
+        }
+    }
+
+    /// A zeroed receive buffer of `len` bytes backed by a real allocation
+    /// even when `len` is 0 (see [`real_ptr`]); use `&mut buf[..len]`.
+    fn recv_buffer(len: usize) -> Vec<u8> {
+        vec![0u8; len.max(1)]
+    }
+
     /// `len` as an MPI element count.
     fn count(len: usize) -> Result<Count, CommError> {
-        Count::try_from(len).map_err(|_| {
-            CommError::Backend(format!("a {len}-byte message exceeds MPI's int count limit"))
-        })
+        Count::try_from(len)
+            .map_err(|_| CommError::Backend(format!("a {len}-byte message exceeds MPI's int count limit")))
     }
 
     /// Displacements of consecutive parts of `counts`, checked against MPI's
@@ -135,20 +156,16 @@ mod imp {
         let mut at: Count = 0;
         for &c in counts {
             displs.push(at);
-            at = at.checked_add(c).ok_or_else(|| {
-                CommError::Backend("gathered data exceed MPI's int displacement limit".into())
-            })?;
+            at = at
+                .checked_add(c)
+                .ok_or_else(|| CommError::Backend("gathered data exceed MPI's int displacement limit".into()))?;
         }
         Ok((displs, at as usize))
     }
 
     /// Splits the receive buffer of a varcount gather into the parts.
     fn split(buf: &[u8], counts: &[Count], displs: &[Count]) -> Vec<Vec<u8>> {
-        counts
-            .iter()
-            .zip(displs)
-            .map(|(&c, &d)| buf[d as usize..(d + c) as usize].to_vec())
-            .collect()
+        counts.iter().zip(displs).map(|(&c, &d)| buf[d as usize..(d + c) as usize].to_vec()).collect()
     }
 
     impl Communicator for MpiCommunicator {
@@ -175,17 +192,17 @@ mod imp {
                     let mut counts = vec![0 as Count; self.size];
                     root_process.gather_into_root(&own, &mut counts[..]);
                     let (displs, total) = displacements(&counts)?;
-                    let mut buf = vec![0u8; total];
+                    let mut buf = recv_buffer(total);
                     {
-                        let mut partition = PartitionMut::new(&mut buf[..], &counts[..], &displs[..]);
-                        root_process.gather_varcount_into_root(data, &mut partition);
+                        let mut partition = PartitionMut::new(&mut buf[..total], &counts[..], &displs[..]);
+                        root_process.gather_varcount_into_root(real_ptr(data), &mut partition);
                     }
                     let parts = split(&buf, &counts, &displs);
                     let traffic = Traffic::gather(self.rank, root, data.len(), Some(&parts));
                     Ok((Some(parts), traffic))
                 } else {
                     root_process.gather_into(&own);
-                    root_process.gather_varcount_into(data);
+                    root_process.gather_varcount_into(real_ptr(data));
                     Ok((None, Traffic::gather(self.rank, root, data.len(), None)))
                 }
             })
@@ -201,10 +218,10 @@ mod imp {
                 world.all_gather_into(&own, &mut counts[..]);
                 // Every rank knows every count, so all fail here alike.
                 let (displs, total) = displacements(&counts)?;
-                let mut buf = vec![0u8; total];
+                let mut buf = recv_buffer(total);
                 {
-                    let mut partition = PartitionMut::new(&mut buf[..], &counts[..], &displs[..]);
-                    world.all_gather_varcount_into(data, &mut partition);
+                    let mut partition = PartitionMut::new(&mut buf[..total], &counts[..], &displs[..]);
+                    world.all_gather_varcount_into(real_ptr(data), &mut partition);
                 }
                 let parts = split(&buf, &counts, &displs);
                 let traffic = Traffic::all_gather(self.rank, &parts);
@@ -218,17 +235,13 @@ mod imp {
                 let world = self.mpi_thread()?;
                 let root_process = world.process_at_rank(self.rank_arg(root)?);
                 let mut buf = if self.rank == root {
-                    data.ok_or_else(|| {
-                        CommError::Mismatch(format!("broadcast: root {root} passed no data"))
-                    })?
-                    .to_vec()
+                    data.ok_or_else(|| CommError::Mismatch(format!("broadcast: root {root} passed no data")))?.to_vec()
                 } else {
                     Vec::new()
                 };
                 let mut len = buf.len() as u64;
                 root_process.broadcast_into(&mut len);
-                let len = usize::try_from(len)
-                    .map_err(|_| CommError::Backend(format!("broadcast of {len} bytes")))?;
+                let len = usize::try_from(len).map_err(|_| CommError::Backend(format!("broadcast of {len} bytes")))?;
                 count(len)?;
                 buf.resize(len, 0);
                 if len > 0 {
@@ -245,10 +258,10 @@ mod imp {
             self.recorder.record(|| {
                 let world = self.mpi_thread()?;
                 let dest = self.rank_arg(dest)?;
-                let tag = Tag::try_from(tag)
-                    .map_err(|_| CommError::Backend(format!("tag {tag} exceeds MPI's tag range")))?;
+                let tag =
+                    Tag::try_from(tag).map_err(|_| CommError::Backend(format!("tag {tag} exceeds MPI's tag range")))?;
                 count(data.len())?;
-                world.process_at_rank(dest).send_with_tag(data, tag);
+                world.process_at_rank(dest).send_with_tag(real_ptr(data), tag);
                 Ok(((), Traffic::send(data.len())))
             })
         }
@@ -258,8 +271,8 @@ mod imp {
             self.recorder.record(|| {
                 let world = self.mpi_thread()?;
                 let src = self.rank_arg(src)?;
-                let tag = Tag::try_from(tag)
-                    .map_err(|_| CommError::Backend(format!("tag {tag} exceeds MPI's tag range")))?;
+                let tag =
+                    Tag::try_from(tag).map_err(|_| CommError::Backend(format!("tag {tag} exceeds MPI's tag range")))?;
                 let (msg, _status) = world.process_at_rank(src).receive_vec_with_tag::<u8>(tag);
                 let traffic = Traffic::recv(msg.len());
                 Ok((msg, traffic))
@@ -278,6 +291,16 @@ mod imp {
         }
     }
 
+    /// Writes `line` to stderr in one write, so that the lines of different
+    /// ranks, merged by the launcher, do not interleave.
+    fn report(line: &str) {
+        use std::io::Write;
+        let mut buf = String::with_capacity(line.len() + 1);
+        buf.push_str(line);
+        buf.push('\n');
+        let _ = std::io::stderr().write_all(buf.as_bytes());
+    }
+
     /// Options of [`run_mpi_with`].
     #[derive(Debug, Clone, Copy, PartialEq, Eq)]
     pub struct MpiOptions {
@@ -289,9 +312,7 @@ mod imp {
     impl Default for MpiOptions {
         /// A 10 s failure timeout.
         fn default() -> Self {
-            Self {
-                failure_timeout: Duration::from_secs(10),
-            }
+            Self { failure_timeout: Duration::from_secs(10) }
         }
     }
 
@@ -319,9 +340,7 @@ mod imp {
         F: FnOnce(&dyn Communicator) -> Result<T, E>,
     {
         let (universe, _provided) = ::mpi::initialize_with_threading(Threading::Funneled)
-            .ok_or_else(|| {
-                CommError::Backend("MPI is already initialised: call run_mpi once per process".into())
-            })?;
+            .ok_or_else(|| CommError::Backend("MPI is already initialised: call run_mpi once per process".into()))?;
         let world = universe.world();
         // A separate context for the final agreement, so that it can never
         // match a collective that the unit code left unfinished.
@@ -331,10 +350,10 @@ mod imp {
             Ok(result) => result,
             Err(payload) => {
                 let message = panic_message(payload.as_ref());
-                eprintln!(
+                report(&format!(
                     "sortfirst-comm: rank {} of {} panicked: {message}; aborting all ranks",
                     comm.rank, comm.size
-                );
+                ));
                 comm.world.abort(PANIC_EXIT_CODE);
             }
         };
@@ -343,15 +362,19 @@ mod imp {
             _ => (comm.rank, e.to_string()),
         });
         let verdict = final_verdict(&comm, &verdict_comm, local.as_ref(), options.failure_timeout);
+        if let Some(e) = &verdict {
+            // Every rank reports the failure before any rank may exit: once
+            // one rank exits non-zero, mpirun kills the others.
+            report(&format!("sortfirst-comm: rank {} of {}: {e}", comm.rank, comm.size));
+            verdict_comm.barrier();
+        }
         drop(verdict_comm);
         drop(comm);
         drop(universe); // MPI_Finalize
         match (result, verdict) {
             (Ok(value), None) => Ok(value),
             (_, Some(e)) => Err(e),
-            (Err(e), None) => Err(CommError::Backend(format!(
-                "the agreement lost this rank's failure: {e}"
-            ))),
+            (Err(e), None) => Err(CommError::Backend(format!("the agreement lost this rank's failure: {e}"))),
         }
     }
 
@@ -381,12 +404,12 @@ mod imp {
                 }
                 if let Some((_, message)) = local {
                     if start.elapsed() > timeout {
-                        eprintln!(
+                        report(&format!(
                             "sortfirst-comm: rank {} of {n} failed: {message}; the other ranks did \
                              not reach the end of the run within {timeout:?} (they wait in \
                              communication this rank left); aborting all ranks",
                             comm.rank
-                        );
+                        ));
                         comm.world.abort(FAILURE_EXIT_CODE);
                     }
                 }
@@ -394,15 +417,11 @@ mod imp {
             }
         });
         // (reporting rank, origin, message length) of each failed rank.
-        let failed = all
-            .chunks_exact(3)
-            .enumerate()
-            .filter(|(_, e)| e[0] != 0)
-            .map(|(r, e)| (r, e[1] as usize, e[2] as usize));
+        let failed =
+            all.chunks_exact(3).enumerate().filter(|(_, e)| e[0] != 0).map(|(r, e)| (r, e[1] as usize, e[2] as usize));
         // The lowest origin; a rank reporting its own failure holds the
         // original message, so prefer it, then the lowest reporting rank.
-        let (reporter, origin, len) =
-            failed.min_by_key(|&(r, origin, _)| (origin, r != origin, r))?;
+        let (reporter, origin, len) = failed.min_by_key(|&(r, origin, _)| (origin, r != origin, r))?;
         let mut buf = if reporter == comm.rank {
             local.map(|(_, m)| m.as_bytes().to_vec()).unwrap_or_default()
         } else {
@@ -411,10 +430,7 @@ mod imp {
         if len > 0 {
             vc.process_at_rank(reporter as ::mpi::Rank).broadcast_into(&mut buf[..]);
         }
-        Some(CommError::PeerFailed {
-            rank: origin,
-            message: String::from_utf8_lossy(&buf).into_owned(),
-        })
+        Some(CommError::PeerFailed { rank: origin, message: String::from_utf8_lossy(&buf).into_owned() })
     }
 }
 
@@ -424,8 +440,7 @@ mod tests {
     use std::collections::HashMap;
 
     fn env_of(pairs: &[(&str, &str)]) -> impl Fn(&str) -> Option<String> {
-        let map: HashMap<String, String> =
-            pairs.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        let map: HashMap<String, String> = pairs.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
         move |name| map.get(name).cloned()
     }
 

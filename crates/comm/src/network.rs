@@ -41,11 +41,7 @@ pub struct NetworkModel {
 impl NetworkModel {
     /// A custom model.
     pub fn new(name: impl Into<String>, latency_s: f64, bandwidth_bytes_per_s: f64) -> Self {
-        Self {
-            name: name.into(),
-            latency_s,
-            bandwidth_bytes_per_s,
-        }
+        Self { name: name.into(), latency_s, bandwidth_bytes_per_s }
     }
 
     /// 1 Gbit/s Ethernet: 112 MiB/s effective, 50 µs latency.
@@ -83,12 +79,7 @@ impl NetworkModel {
     /// link receives the `n − 1` other messages one after another, so the
     /// time is the sum of their message times (the root's own part is local).
     pub fn gather_time(&self, sizes: &[u64], root: usize) -> f64 {
-        sizes
-            .iter()
-            .enumerate()
-            .filter(|(r, _)| *r != root)
-            .map(|(_, &b)| self.send_time(b))
-            .sum()
+        sizes.iter().enumerate().filter(|(r, _)| *r != root).map(|(_, &b)| self.send_time(b)).sum()
     }
 
     /// All-gather of `sizes[r]` bytes from each unit, as a ring: in each of

@@ -4,7 +4,7 @@
 //!
 //! It checks the results of `barrier`, `gather` (two roots, payloads of
 //! different sizes, empty ones and a large one), `all_gather`, `broadcast`, a
-//! `send`/`recv` ring with two tags and `agree`, and after each call that
+//! `send`/`recv` ring with three tags (one message empty) and `agree`, and after each call that
 //! [`Communicator::take_stats`] reports exactly the logical traffic
 //! documented on [`crate::CommStats`]. It resets the stats as it goes.
 
@@ -49,10 +49,7 @@ fn check_stats(comm: &dyn Communicator, what: &str, calls: u64, e: Expect) -> Re
         e.sent,
         e.received
     );
-    ensure!(
-        s.comm_time_s >= 0.0 && s.compute_time_s >= 0.0,
-        "rank {me}: {what}: negative time in {s:?}"
-    );
+    ensure!(s.comm_time_s >= 0.0 && s.compute_time_s >= 0.0, "rank {me}: {what}: negative time in {s:?}");
     Ok(())
 }
 
@@ -100,20 +97,10 @@ pub fn run_checks(comm: &dyn Communicator) -> Result<(), String> {
     let want: Vec<Vec<u8>> = (0..n).map(|r| payload(r, 3)).collect();
     ensure!(got == want, "rank {me}: all_gather: wrong payloads");
     let theirs = (0..n).filter(|&r| r != me).map(|r| len(&payload(r, 3))).sum();
-    check_stats(
-        comm,
-        "all_gather",
-        1,
-        Expect { sent: (others, len(&mine) * others), received: (others, theirs) },
-    )?;
+    check_stats(comm, "all_gather", 1, Expect { sent: (others, len(&mine) * others), received: (others, theirs) })?;
     let got = comm.all_gather(&[]).map_err(err(me, "empty all_gather"))?;
     ensure!(got == vec![Vec::<u8>::new(); n], "rank {me}: empty all_gather: {got:?}");
-    check_stats(
-        comm,
-        "empty all_gather",
-        1,
-        Expect { sent: (others, 0), received: (others, 0) },
-    )?;
+    check_stats(comm, "empty all_gather", 1, Expect { sent: (others, 0), received: (others, 0) })?;
 
     // Broadcast from the middle rank.
     let root = n / 2;
@@ -144,16 +131,15 @@ pub fn run_checks(comm: &dyn Communicator) -> Result<(), String> {
         for tag in [10, 11] {
             comm.send(next, tag, &msg(me, tag)).map_err(err(me, "ring send"))?;
         }
-        Ok(())
+        comm.send(next, 12, &[]).map_err(err(me, "ring send (empty)"))
     };
     let recvs = |comm: &dyn Communicator| -> Result<(), String> {
         for tag in [10, 11] {
             let got = comm.recv(prev, tag).map_err(err(me, "ring recv"))?;
-            ensure!(
-                got == msg(prev, tag),
-                "rank {me}: ring recv from {prev} tag {tag}: got {got:?}"
-            );
+            ensure!(got == msg(prev, tag), "rank {me}: ring recv from {prev} tag {tag}: got {got:?}");
         }
+        let got = comm.recv(prev, 12).map_err(err(me, "ring recv (empty)"))?;
+        ensure!(got.is_empty(), "rank {me}: empty message arrived as {got:?}");
         Ok(())
     };
     if me & 1 == 0 {
@@ -165,18 +151,13 @@ pub fn run_checks(comm: &dyn Communicator) -> Result<(), String> {
     }
     let sent = len(&msg(me, 10)) + len(&msg(me, 11));
     let received = len(&msg(prev, 10)) + len(&msg(prev, 11));
-    check_stats(comm, "ring", 4, Expect { sent: (2, sent), received: (2, received) })?;
+    check_stats(comm, "ring", 6, Expect { sent: (3, sent), received: (3, received) })?;
 
     comm.agree(Ok(())).map_err(err(me, "agree"))?;
-    check_stats(
-        comm,
-        "agree",
-        1,
-        Expect { sent: (others, others), received: (others, others) },
-    )?;
+    check_stats(comm, "agree", 1, Expect { sent: (others, others), received: (others, others) })?;
 
     comm.barrier().map_err(err(me, "final barrier"))?;
     let total = comm.total_stats();
-    ensure!(total.calls >= 13, "rank {me}: total stats count {} calls", total.calls);
+    ensure!(total.calls >= 15, "rank {me}: total stats count {} calls", total.calls);
     Ok(())
 }

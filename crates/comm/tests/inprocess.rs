@@ -5,9 +5,7 @@
 //! Every run goes through `with_timeout`, so a hang fails the test instead of
 //! blocking the suite.
 
-use sortfirst_comm::{
-    run_sequential, run_threads, selftest, CommError, Communicator, UnitError, UnitOutcome,
-};
+use sortfirst_comm::{run_sequential, run_threads, selftest, CommError, Communicator, UnitError, UnitOutcome};
 use std::fmt;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError};
@@ -86,16 +84,15 @@ fn comm_error<T: fmt::Debug>(o: &UnitOutcome<T, TestError>) -> &CommError {
 fn selftest_passes_on_every_size() {
     for backend in BACKENDS {
         for n in SIZES {
-            let outcomes = with_timeout(120, &format!("{backend:?} n={n}"), move || {
-                backend.run(n, selftest::run_checks)
-            });
+            let outcomes =
+                with_timeout(120, &format!("{backend:?} n={n}"), move || backend.run(n, selftest::run_checks));
             assert_eq!(outcomes.len(), n);
             for (r, o) in outcomes.iter().enumerate() {
                 assert_eq!(o.rank, r);
                 if let Err(e) = &o.result {
                     panic!("{backend:?} n={n} rank {r}: {e}");
                 }
-                assert_eq!(o.stats.calls, 13, "{backend:?} n={n} rank {r}: total calls");
+                assert_eq!(o.stats.calls, 15, "{backend:?} n={n} rank {r}: total calls");
             }
         }
     }
@@ -104,9 +101,7 @@ fn selftest_passes_on_every_size() {
 #[test]
 fn zero_units_run_nothing() {
     for backend in BACKENDS {
-        let outcomes = backend.run(0, |_c: &dyn Communicator| -> Result<(), CommError> {
-            panic!("must not run")
-        });
+        let outcomes = backend.run(0, |_c: &dyn Communicator| -> Result<(), CommError> { panic!("must not run") });
         assert!(outcomes.is_empty());
     }
 }
@@ -192,11 +187,7 @@ fn check_failure(backend: Backend, n: usize, failure: Failure) {
         match comm_error(o) {
             CommError::PeerFailed { rank, message } => {
                 assert_eq!(*rank, bad, "{label}: unit {} names the wrong rank", o.rank);
-                assert!(
-                    message.contains(expected_message),
-                    "{label}: unit {}: message {message:?}",
-                    o.rank
-                );
+                assert!(message.contains(expected_message), "{label}: unit {}: message {message:?}", o.rank);
             }
             e => panic!("{label}: unit {}: {e:?}", o.rank),
         }
@@ -321,10 +312,9 @@ fn mismatched_collectives_are_reported() {
                 Ok(())
             })
         });
-        assert!(outcomes.iter().any(|o| matches!(
-            o.result,
-            Err(UnitError::Returned(TestError::Comm(CommError::Mismatch(_))))
-        )));
+        assert!(outcomes
+            .iter()
+            .any(|o| matches!(o.result, Err(UnitError::Returned(TestError::Comm(CommError::Mismatch(_)))))));
         assert!(outcomes.iter().all(|o| o.result.is_err()), "{backend:?}: {outcomes:?}");
     }
 }
@@ -362,7 +352,9 @@ fn receiving_from_a_finished_unit_fails() {
             })
         });
         assert!(outcomes[1].result.is_ok());
-        assert!(matches!(comm_error(&outcomes[0]), CommError::PeerFailed { rank: 1, message } if message.contains("tag 4")));
+        assert!(
+            matches!(comm_error(&outcomes[0]), CommError::PeerFailed { rank: 1, message } if message.contains("tag 4"))
+        );
     }
 }
 
@@ -484,10 +476,7 @@ fn sequential_runs_exactly_one_unit_at_a_time() {
 #[test]
 fn the_concurrency_probe_does_see_concurrent_threads() {
     // Guards the test above: the same probe does see overlap with threads.
-    let probe: &'static Probe = Box::leak(Box::new(Probe {
-        pause: Duration::from_millis(20),
-        ..Probe::default()
-    }));
+    let probe: &'static Probe = Box::leak(Box::new(Probe { pause: Duration::from_millis(20), ..Probe::default() }));
     let outcomes = with_timeout(120, "threads overlap", move || {
         run_threads(8, move |c: &dyn Communicator| stress(c, 5, Some(probe)))
     });
@@ -516,20 +505,13 @@ fn sequential_reports_each_units_own_compute_time() {
     });
     let wall = start.elapsed();
     let all_ms: u64 = (0..N).map(unit_ms).sum::<u64>() * FRAMES as u64;
-    assert!(
-        wall >= Duration::from_millis(all_ms),
-        "units cannot have taken turns: {wall:?} for {all_ms} ms of sleeps"
-    );
+    assert!(wall >= Duration::from_millis(all_ms), "units cannot have taken turns: {wall:?} for {all_ms} ms of sleeps");
     for o in &outcomes {
         let own = unit_ms(o.rank) as f64 / 1000.0;
         let frames = o.result.as_ref().expect("unit ok");
         for (i, &t) in frames.iter().enumerate() {
             // The other units' turns (60..90 ms per frame) must not count.
-            assert!(
-                t >= own && t < own + 0.045,
-                "unit {} frame {i}: compute {t:.4} s, own sleep {own} s",
-                o.rank
-            );
+            assert!(t >= own && t < own + 0.045, "unit {} frame {i}: compute {t:.4} s, own sleep {own} s", o.rank);
         }
         let total = o.stats.compute_time_s;
         assert!(total >= own * FRAMES as f64 && total < own * FRAMES as f64 + 0.1, "{total}");

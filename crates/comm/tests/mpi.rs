@@ -17,24 +17,18 @@ const RANKS: usize = 4;
 
 fn mpirun() -> PathBuf {
     let path = std::env::var_os("PATH").unwrap_or_default();
-    std::env::split_paths(&path)
-        .map(|dir| dir.join("mpirun"))
-        .find(|p| p.is_file())
-        .unwrap_or_else(|| {
-            panic!(
-                "mpirun not found on PATH, but the `mpi` feature is on: install Open MPI \
+    std::env::split_paths(&path).map(|dir| dir.join("mpirun")).find(|p| p.is_file()).unwrap_or_else(|| {
+        panic!(
+            "mpirun not found on PATH, but the `mpi` feature is on: install Open MPI \
                  (apt-get install openmpi-bin libopenmpi-dev) or test without the feature"
-            )
-        })
+        )
+    })
 }
 
 fn example(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
     // target/<profile>/deps/mpi-<hash> -> target/<profile>/examples/<name>
-    let profile_dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("test executable lives in target/<profile>/deps");
+    let profile_dir = exe.parent().and_then(Path::parent).expect("test executable lives in target/<profile>/deps");
     let bin = profile_dir.join("examples").join(name);
     assert!(
         bin.is_file(),
@@ -65,10 +59,9 @@ fn mpirun_np(ranks: usize, bin: &Path, args: &[&str], limit: Duration) -> Run {
         .spawn()
         .expect("start mpirun");
     let mut readers = Vec::new();
-    for mut pipe in [
-        Box::new(child.stdout.take().unwrap()) as Box<dyn Read + Send>,
-        Box::new(child.stderr.take().unwrap()),
-    ] {
+    for mut pipe in
+        [Box::new(child.stdout.take().unwrap()) as Box<dyn Read + Send>, Box::new(child.stderr.take().unwrap())]
+    {
         readers.push(thread::spawn(move || {
             let mut s = String::new();
             let _ = pipe.read_to_string(&mut s);
@@ -89,12 +82,7 @@ fn mpirun_np(ranks: usize, bin: &Path, args: &[&str], limit: Duration) -> Run {
     };
     let elapsed = start.elapsed();
     let output = readers.into_iter().map(|r| r.join().unwrap()).collect();
-    Run {
-        success: status.success(),
-        code: status.code(),
-        output,
-        elapsed,
-    }
+    Run { success: status.success(), code: status.code(), output, elapsed }
 }
 
 #[test]
@@ -120,7 +108,8 @@ fn failtest(mode: &str) -> Run {
 fn every_rank_names_rank_2(mode: &str, message: &str) {
     let run = failtest(mode);
     for r in 0..RANKS {
-        let line = format!("rank {r}: error: unit 2 failed: {message}");
+        // Printed by run_mpi on every rank before any rank exits.
+        let line = format!("sortfirst-comm: rank {r} of {RANKS}: unit 2 failed: {message}");
         assert!(run.output.contains(&line), "mode {mode}: missing {line:?} in:\n{}", run.output);
     }
 }
@@ -138,11 +127,7 @@ fn a_returned_error_is_reported_by_every_rank() {
 #[test]
 fn a_failed_rank_that_others_wait_for_aborts_the_job() {
     let run = failtest("stuck");
-    assert!(
-        run.output.contains("rank 2 of 4 failed: rank 2 fails on purpose before the all-gather"),
-        "{}",
-        run.output
-    );
+    assert!(run.output.contains("rank 2 of 4 failed: rank 2 fails on purpose before the all-gather"), "{}", run.output);
 }
 
 #[test]

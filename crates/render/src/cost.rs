@@ -66,7 +66,7 @@ pub fn ray_cost<S: BrickSource + ?Sized>(source: &S, vis: &Visibility, ray: Ray)
     let mut cost = 0.0;
     loop {
         let t_end = dda.exit_t().min(t1);
-        if vis.brick_nonempty[grid.index(dda.cell_usize())] {
+        if vis.brick_nonempty[dda.index()] {
             cost += (t_end - t).max(0.0);
         }
         if t_end >= t1 || !dda.advance() {

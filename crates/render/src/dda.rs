@@ -26,16 +26,22 @@ pub fn intersect_box(o: Vec3, d: Vec3, far: Vec3) -> Option<(f32, f32)> {
 
 /// A 3D DDA over a grid of cells of `size` starting at `lo`, the last cell per axis ending at
 /// `far`: yields the cells a ray crosses, front to back, and the `t` where it leaves each.
+///
+/// Boundary parameters advance by a constant step per cell (the last cell, which may be
+/// shorter, is computed exactly). The small rounding this leaves only moves where one cell's
+/// span ends and the next begins, identically for a given ray, so images do not depend on it;
+/// bricks and macrocells keep one voxel of slack for it.
 pub struct Dda {
     cell: [i32; 3],
     step: [i32; 3],
     t_next: [f32; 3],
+    t_delta: [f32; 3],
     counts: [i32; 3],
-    o: Vec3,
-    inv_d: Vec3,
-    lo: Vec3,
-    size: f32,
-    far: Vec3,
+    /// Linear index of `cell` (x fastest) and its change per step along each axis.
+    index: isize,
+    stride: [isize; 3],
+    /// The ray in the grid's frame, for the exact last boundary.
+    far_t: [f32; 3],
 }
 
 impl Dda {
@@ -45,53 +51,43 @@ impl Dda {
     pub fn new(o: Vec3, d: Vec3, inv_d: Vec3, t: f32, lo: Vec3, size: f32, counts: [usize; 3], far: Vec3) -> Self {
         let p = o + d * t;
         let inv_size = 1.0 / size;
-        let mut dda = Dda {
-            cell: [0; 3],
-            step: [0; 3],
-            t_next: [f32::INFINITY; 3],
-            counts: counts.map(|c| c as i32),
-            o,
-            inv_d,
-            lo,
-            size,
-            far,
-        };
+        let mut cell = [0i32; 3];
+        let mut step = [0i32; 3];
+        let mut t_next = [f32::INFINITY; 3];
+        let mut t_delta = [f32::INFINITY; 3];
+        let mut far_t = [f32::INFINITY; 3];
+        let stride = [1, counts[0] as isize, (counts[0] * counts[1]) as isize];
         for a in 0..3 {
             // `max`/`min` map NaN to 0, so the value is finite and within the grid.
             let c = ((p[a] - lo[a]) * inv_size).floor().max(0.0).min((counts[a] - 1) as f32);
             // SAFETY: c is finite and in [0, counts - 1].
-            dda.cell[a] = unsafe { c.to_int_unchecked::<i32>() };
-            dda.step[a] = if d[a] > 0.0 {
-                1
+            cell[a] = unsafe { c.to_int_unchecked::<i32>() };
+            if d[a] > 0.0 {
+                step[a] = 1;
+                let x = (lo[a] + (cell[a] + 1) as f32 * size).min(far[a]);
+                t_next[a] = (x - o[a]) * inv_d[a];
+                t_delta[a] = size * inv_d[a];
+                far_t[a] = (far[a] - o[a]) * inv_d[a];
             } else if d[a] < 0.0 {
-                -1
-            } else {
-                0
-            };
-            dda.t_next[a] = dda.next_boundary_t(a);
+                step[a] = -1;
+                t_next[a] = (lo[a] + cell[a] as f32 * size - o[a]) * inv_d[a];
+                t_delta[a] = -size * inv_d[a];
+            }
         }
-        dda
+        let index = cell[0] as isize + stride[1] * cell[1] as isize + stride[2] * cell[2] as isize;
+        Dda { cell, step, t_next, t_delta, counts: counts.map(|c| c as i32), index, stride, far_t }
     }
 
-    #[inline]
-    fn next_boundary_t(&self, a: usize) -> f32 {
-        let c = match self.step[a] {
-            1 => self.cell[a] + 1,
-            -1 => self.cell[a],
-            _ => return f32::INFINITY,
-        };
-        let x = (self.lo[a] + c as f32 * self.size).min(self.far[a]);
-        (x - self.o[a]) * self.inv_d[a]
-    }
-
+    /// Where the ray leaves the current cell.
     #[inline]
     pub fn exit_t(&self) -> f32 {
         self.t_next[0].min(self.t_next[1]).min(self.t_next[2])
     }
 
+    /// Linear index of the current cell (x fastest).
     #[inline]
-    pub fn cell_usize(&self) -> [usize; 3] {
-        self.cell.map(|c| c as usize)
+    pub fn index(&self) -> usize {
+        self.index as usize
     }
 
     /// Steps into the next cell; `false` when the ray leaves the grid.
@@ -104,11 +100,14 @@ impl Dda {
         } else {
             2
         };
-        self.cell[a] += self.step[a];
-        if self.cell[a] < 0 || self.cell[a] >= self.counts[a] {
+        let c = self.cell[a] + self.step[a];
+        if c < 0 || c >= self.counts[a] {
             return false;
         }
-        self.t_next[a] = self.next_boundary_t(a);
+        self.cell[a] = c;
+        self.index += self.step[a] as isize * self.stride[a];
+        self.t_next[a] =
+            if self.step[a] > 0 && c == self.counts[a] - 1 { self.far_t[a] } else { self.t_next[a] + self.t_delta[a] };
         true
     }
 }

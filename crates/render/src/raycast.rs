@@ -180,7 +180,7 @@ impl<'a, S: BrickSource + ?Sized> Marcher<'a, S> {
         let mut t = t0;
         loop {
             let t_end = dda.exit_t().min(t1);
-            let b = grid.index(dda.cell_usize());
+            let b = dda.index();
             if self.vis.brick_nonempty[b] {
                 stats.brick_segments += 1;
                 let brick = self
@@ -222,13 +222,11 @@ impl<'a, S: BrickSource + ?Sized> Marcher<'a, S> {
         let lo = Vec3::new(brick.owned_lo[0] as f32, brick.owned_lo[1] as f32, brick.owned_lo[2] as f32);
         let hi = Vec3::new(brick.owned_hi[0] as f32, brick.owned_hi[1] as f32, brick.owned_hi[2] as f32);
         let mut dda = Dda::new(o, d, inv_d, ta, lo, MACROCELL as f32, brick.macro_counts, hi);
-        let mc = brick.macro_counts;
         let mut t = ta;
         loop {
             let t_end = dda.exit_t().min(tb);
-            let c = dda.cell_usize();
             stats.macro_segments += 1;
-            if macro_nonempty[c[0] + mc[0] * (c[1] + mc[1] * c[2])] {
+            if macro_nonempty[dda.index()] {
                 // Skipped spans leave `k` behind; catch up to the first sample of this span.
                 ray.k = skip_to(ray.k, t, self.dt);
                 with_voxels!(&brick.data, |v| self.sample_span(v, brick, o, d, dir, t_end, ray, stats));
@@ -270,13 +268,13 @@ impl<'a, S: BrickSource + ?Sized> Marcher<'a, S> {
         let field = Field { data, sx, sxy: sx * sy, max_cell: [sx - 2, sy - 2, sz - 2], lim };
         let ol = o - slo;
         let ert = self.params.ert_threshold;
+        let k0 = ray.k;
         loop {
             let t = ray.k as f32 * self.dt;
             if t >= tb {
-                return;
+                break;
             }
             ray.k += 1;
-            stats.samples += 1;
             let p = ol + d * t;
             let v = field.sample(p);
             let s = self.cls.lookup(v);
@@ -295,10 +293,11 @@ impl<'a, S: BrickSource + ?Sized> Marcher<'a, S> {
                 ray.alpha += w * s[3];
                 if ray.alpha >= ert {
                     ray.done = true;
-                    return;
+                    break;
                 }
             }
         }
+        stats.samples += (ray.k - k0) as u64;
     }
 }
 
@@ -315,12 +314,9 @@ impl<T: Scalar> Field<'_, T> {
     /// Trilinear sample at `p` (clamped to the stored block).
     #[inline(always)]
     fn sample(&self, p: Vec3) -> f32 {
-        let ix = cell_index(p.x, self.lim.x, self.max_cell[0]);
-        let iy = cell_index(p.y, self.lim.y, self.max_cell[1]);
-        let iz = cell_index(p.z, self.lim.z, self.max_cell[2]);
-        let fx = p.x.max(0.0).min(self.lim.x) - ix as f32;
-        let fy = p.y.max(0.0).min(self.lim.y) - iy as f32;
-        let fz = p.z.max(0.0).min(self.lim.z) - iz as f32;
+        let (ix, fx) = cell_and_fraction(p.x, self.lim.x, self.max_cell[0]);
+        let (iy, fy) = cell_and_fraction(p.y, self.lim.y, self.max_cell[1]);
+        let (iz, fz) = cell_and_fraction(p.z, self.lim.z, self.max_cell[2]);
         let b = ix + self.sx * iy + self.sxy * iz;
         debug_assert!(b + self.sxy + self.sx + 1 < self.data.len());
         // SAFETY: `ix <= sx - 2`, `iy <= sy - 2`, `iz <= sz - 2` (clamped above) and
@@ -356,14 +352,16 @@ impl<T: Scalar> Field<'_, T> {
     }
 }
 
-/// The cell `floor(x)` of coordinate `x` clamped to `[0, lim]`, at most `max_cell`.
+/// The cell of coordinate `x` clamped to `[0, lim]` (at most `max_cell`) and the position inside
+/// it, in `[0, 1]`.
 #[inline(always)]
-fn cell_index(x: f32, lim: f32, max_cell: usize) -> usize {
-    // `max`/`min` map NaN to 0, so the value is finite and in [0, lim].
-    let x = x.max(0.0).min(lim);
+fn cell_and_fraction(x: f32, lim: f32, max_cell: usize) -> (usize, f32) {
+    // Written as comparisons so NaN becomes 0 and each clamp is one instruction.
+    let x = if x > 0.0 { x } else { 0.0 };
+    let x = if x < lim { x } else { lim };
     // SAFETY: x is finite and in [0, lim], lim < 2^31 (a stored block extent).
-    let i = unsafe { x.to_int_unchecked::<u32>() } as usize;
-    i.min(max_cell)
+    let i = (unsafe { x.to_int_unchecked::<u32>() } as usize).min(max_cell);
+    (i, x - i as f32)
 }
 
 /// The first sample index `k' >= k` with `k' * dt >= t`, computed with the same float

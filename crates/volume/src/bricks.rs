@@ -28,7 +28,7 @@ pub const N_BINS: usize = 256;
 pub const DEFAULT_GHOST: usize = 1;
 
 /// Cells per axis of the macrocells inside a brick used for empty-space skipping.
-pub const MACROCELL: usize = 8;
+pub const MACROCELL: usize = 4;
 
 /// A set of value bins, one bit each.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
