@@ -1,5 +1,6 @@
 //! `sortfirst`: the command-line tool of the sortfirst volume renderer.
 
+mod cluster_run;
 mod cmd;
 mod output;
 mod pipeline;
@@ -25,8 +26,10 @@ enum Command {
     Generate(cmd::generate::GenerateArgs),
     /// Describe a volume: dims, type, spacing, value range, histogram, brick statistics.
     Info(cmd::info::InfoArgs),
-    /// Render one image of a volume.
+    /// Render one image of a volume (on sort-first units with --units N).
     Render(cmd::render::RenderArgs),
+    /// Render an animation on sort-first units: PNG frames and per-unit statistics.
+    Animate(cmd::animate::AnimateArgs),
     /// Benchmarks (they print ratios measured side by side in one run).
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
@@ -45,6 +48,7 @@ fn main() -> ExitCode {
         Command::Generate(a) => cmd::generate::run(a),
         Command::Info(a) => cmd::info::run(a),
         Command::Render(a) => cmd::render::run(a),
+        Command::Animate(a) => cmd::animate::run(a),
         Command::Bench(b) => cmd::bench::run(b),
     };
     match result {

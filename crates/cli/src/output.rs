@@ -31,12 +31,22 @@ pub fn write_atomically(path: &Path, write: impl FnOnce(&mut std::fs::File) -> R
 
 /// Writes an image as an 8-bit RGB PNG (opaque: the background is composited in).
 pub fn write_png(path: &Path, image: &Image) -> Result<()> {
+    write_png_rgb(path, image.width, image.height, &image.to_rgb8())
+}
+
+/// Writes an RGBA8 image (as the cluster gathers it) as an 8-bit RGB PNG, dropping alpha.
+pub fn write_png_rgba8(path: &Path, width: usize, height: usize, rgba: &[u8]) -> Result<()> {
+    let rgb: Vec<u8> = rgba.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect();
+    write_png_rgb(path, width, height, &rgb)
+}
+
+fn write_png_rgb(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<()> {
     write_atomically(path, |f| {
-        let mut enc = png::Encoder::new(std::io::BufWriter::new(f), image.width as u32, image.height as u32);
+        let mut enc = png::Encoder::new(std::io::BufWriter::new(f), width as u32, height as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
         let mut w = enc.write_header()?;
-        w.write_image_data(&image.to_rgb8())?;
+        w.write_image_data(rgb)?;
         w.finish()?;
         Ok(())
     })

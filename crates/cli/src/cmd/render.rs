@@ -1,7 +1,8 @@
 //! `sortfirst render VOLUME --tf TF --camera CAMERA.json --size WxH -o OUT.png`: one image,
 //! with the load, bricking and render times and the sampling rate.
 
-use crate::output::{write_png, write_text};
+use crate::cluster_run::{self, ClusterArgs};
+use crate::output::{write_png, write_png_rgba8, write_text};
 use crate::pipeline::{self, ms, PrepareOptions, DEFAULT_BRICK_SIZE};
 use anyhow::{Context, Result};
 use clap::Args;
@@ -51,6 +52,8 @@ pub struct RenderArgs {
     /// Write the frame's statistics as JSON.
     #[arg(long)]
     pub stats: Option<PathBuf>,
+    #[command(flatten)]
+    pub cluster: ClusterArgs,
 }
 
 fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
@@ -111,6 +114,9 @@ pub fn run(args: RenderArgs) -> Result<()> {
         background: args.background,
         ..RenderParams::default()
     };
+    if let Some(n) = args.cluster.units {
+        return render_on_units(&args, &prep, params, (w, h), &camera, n);
+    }
     let t = Instant::now();
     let (image, rs) = render(&prep.bricked, &prep.visibility, &prep.classifier, &camera.frame(w, h), &params);
     let render_time = t.elapsed();
@@ -152,4 +158,25 @@ pub fn run(args: RenderArgs) -> Result<()> {
         write_text(p, &serde_json::to_string_pretty(&stats)?)?;
     }
     Ok(())
+}
+
+/// `render --units N`: the frame on a cluster of sort-first units, with the per-unit table.
+fn render_on_units(
+    args: &RenderArgs,
+    prep: &pipeline::Prepared,
+    params: RenderParams,
+    size: (usize, usize),
+    camera: &sortfirst_scene::Camera,
+    n: usize,
+) -> Result<()> {
+    cluster_run::run_frames(prep, params, size, std::slice::from_ref(camera), &args.cluster, n, |out| {
+        write_png_rgba8(&args.output, size.0, size.1, &out.image)?;
+        println!("{n} units, {} backend, {} balancing:", args.cluster.cluster, args.cluster.balance);
+        cluster_run::print_unit_table(&out.report, &args.cluster.network);
+        println!("wrote {}", args.output.display());
+        if let Some(p) = &args.stats {
+            write_text(p, &serde_json::to_string_pretty(&out.report)?)?;
+        }
+        Ok(())
+    })
 }

@@ -1,0 +1,186 @@
+//! `sortfirst animate VOLUME --tf TF (--path P.json | --orbit DEG,N | --explore N) --units N -o DIR`:
+//! an animation on sort-first units, one PNG per frame and one CSV row per unit per frame.
+
+use crate::cluster_run::{self, ClusterArgs};
+use crate::output::{write_png_rgba8, write_text};
+use crate::pipeline::{self, PrepareOptions, DEFAULT_BRICK_SIZE};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use sortfirst_cluster::FrameReport;
+use sortfirst_render::{RenderParams, Shading};
+use sortfirst_scene::camera_path::CameraPath;
+use sortfirst_scene::Camera;
+use sortfirst_volume::{formats, Volume};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+#[derive(Args)]
+pub struct AnimateArgs {
+    pub volume: PathBuf,
+    /// Transfer function: a ParaView preset file or a built-in name.
+    #[arg(long)]
+    pub tf: String,
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// A camera path (JSON keyframes; times are frame numbers).
+    #[arg(long, conflicts_with_all = ["orbit", "explore"])]
+    pub path: Option<PathBuf>,
+    /// Orbit: degrees per frame and number of frames, e.g. 2,180 (starts at --camera or the
+    /// default view).
+    #[arg(long, value_parser = parse_orbit, conflicts_with = "explore")]
+    pub orbit: Option<(f32, usize)>,
+    /// A generated exploration path of N frames around the volume (rotation, panning, zooming).
+    #[arg(long)]
+    pub explore: Option<usize>,
+    /// Start camera of --orbit.
+    #[arg(long)]
+    pub camera: Option<PathBuf>,
+    /// Take every K-th frame (lowers frame-to-frame coherence).
+    #[arg(long, default_value_t = 1)]
+    pub skip: usize,
+    #[arg(long, default_value = "512x512")]
+    pub size: String,
+    #[arg(long, default_value_t = DEFAULT_BRICK_SIZE)]
+    pub brick_size: usize,
+    #[arg(long)]
+    pub sample_distance: Option<f32>,
+    #[arg(long)]
+    pub shade: bool,
+    #[arg(long, default_value_t = sortfirst_render::DEFAULT_ERT_THRESHOLD)]
+    pub ert: f32,
+    /// Directory for the frames (frame_00000.png, ...).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// One CSV row per unit per frame.
+    #[arg(long)]
+    pub stats: Option<PathBuf>,
+    #[command(flatten)]
+    pub cluster: ClusterArgs,
+}
+
+fn parse_orbit(s: &str) -> Result<(f32, usize), String> {
+    let (d, n) = s.split_once(',').ok_or_else(|| format!("`{s}`: expected DEG_PER_FRAME,N_FRAMES"))?;
+    let d: f32 = d.trim().parse().map_err(|_| format!("`{d}` is not a number of degrees"))?;
+    let n: usize = n.trim().parse().map_err(|_| format!("`{n}` is not a frame count"))?;
+    if n == 0 || !d.is_finite() {
+        return Err("the orbit needs at least one frame and finite degrees".into());
+    }
+    Ok((d, n))
+}
+
+/// The cameras of the animation, before `--skip`.
+pub fn cameras(
+    vol: &Volume,
+    path: Option<&Path>,
+    orbit: Option<(f32, usize)>,
+    explore: Option<usize>,
+    start: Option<&Path>,
+) -> Result<Vec<Camera>> {
+    if let Some(p) = path {
+        let path = CameraPath::from_json_file(p).with_context(|| format!("reading camera path {}", p.display()))?;
+        let (t0, t1) = path.time_range();
+        let n = ((t1 - t0).round() as usize + 1).max(1);
+        return Ok(path.frames(n));
+    }
+    if let Some(n) = explore {
+        let (lo, hi) = vol.world_bounds();
+        let centre: [f32; 3] = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]));
+        let radius = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f32>().sqrt() * 0.5;
+        return Ok(CameraPath::exploration(centre, radius, n).frames(n));
+    }
+    let Some((deg, n)) = orbit else { bail!("give one of --path, --orbit or --explore") };
+    let start = pipeline::camera(start, vol.world_bounds())?;
+    Ok(CameraPath::orbit(&start, deg, n).frames(n))
+}
+
+pub fn run(args: AnimateArgs) -> Result<()> {
+    if args.skip == 0 {
+        bail!("--skip must be at least 1");
+    }
+    let size = pipeline::parse_size(&args.size)?;
+    let tf = pipeline::transfer_function(&args.tf, args.preset.as_deref())?;
+    let vol = formats::read_volume(&args.volume).with_context(|| format!("reading {}", args.volume.display()))?;
+    let cams: Vec<Camera> = cameras(&vol, args.path.as_deref(), args.orbit, args.explore, args.camera.as_deref())?
+        .into_iter()
+        .step_by(args.skip)
+        .collect();
+    let prep = pipeline::prepare(
+        &vol,
+        &tf,
+        &PrepareOptions {
+            brick_size: args.brick_size,
+            sample_distance: args.sample_distance,
+            ..PrepareOptions::default()
+        },
+    )?;
+    let params =
+        RenderParams { ert_threshold: args.ert, shading: args.shade.then(Shading::default), ..RenderParams::default() };
+    let n = args.cluster.units.unwrap_or(1);
+    let display = cluster_run::is_display_rank();
+    let bar = if display { ProgressBar::new(cams.len() as u64) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("frames [{bar:40}] {pos}/{len} ({per_sec}, {eta} left)")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    let mut csv = String::from(CSV_HEADER);
+    let mut walls = Vec::new();
+    cluster_run::run_frames(&prep, params, size, &cams, &args.cluster, n, |out| {
+        let path = args.output.join(format!("frame_{:05}.png", out.report.frame));
+        write_png_rgba8(&path, size.0, size.1, &out.image)?;
+        csv_rows(&mut csv, &out.report, &args.cluster);
+        walls.push(out.report.wall_ms);
+        bar.inc(1);
+        Ok(())
+    })?;
+    bar.finish_and_clear();
+    if display {
+        walls.sort_by(f64::total_cmp);
+        let median = walls.get(walls.len() / 2).copied().unwrap_or(0.0);
+        println!(
+            "{} frames on {n} units ({}, {} balancing) into {}: median frame {median:.1} ms at the display unit",
+            walls.len(),
+            args.cluster.cluster,
+            args.cluster.balance,
+            args.output.display()
+        );
+        if let Some(p) = &args.stats {
+            write_text(p, &csv)?;
+            println!("wrote {}", p.display());
+        }
+    }
+    Ok(())
+}
+
+const CSV_HEADER: &str = "frame,unit,x0,y0,width,height,balance_ms,balance_comm_ms,balance_stage1_bytes,balance_stage2_bytes,bricks_needed,bricks_loaded,bytes_loaded,load_ms,render_ms,samples,gather_bytes,gather_ms,frame_wall_ms,frame_modelled_ms\n";
+
+fn csv_rows(csv: &mut String, r: &FrameReport, cluster: &ClusterArgs) {
+    let modelled = cluster.network.model().map(|m| r.modelled_ms(m)).unwrap_or(r.wall_ms);
+    for u in &r.units {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{:.4},{:.4},{},{},{},{},{},{:.4},{:.4},{},{},{:.4},{:.4},{:.4}",
+            r.frame,
+            u.rank,
+            u.region[0],
+            u.region[1],
+            u.region[2],
+            u.region[3],
+            u.balance_ms,
+            u.balance_comm_ms,
+            u.balance_stage1_bytes,
+            u.balance_stage2_bytes,
+            u.bricks_needed,
+            u.bricks_loaded,
+            u.bytes_loaded,
+            u.load_ms,
+            u.render_ms,
+            u.samples,
+            u.gather_bytes,
+            u.gather_ms,
+            r.wall_ms,
+            modelled
+        );
+    }
+}

@@ -1,0 +1,24 @@
+//! Why a frame of the cluster failed.
+
+use sortfirst_balance::{DecodeError, GridError, PartitionError, StageError};
+use sortfirst_comm::CommError;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ClusterError {
+    #[error(transparent)]
+    Comm(#[from] CommError),
+    #[error("load balancing: {0}")]
+    Stage(#[from] StageError),
+    #[error("a message between units is malformed: {0}")]
+    Decode(#[from] DecodeError),
+    #[error("cost grid: {0}")]
+    Grid(#[from] GridError),
+    #[error("partition: {0}")]
+    Partition(#[from] PartitionError),
+    #[error("unit {rank} failed: {message}")]
+    Unit { rank: usize, message: String },
+    #[error("{0}")]
+    Config(String),
+    #[error("writing the frame's output: {0}")]
+    Sink(String),
+}

@@ -1,0 +1,159 @@
+//! One frame on one unit: balance, render, gather. Every unit calls [`render_frame`] with the
+//! same scene and camera, in the same order of frames.
+
+use crate::balance_stage::balance;
+use crate::error::ClusterError;
+use crate::image_gather::{encode, paste};
+use crate::resident::Resident;
+use crate::stats::{FrameReport, UnitFrameStats};
+use sortfirst_balance::{mesh_shape, Balancer, Partition, DEFAULT_COST_FACTOR};
+use sortfirst_comm::Communicator;
+use sortfirst_render::frustum::frustum_bricks;
+use sortfirst_render::{render_region, Classifier, RenderParams, Visibility};
+use sortfirst_scene::Camera;
+use sortfirst_volume::BrickedVolume;
+use std::time::Instant;
+
+/// What every unit renders: the same volume, classification and settings.
+#[derive(Clone, Copy)]
+pub struct Scene<'a> {
+    pub volume: &'a BrickedVolume,
+    pub visibility: &'a Visibility,
+    pub classifier: &'a Classifier,
+    pub params: RenderParams,
+    pub width: usize,
+    pub height: usize,
+}
+
+/// How frames are balanced.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameOptions {
+    pub balancer: Balancer,
+    /// Pixels per cost cell along each axis (the paper: a quarter of the resolution, 4).
+    pub cost_factor: usize,
+}
+
+impl Default for FrameOptions {
+    fn default() -> Self {
+        Self { balancer: Balancer::Cost, cost_factor: DEFAULT_COST_FACTOR }
+    }
+}
+
+/// What a unit keeps from frame to frame.
+pub struct UnitState {
+    /// The previous frame's partition (the uniform mesh before the first frame).
+    pub partition: Partition,
+    /// Bricks held since the previous frame.
+    resident: Vec<usize>,
+    /// The previous frame's render time (for performance-based balancing).
+    last_render_s: f64,
+    frame: usize,
+}
+
+impl UnitState {
+    pub fn new(n_units: usize, width: usize, height: usize) -> Self {
+        let shape = mesh_shape(n_units, width, height);
+        Self {
+            partition: Partition::uniform(width, height, &shape),
+            resident: Vec::new(),
+            last_render_s: 0.0,
+            frame: 0,
+        }
+    }
+}
+
+/// The display unit's result of a frame: the image (RGBA8, row-major), the partition used and
+/// every unit's record.
+pub struct FrameOutput {
+    pub image: Vec<u8>,
+    pub partition: Partition,
+    pub report: FrameReport,
+}
+
+/// Renders one frame on this unit; returns `Some` on rank 0, `None` elsewhere.
+pub fn render_frame(
+    comm: &dyn Communicator,
+    scene: &Scene,
+    camera: &Camera,
+    state: &mut UnitState,
+    opts: &FrameOptions,
+) -> Result<Option<FrameOutput>, ClusterError> {
+    let t_frame = Instant::now();
+    let frame = camera.frame(scene.width, scene.height);
+    let rank = comm.rank();
+    comm.take_stats();
+
+    // Stage 1: the partition for this frame.
+    let t = Instant::now();
+    let (partition, traffic) =
+        balance(comm, scene, &frame, opts.balancer, opts.cost_factor, &state.partition, state.last_render_s)?;
+    let balance_wall = t.elapsed().as_secs_f64();
+    let balance_comm = comm.take_stats();
+
+    // Stage 2: the bricks of this unit's sub-frustum, then its rectangle.
+    let t = Instant::now();
+    let region = partition.region(rank);
+    let needed = frustum_bricks(scene.volume, scene.visibility, &frame, region);
+    let (mut loaded, mut bytes_loaded) = (0, 0u64);
+    for &b in &needed {
+        if state.resident.binary_search(&b).is_err() {
+            loaded += 1;
+            bytes_loaded += scene.volume.bricks()[b].size_bytes() as u64;
+        }
+    }
+    let source = Resident::new(scene.volume, &needed);
+    let load_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let (pixels, rstats) = render_region(&source, scene.visibility, scene.classifier, &frame, region, &scene.params);
+    let render_s = t.elapsed().as_secs_f64();
+
+    // Stage 3: the sub-images at rank 0.
+    comm.take_stats();
+    let payload = encode(region, &pixels);
+    let gathered = comm.gather(&payload, 0)?;
+    let gather_comm = comm.take_stats();
+    let mut image = None;
+    if let Some(parts) = gathered {
+        let mut img = vec![0u8; scene.width * scene.height * 4];
+        for p in &parts {
+            paste(&mut img, scene.width, scene.height, p)?;
+        }
+        image = Some(img);
+    }
+    let wall_ms = t_frame.elapsed().as_secs_f64() * 1e3;
+
+    let me = UnitFrameStats {
+        rank,
+        region: [region.x0, region.y0, region.width, region.height],
+        balance_ms: (balance_wall - balance_comm.comm_time_s).max(0.0) * 1e3,
+        balance_comm_ms: balance_comm.comm_time_s * 1e3,
+        balance_stage1_bytes: traffic.stage1_bytes,
+        balance_stage2_bytes: traffic.stage2_bytes,
+        bricks_needed: needed.len(),
+        bricks_loaded: loaded,
+        bytes_loaded,
+        load_ms: load_s * 1e3,
+        render_ms: render_s * 1e3,
+        samples: rstats.samples,
+        gather_bytes: payload.len(),
+        gather_ms: gather_comm.comm_time_s * 1e3,
+    };
+    // Reporting, outside the timed stages.
+    let records = comm.gather(&serde_json::to_vec(&me).expect("stats serialise"), 0)?;
+    comm.take_stats();
+    state.partition = partition.clone();
+    state.resident = needed;
+    state.last_render_s = render_s;
+    let frame_idx = state.frame;
+    state.frame += 1;
+    let (Some(image), Some(records)) = (image, records) else {
+        return Ok(None);
+    };
+    let units = records
+        .iter()
+        .map(|r| serde_json::from_slice(r))
+        .collect::<Result<Vec<UnitFrameStats>, _>>()
+        .map_err(|e| ClusterError::Config(format!("a unit sent malformed statistics: {e}")))?;
+    let report = FrameReport { frame: frame_idx, units, full_sat_bytes: traffic.full_sat_bytes, wall_ms };
+    Ok(Some(FrameOutput { image, partition, report }))
+}

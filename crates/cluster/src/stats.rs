@@ -1,0 +1,79 @@
+//! What each unit did in a frame, and the frame as a whole with its communication priced by a
+//! network model beside the measured times.
+
+use serde::{Deserialize, Serialize};
+use sortfirst_comm::NetworkModel;
+
+/// One unit's record of one frame.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct UnitFrameStats {
+    pub rank: usize,
+    /// The unit's screen rectangle: x0, y0, width, height.
+    pub region: [usize; 4],
+    /// Stage 1: computing costs, SAT and the partition (excluding time inside communication).
+    pub balance_ms: f64,
+    /// Stage 1: time inside communication calls (on `sequential` this includes other units'
+    /// turns and means nothing; use the modelled time).
+    pub balance_comm_ms: f64,
+    /// Stage 1: bytes this unit sent in the two rounds (cost) or one round (performance).
+    pub balance_stage1_bytes: usize,
+    pub balance_stage2_bytes: usize,
+    /// Stage 2: non-empty bricks the sub-frustum touches, those not held from the previous
+    /// frame (loaded now), and their bytes.
+    pub bricks_needed: usize,
+    pub bricks_loaded: usize,
+    pub bytes_loaded: u64,
+    /// Stage 2: time to find and take the bricks, and to ray-cast the rectangle.
+    pub load_ms: f64,
+    pub render_ms: f64,
+    pub samples: u64,
+    /// Stage 3: bytes of this unit's sub-image and time inside the gather.
+    pub gather_bytes: usize,
+    pub gather_ms: f64,
+}
+
+/// A frame as the display unit sees it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FrameReport {
+    pub frame: usize,
+    pub units: Vec<UnitFrameStats>,
+    /// Bytes gathering the whole SAT would move (what the staged scheme avoids).
+    pub full_sat_bytes: usize,
+    /// Wall time of the frame at the display unit (balance to assembled image).
+    pub wall_ms: f64,
+}
+
+impl FrameReport {
+    /// Slowest and fastest unit render time (ms).
+    pub fn render_spread(&self) -> (f64, f64) {
+        let t = self.units.iter().map(|u| u.render_ms);
+        (t.clone().fold(0.0, f64::max), t.fold(f64::INFINITY, f64::min))
+    }
+
+    /// The frame time on a cluster whose units compute as measured here and whose messages
+    /// cost as `net` says: per stage the slowest unit's compute plus the stage's modelled
+    /// communication (two all-gathers, then the gather of sub-images at rank 0).
+    pub fn modelled_ms(&self, net: &NetworkModel) -> f64 {
+        let max = |f: &dyn Fn(&UnitFrameStats) -> f64| self.units.iter().map(f).fold(0.0, f64::max);
+        let sizes = |f: &dyn Fn(&UnitFrameStats) -> usize| self.units.iter().map(|u| f(u) as u64).collect::<Vec<_>>();
+        let s1 = sizes(&|u| u.balance_stage1_bytes);
+        let s2 = sizes(&|u| u.balance_stage2_bytes);
+        let mut comm = 0.0;
+        if s1.iter().any(|&b| b > 0) {
+            comm += net.all_gather_time(&s1);
+        }
+        if s2.iter().any(|&b| b > 0) {
+            comm += net.all_gather_time(&s2);
+        }
+        comm += net.gather_time(&sizes(&|u| u.gather_bytes), 0);
+        max(&|u| u.balance_ms) + max(&|u| u.load_ms + u.render_ms) + comm * 1e3
+    }
+
+    /// Modelled time of the balancing stage alone (ms): slowest unit plus two all-gathers.
+    pub fn modelled_balance_ms(&self, net: &NetworkModel) -> f64 {
+        let sizes = |f: &dyn Fn(&UnitFrameStats) -> usize| self.units.iter().map(|u| f(u) as u64).collect::<Vec<_>>();
+        let comm = net.all_gather_time(&sizes(&|u| u.balance_stage1_bytes))
+            + net.all_gather_time(&sizes(&|u| u.balance_stage2_bytes));
+        self.units.iter().map(|u| u.balance_ms).fold(0.0, f64::max) + comm * 1e3
+    }
+}
