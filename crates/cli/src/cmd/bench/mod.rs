@@ -1,7 +1,9 @@
 //! `sortfirst bench ...`: benchmarks that measure side by side in one run and print ratios with
 //! the absolute numbers and the machine.
 
+pub mod balance;
 pub mod machine;
+pub mod plot;
 pub mod render;
 
 use anyhow::Result;
@@ -12,11 +14,15 @@ pub enum BenchCommand {
     /// Ray-caster speed: the MRI head and a 512³ Shepp–Logan, low/high opacity, ERT and culling
     /// on and off, against the reference marcher.
     Render(render::BenchRenderArgs),
+    /// Load-balance quality (Table 2) and overhead: cost- against performance-based balancing
+    /// over an exploration path at several frame skips; balancing time and bytes per frame.
+    Balance(balance::BenchBalanceArgs),
 }
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Render(a) => render::run(a),
+        BenchCommand::Balance(a) => balance::run_bench(a),
     }
 }
 
