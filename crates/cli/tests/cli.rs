@@ -1,0 +1,70 @@
+//! The command-line tool end to end: generate, info, render on one and on several units,
+//! animate, and clear errors for bad input.
+
+mod common;
+use common::*;
+
+#[test]
+fn render_on_units_equals_the_plain_render() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = small_volume(dir.path());
+    let one = dir.path().join("one.png");
+    run_ok(&["render", &vol, "--tf", "cloud", "--size", "96x80", "--shade", "-o", one.to_str().unwrap()]);
+    let (w, h, want) = png_pixels(&one);
+    assert_eq!((w, h), (96, 80));
+    assert!(want.iter().any(|&c| c > 0), "the image shows the volume");
+    for (backend, balance, n) in [("threads", "cost", "3"), ("sequential", "performance", "5"), ("threads", "static", "8")] {
+        let p = dir.path().join(format!("{backend}-{balance}-{n}.png"));
+        let stdout = run_ok(&[
+            "render", &vol, "--tf", "cloud", "--size", "96x80", "--shade", "-o", p.to_str().unwrap(), "--units", n,
+            "--cluster", backend, "--balance", balance,
+        ]);
+        assert!(stdout.contains("modelled on gigabit"), "the per-unit table is printed:\n{stdout}");
+        assert_eq!(png_pixels(&p).2, want, "{backend} {balance} {n} units");
+    }
+}
+
+#[test]
+fn info_reports_dims_and_bricks() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = small_volume(dir.path());
+    let out = run_ok(&["info", &vol, "--tf", "cloud", "--brick-size", "16"]);
+    assert!(out.contains("40 x 36 x 32"), "{out}");
+    assert!(out.contains("non-empty:"), "{out}");
+}
+
+#[test]
+fn animate_writes_frames_and_one_csv_row_per_unit_per_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = small_volume(dir.path());
+    let frames = dir.path().join("frames");
+    let csv = dir.path().join("stats.csv");
+    run_ok(&[
+        "animate", &vol, "--tf", "cloud", "--orbit", "10,6", "--skip", "2", "--units", "3", "--size", "64x48", "-o",
+        frames.to_str().unwrap(), "--stats", csv.to_str().unwrap(),
+    ]);
+    assert_eq!(std::fs::read_dir(&frames).unwrap().count(), 3);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().count(), 1 + 3 * 3, "{text}");
+}
+
+#[test]
+fn bad_input_gives_a_clear_error_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("bad.raw");
+    std::fs::write(&raw, [0u8; 10]).unwrap();
+    std::fs::write(dir.path().join("bad.raw.json"), r#"{"dims":[4,4,4],"dtype":"u8"}"#).unwrap();
+    let cases: [(&[&str], &str); 4] = [
+        (&["info", raw.to_str().unwrap()], "truncated"),
+        (&["render", raw.to_str().unwrap(), "--tf", "no-such-tf", "-o", "x.png"], "built-in"),
+        (&["generate", "cloud", "--dims", "0,4,4", "-o", "x.raw"], "at least 1"),
+        (&["render", raw.to_str().unwrap(), "--tf", "cloud", "--size", "10", "-o", "x.png"], "WIDTHxHEIGHT"),
+    ];
+    for (args, needle) in cases {
+        let out = sortfirst().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} must fail");
+        assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+        assert!(err.to_lowercase().contains(&needle.to_lowercase()), "{args:?}: `{needle}` not in: {err}");
+    }
+}
