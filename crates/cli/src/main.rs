@@ -30,6 +30,8 @@ enum Command {
     Render(cmd::render::RenderArgs),
     /// Render an animation on sort-first units: PNG frames and per-unit statistics.
     Animate(cmd::animate::AnimateArgs),
+    /// Write a camera path (an exploration or an orbit) for `animate --path`.
+    Path(cmd::path::PathArgs),
     /// Benchmarks (they print ratios measured side by side in one run).
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
@@ -49,6 +51,7 @@ fn main() -> ExitCode {
         Command::Info(a) => cmd::info::run(a),
         Command::Render(a) => cmd::render::run(a),
         Command::Animate(a) => cmd::animate::run(a),
+        Command::Path(a) => cmd::path::run(a),
         Command::Bench(b) => cmd::bench::run(b),
     };
     match result {

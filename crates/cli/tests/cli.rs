@@ -13,11 +13,26 @@ fn render_on_units_equals_the_plain_render() {
     let (w, h, want) = png_pixels(&one);
     assert_eq!((w, h), (96, 80));
     assert!(want.iter().any(|&c| c > 0), "the image shows the volume");
-    for (backend, balance, n) in [("threads", "cost", "3"), ("sequential", "performance", "5"), ("threads", "static", "8")] {
+    for (backend, balance, n) in
+        [("threads", "cost", "3"), ("sequential", "performance", "5"), ("threads", "static", "8")]
+    {
         let p = dir.path().join(format!("{backend}-{balance}-{n}.png"));
         let stdout = run_ok(&[
-            "render", &vol, "--tf", "cloud", "--size", "96x80", "--shade", "-o", p.to_str().unwrap(), "--units", n,
-            "--cluster", backend, "--balance", balance,
+            "render",
+            &vol,
+            "--tf",
+            "cloud",
+            "--size",
+            "96x80",
+            "--shade",
+            "-o",
+            p.to_str().unwrap(),
+            "--units",
+            n,
+            "--cluster",
+            backend,
+            "--balance",
+            balance,
         ]);
         assert!(stdout.contains("modelled on gigabit"), "the per-unit table is printed:\n{stdout}");
         assert_eq!(png_pixels(&p).2, want, "{backend} {balance} {n} units");
@@ -40,8 +55,22 @@ fn animate_writes_frames_and_one_csv_row_per_unit_per_frame() {
     let frames = dir.path().join("frames");
     let csv = dir.path().join("stats.csv");
     run_ok(&[
-        "animate", &vol, "--tf", "cloud", "--orbit", "10,6", "--skip", "2", "--units", "3", "--size", "64x48", "-o",
-        frames.to_str().unwrap(), "--stats", csv.to_str().unwrap(),
+        "animate",
+        &vol,
+        "--tf",
+        "cloud",
+        "--orbit",
+        "10,6",
+        "--skip",
+        "2",
+        "--units",
+        "3",
+        "--size",
+        "64x48",
+        "-o",
+        frames.to_str().unwrap(),
+        "--stats",
+        csv.to_str().unwrap(),
     ]);
     assert_eq!(std::fs::read_dir(&frames).unwrap().count(), 3);
     let text = std::fs::read_to_string(&csv).unwrap();

@@ -11,7 +11,10 @@ use std::time::{Duration, Instant};
 
 fn mpirun(np: usize, args: &[&str]) -> std::process::Output {
     let which = Command::new("sh").args(["-c", "command -v mpirun"]).output().expect("sh");
-    assert!(which.status.success(), "mpirun not found: install openmpi-bin (apt-get install openmpi-bin libopenmpi-dev)");
+    assert!(
+        which.status.success(),
+        "mpirun not found: install openmpi-bin (apt-get install openmpi-bin libopenmpi-dev)"
+    );
     let t = Instant::now();
     let out = Command::new("mpirun")
         .args(["--allow-run-as-root", "--oversubscribe", "-np", &np.to_string(), env!("CARGO_BIN_EXE_sortfirst")])
@@ -31,7 +34,22 @@ fn four_mpi_ranks_equal_the_plain_render() {
     let want = png_pixels(&one).2;
     for balance in ["cost", "performance", "static"] {
         let p = dir.path().join(format!("mpi-{balance}.png"));
-        let args = ["render", &vol, "--tf", "cloud", "--size", "90x70", "-o", p.to_str().unwrap(), "--units", "4", "--cluster", "mpi", "--balance", balance];
+        let args = [
+            "render",
+            &vol,
+            "--tf",
+            "cloud",
+            "--size",
+            "90x70",
+            "-o",
+            p.to_str().unwrap(),
+            "--units",
+            "4",
+            "--cluster",
+            "mpi",
+            "--balance",
+            balance,
+        ];
         let out = mpirun(4, &args);
         assert_ok(&out, &args);
         assert_eq!(png_pixels(&p).2, want, "{balance}");
@@ -43,7 +61,23 @@ fn a_wrong_rank_count_fails_on_every_rank_with_its_reason() {
     let dir = tempfile::tempdir().unwrap();
     let vol = small_volume(dir.path());
     let p = dir.path().join("x.png");
-    let out = mpirun(3, &["render", &vol, "--tf", "cloud", "--size", "32x32", "-o", p.to_str().unwrap(), "--units", "4", "--cluster", "mpi"]);
+    let out = mpirun(
+        3,
+        &[
+            "render",
+            &vol,
+            "--tf",
+            "cloud",
+            "--size",
+            "32x32",
+            "-o",
+            p.to_str().unwrap(),
+            "--units",
+            "4",
+            "--cluster",
+            "mpi",
+        ],
+    );
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--units 4 but mpirun started 3 ranks"), "{err}");

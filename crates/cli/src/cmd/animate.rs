@@ -11,7 +11,7 @@ use sortfirst_cluster::FrameReport;
 use sortfirst_render::{RenderParams, Shading};
 use sortfirst_scene::camera_path::CameraPath;
 use sortfirst_scene::Camera;
-use sortfirst_volume::{formats, Volume};
+use sortfirst_volume::{formats, VolumeHeader};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -59,7 +59,7 @@ pub struct AnimateArgs {
     pub cluster: ClusterArgs,
 }
 
-fn parse_orbit(s: &str) -> Result<(f32, usize), String> {
+pub fn parse_orbit(s: &str) -> Result<(f32, usize), String> {
     let (d, n) = s.split_once(',').ok_or_else(|| format!("`{s}`: expected DEG_PER_FRAME,N_FRAMES"))?;
     let d: f32 = d.trim().parse().map_err(|_| format!("`{d}` is not a number of degrees"))?;
     let n: usize = n.trim().parse().map_err(|_| format!("`{n}` is not a frame count"))?;
@@ -71,7 +71,7 @@ fn parse_orbit(s: &str) -> Result<(f32, usize), String> {
 
 /// The cameras of the animation, before `--skip`.
 pub fn cameras(
-    vol: &Volume,
+    vol: &VolumeHeader,
     path: Option<&Path>,
     orbit: Option<(f32, usize)>,
     explore: Option<usize>,
@@ -84,14 +84,19 @@ pub fn cameras(
         return Ok(path.frames(n));
     }
     if let Some(n) = explore {
-        let (lo, hi) = vol.world_bounds();
+        let (lo, hi) = world_bounds(vol);
         let centre: [f32; 3] = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]));
         let radius = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f32>().sqrt() * 0.5;
         return Ok(CameraPath::exploration(centre, radius, n).frames(n));
     }
     let Some((deg, n)) = orbit else { bail!("give one of --path, --orbit or --explore") };
-    let start = pipeline::camera(start, vol.world_bounds())?;
+    let start = pipeline::camera(start, world_bounds(vol))?;
     Ok(CameraPath::orbit(&start, deg, n).frames(n))
+}
+
+/// The world box of a volume with this header.
+fn world_bounds(h: &VolumeHeader) -> ([f32; 3], [f32; 3]) {
+    (h.origin, std::array::from_fn(|a| h.origin[a] + (h.dims[a] as f32 - 1.0) * h.spacing[a]))
 }
 
 pub fn run(args: AnimateArgs) -> Result<()> {
@@ -101,10 +106,11 @@ pub fn run(args: AnimateArgs) -> Result<()> {
     let size = pipeline::parse_size(&args.size)?;
     let tf = pipeline::transfer_function(&args.tf, args.preset.as_deref())?;
     let vol = formats::read_volume(&args.volume).with_context(|| format!("reading {}", args.volume.display()))?;
-    let cams: Vec<Camera> = cameras(&vol, args.path.as_deref(), args.orbit, args.explore, args.camera.as_deref())?
-        .into_iter()
-        .step_by(args.skip)
-        .collect();
+    let cams: Vec<Camera> =
+        cameras(&vol.header(), args.path.as_deref(), args.orbit, args.explore, args.camera.as_deref())?
+            .into_iter()
+            .step_by(args.skip)
+            .collect();
     let prep = pipeline::prepare(
         &vol,
         &tf,

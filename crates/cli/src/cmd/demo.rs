@@ -1,11 +1,13 @@
 //! `sortfirst demo`: the system at work on generated data, no download needed. Generates a
 //! Shepp–Logan phantom, a fractal cloud and nested shells, renders each and writes PNGs.
 
-use crate::output::write_png;
+use crate::cluster_run::{self, ClusterArgs};
+use crate::output::write_png_rgba8;
 use crate::pipeline::{self, ms, PrepareOptions};
 use anyhow::{Context, Result};
 use clap::Args;
-use sortfirst_render::{render, RenderParams, Shading};
+use sortfirst_cluster::image_gather::draw_partition;
+use sortfirst_render::{RenderParams, Shading};
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_volume::generate::{self, GeneratorKind};
 use sortfirst_volume::ScalarType;
@@ -22,6 +24,8 @@ pub struct DemoArgs {
     pub dims: usize,
     #[arg(long, default_value = "768x768")]
     pub size: String,
+    #[command(flatten)]
+    pub cluster: ClusterArgs,
 }
 
 /// Transfer functions for the generated u8 volumes (stored 0..255 = generator value 0..1).
@@ -36,7 +40,7 @@ const DEMO_TFS: &str = r#"[
 
 pub fn run(args: DemoArgs) -> Result<()> {
     let (w, h) = pipeline::parse_size(&args.size)?;
-    let n = args.dims;
+    let n_side = args.dims;
     let demo_tf = |name: &str| TransferFunction::from_json_str(DEMO_TFS, Some(name), Path::new("demo presets"));
     let cases: [(GeneratorKind, TransferFunction, bool, [f32; 3]); 3] = [
         (GeneratorKind::SheppLogan, demo_tf("phantom")?, true, [0.5, 1.0, 0.6]),
@@ -48,36 +52,44 @@ pub fn run(args: DemoArgs) -> Result<()> {
         ),
         (GeneratorKind::Shells, demo_tf("shells")?, true, [1.0, 0.8, 0.3]),
     ];
-    println!("sortfirst demo: {n}^3 generated volumes, {w}x{h} images, {} threads", rayon::current_num_threads());
-    println!(
-        "{:<16} {:>10} {:>10} {:>12} {:>10} {:>10} {:>12}",
-        "volume", "generate", "bricking", "bricks", "render", "Msamples", "Msamples/s"
-    );
+    let n = args.cluster.units.unwrap_or(4);
+    let display = cluster_run::is_display_rank();
+    if display {
+        println!(
+            "sortfirst demo: {n_side}^3 generated volumes, {w}x{h} images, {n} sort-first units ({} backend, {} balancing), {} threads",
+            args.cluster.cluster,
+            args.cluster.balance,
+            rayon::current_num_threads()
+        );
+    }
     for (kind, tf, shade, dir) in cases {
         let t = Instant::now();
-        let vol = generate::generate(kind, [n, n, n], ScalarType::U8).with_context(|| format!("generating {kind}"))?;
+        let vol = generate::generate(kind, [n_side, n_side, n_side], ScalarType::U8)
+            .with_context(|| format!("generating {kind}"))?;
         let gen_time = t.elapsed();
         let prep = pipeline::prepare(&vol, &tf, &PrepareOptions::default())?;
         let (lo, hi) = vol.world_bounds();
         let camera = Camera::looking_at_box(lo, hi, dir, [0.0, 0.0, 1.0], 30.0);
         let params = RenderParams { shading: shade.then(Shading::default), ..RenderParams::default() };
-        let t = Instant::now();
-        let (image, stats) = render(&prep.bricked, &prep.visibility, &prep.classifier, &camera.frame(w, h), &params);
-        let render_time = t.elapsed();
-        let path = args.output.join(format!("{kind}.png"));
-        write_png(&path, &image)?;
-        println!(
-            "{:<16} {:>7.0} ms {:>7.0} ms {:>5}/{:<6} {:>7.1} ms {:>10.1} {:>12.1}",
-            kind.to_string(),
-            ms(gen_time),
-            ms(prep.brick_time + prep.classify_time),
-            prep.visibility.n_nonempty(),
-            prep.bricked.bricks().len(),
-            ms(render_time),
-            stats.samples as f64 / 1e6,
-            stats.samples as f64 / render_time.as_secs_f64() / 1e6
-        );
+        cluster_run::run_frames(&prep, params, (w, h), std::slice::from_ref(&camera), &args.cluster, n, |mut out| {
+            write_png_rgba8(&args.output.join(format!("{kind}.png")), w, h, &out.image)?;
+            draw_partition(&mut out.image, w, &out.partition);
+            write_png_rgba8(&args.output.join(format!("{kind}-partition.png")), w, h, &out.image)?;
+            let samples: u64 = out.report.units.iter().map(|u| u.samples).sum();
+            println!(
+                "\n{kind}: generated in {:.0} ms, bricked in {:.0} ms ({} of {} bricks non-empty), {:.1} M samples",
+                ms(gen_time),
+                ms(prep.brick_time + prep.classify_time),
+                prep.visibility.n_nonempty(),
+                prep.bricked.bricks().len(),
+                samples as f64 / 1e6
+            );
+            cluster_run::print_unit_table(&out.report, &args.cluster.network);
+            Ok(())
+        })?;
     }
-    println!("images in {}", args.output.display());
+    if display {
+        println!("\nimages (and the partitions drawn over them) in {}", args.output.display());
+    }
     Ok(())
 }

@@ -5,4 +5,5 @@ pub mod bench;
 pub mod demo;
 pub mod generate;
 pub mod info;
+pub mod path;
 pub mod render;

@@ -1,0 +1,36 @@
+//! `sortfirst path VOLUME (--explore N | --orbit DEG,N) -o PATH.json`: writes a camera path
+//! (keyframe times are frame numbers) that `animate --path` replays.
+
+use crate::cmd::animate;
+use anyhow::{Context, Result};
+use clap::Args;
+use sortfirst_scene::camera_path::{CameraPath, Keyframe};
+use sortfirst_volume::formats;
+use std::path::PathBuf;
+
+#[derive(Args)]
+pub struct PathArgs {
+    /// The volume the path looks at (only its header is read).
+    pub volume: PathBuf,
+    /// An exploration of N frames: rotation, panning, zooming in and out.
+    #[arg(long, conflicts_with = "orbit")]
+    pub explore: Option<usize>,
+    /// An orbit: degrees per frame and frames, from --camera or the default view.
+    #[arg(long, value_parser = animate::parse_orbit)]
+    pub orbit: Option<(f32, usize)>,
+    #[arg(long)]
+    pub camera: Option<PathBuf>,
+    #[arg(short, long)]
+    pub output: PathBuf,
+}
+
+pub fn run(args: PathArgs) -> Result<()> {
+    let header = formats::read_header(&args.volume).with_context(|| format!("reading {}", args.volume.display()))?;
+    let cams = animate::cameras(&header, None, args.orbit, args.explore, args.camera.as_deref())?;
+    let n = cams.len();
+    let keyframes = cams.into_iter().enumerate().map(|(i, camera)| Keyframe { time: i as f64, camera }).collect();
+    let path = CameraPath::new(keyframes).context("building the path")?;
+    path.to_json_file(&args.output).with_context(|| format!("writing {}", args.output.display()))?;
+    println!("wrote {} ({n} frames)", args.output.display());
+    Ok(())
+}
