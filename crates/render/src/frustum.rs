@@ -77,3 +77,40 @@ pub fn frustum_bricks<S: BrickSource + ?Sized>(
         })
         .collect()
 }
+
+/// Sorts `bricks` into a front-to-back visibility order for the rays of `frame`: along every
+/// ray, bricks appear in the order the ray crosses them. For perspective the grid is split into
+/// the octants around the eye's brick (each axis: the eye's brick and beyond it, then the bricks
+/// before it), octants in increasing bit order, and within an octant lexicographically by the
+/// steps away from the eye along z, y, x; a ray from the eye only ever moves away from it, so it
+/// never returns to an earlier octant or step. For parallel projection the single octant is
+/// given by the view direction.
+pub fn sort_front_to_back<S: BrickSource + ?Sized>(source: &S, frame: &CameraFrame, bricks: &mut [usize]) {
+    let grid = source.grid();
+    let counts = grid.counts().map(|c| c as i64);
+    let spacing = Vec3::from(source.spacing());
+    let origin = Vec3::from(source.origin());
+    let bs = grid.brick_size() as f32;
+    // The eye's brick along each axis (may lie outside the grid), or the view direction's sign.
+    let eye: [i64; 3] = std::array::from_fn(|a| {
+        let v = (frame.position[a] - origin[a]) / spacing[a] / bs;
+        v.floor().clamp(-1.0, counts[a] as f32) as i64
+    });
+    let key = |b: usize| -> (u32, i64, i64, i64) {
+        let c = grid.coords(b).map(|x| x as i64);
+        let mut octant = 0u32;
+        let mut steps = [0i64; 3];
+        for a in 0..3 {
+            if frame.parallel {
+                steps[a] = if frame.forward[a] >= 0.0 { c[a] } else { counts[a] - 1 - c[a] };
+            } else if c[a] >= eye[a] {
+                steps[a] = c[a] - eye[a];
+            } else {
+                octant |= 1 << a;
+                steps[a] = eye[a] - 1 - c[a];
+            }
+        }
+        (octant, steps[2], steps[1], steps[0])
+    };
+    bricks.sort_by_key(|&b| key(b));
+}

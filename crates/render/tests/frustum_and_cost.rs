@@ -109,3 +109,47 @@ fn cost_is_the_ray_length_inside_non_empty_bricks() {
     assert!(cell_costs(&bv, &none, &frame, 4, Rect::full(4, 4)).iter().all(|&c| c == 0.0));
     assert!(cell_costs(&bv, &vis, &frame, 4, Rect::full(4, 4)).iter().any(|&c| c > 10.0));
 }
+
+#[test]
+fn front_to_back_order_matches_every_rays_crossing_order() {
+    use sortfirst_render::frustum::sort_front_to_back;
+    let vol = ball([40, 36, 30]);
+    let bv = BrickedVolume::from_volume(&vol, 6).unwrap();
+    let (lo, hi) = vol.world_bounds();
+    let centre = glam::Vec3::from(lo).lerp(glam::Vec3::from(hi), 0.5);
+    // Eyes outside the grid, inside it, and a parallel view.
+    let cams = [
+        Camera::looking_at_box(lo, hi, [0.7, -1.0, 0.4], [0.0, 0.0, 1.0], 30.0),
+        Camera { position: (centre + glam::Vec3::new(3.0, -2.0, 1.0)).into(), focal_point: [0.0, 0.0, 0.0], view_up: [0.0, 0.0, 1.0], view_angle: 120.0, parallel_projection: false, parallel_scale: 1.0 },
+        Camera { parallel_projection: true, parallel_scale: 30.0, ..Camera::looking_at_box(lo, hi, [-0.3, 0.8, -0.5], [0.0, 0.0, 1.0], 30.0) },
+    ];
+    for cam in cams {
+        let frame = cam.frame(24, 20);
+        let mut order: Vec<usize> = (0..bv.bricks().len()).collect();
+        sort_front_to_back(&bv, &frame, &mut order);
+        let mut rank = vec![0; order.len()];
+        for (i, &b) in order.iter().enumerate() {
+            rank[b] = i;
+        }
+        for py in 0..20 {
+            for px in 0..24 {
+                let ray = frame.ray(px, py);
+                // The bricks the ray crosses, by fine stepping through the box.
+                let mut last: Option<usize> = None;
+                for s in 0..4000 {
+                    let p = ray.origin + ray.dir * (s as f32 * 0.05);
+                    let v = (p - glam::Vec3::from(bv.origin())) / glam::Vec3::from(bv.spacing());
+                    if v.cmplt(glam::Vec3::ZERO).any() || v.cmpgt(glam::Vec3::new(39.0, 35.0, 29.0)).any() {
+                        continue;
+                    }
+                    let c = [0, 1, 2].map(|a| ((v[a] / 6.0) as usize).min(bv.grid().counts()[a] - 1));
+                    let b = bv.grid().index(c);
+                    if let Some(l) = last {
+                        assert!(rank[b] >= rank[l], "ray ({px},{py}) crosses brick {l} then {b} against the order");
+                    }
+                    last = Some(b);
+                }
+            }
+        }
+    }
+}

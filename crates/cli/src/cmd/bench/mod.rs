@@ -2,6 +2,7 @@
 //! the absolute numbers and the machine.
 
 pub mod balance;
+pub mod caching;
 pub mod machine;
 pub mod plot;
 pub mod render;
@@ -17,12 +18,15 @@ pub enum BenchCommand {
     /// Load-balance quality (Table 2) and overhead: cost- against performance-based balancing
     /// over an exploration path at several frame skips; balancing time and bytes per frame.
     Balance(balance::BenchBalanceArgs),
+    /// LRU against proximity caching (Table 1): frames whose cache misses exceed a threshold.
+    Caching(caching::BenchCachingArgs),
 }
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Render(a) => render::run(a),
         BenchCommand::Balance(a) => balance::run_bench(a),
+        BenchCommand::Caching(a) => caching::run(a),
     }
 }
 

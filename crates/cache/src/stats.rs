@@ -1,0 +1,98 @@
+//! [`FrameStats`]: what one frame cost the cache, and the Table 1 measure over an animation.
+
+use std::time::Duration;
+
+/// One frame of one unit.
+///
+/// Counting: every requested brick (duplicates removed) is a *hit* (resident, or already
+/// being loaded, when the frame issued it) or a *miss* (loaded because the frame requested
+/// it): `hits + misses == requested`. Precached bricks are not misses, so `misses` is the
+/// paper's "cache misses" of Table 1. Loads that finish in the background are counted in the
+/// frame during which the cache collects them (`precached`, `bytes_loaded`, `load_time`), so
+/// with background threads a precache issued in one frame may be counted in the next.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FrameStats {
+    /// Distinct bricks requested.
+    pub requested: usize,
+    /// Requested bricks handed to the renderer (all of them, unless the frame ended early or
+    /// a load failed).
+    pub served: usize,
+    /// Requested bricks resident (or already loading) when issued.
+    pub hits: usize,
+    /// Requested bricks loaded because they were requested; includes `reloaded`.
+    pub misses: usize,
+    /// Misses of bricks that were resident when the frame began but had to be evicted before
+    /// their turn, to make room for bricks the frame needed earlier (streaming only).
+    pub reloaded: usize,
+    /// Bricks loaded ahead of need (proximity policy) and collected this frame.
+    pub precached: usize,
+    /// Precaches (or loads of an earlier frame no longer needed) whose load failed; a
+    /// requested brick's failure is an error instead.
+    pub precache_failures: usize,
+    /// Resident bricks evicted this frame.
+    pub evictions: usize,
+    /// Bytes of the loads collected this frame.
+    pub bytes_loaded: usize,
+    /// Summed duration of the loads collected this frame (on whichever thread ran them).
+    pub load_time: Duration,
+    /// How long the caller was blocked in the cache waiting for loads (with `threads = 0`:
+    /// the time of the loads run inline).
+    pub waited: Duration,
+    /// Resident bytes when the frame ended.
+    pub resident_bytes: usize,
+    /// The most bytes resident or reserved for loads at any instant of the frame; never more
+    /// than the budget.
+    pub high_water_bytes: usize,
+    /// The frame's requested bricks together are larger than the budget, so they were served
+    /// in several groups, earlier groups released to make room for later ones.
+    pub streamed: bool,
+    /// Groups handed out by `next_group` (0 if the caller took bricks by `next_ready`).
+    pub groups: usize,
+}
+
+impl FrameStats {
+    /// Load time the caller did not wait for: hidden behind rendering by the background
+    /// threads (zero with `threads = 0`).
+    pub fn hidden(&self) -> Duration {
+        self.load_time.saturating_sub(self.waited)
+    }
+
+    /// All bricks loaded this frame, requested or ahead.
+    pub fn loads(&self) -> usize {
+        self.misses + self.precached
+    }
+
+    /// The same statistics with the durations set to zero: what a deterministic replay must
+    /// reproduce exactly.
+    pub fn without_times(&self) -> FrameStats {
+        FrameStats { load_time: Duration::ZERO, waited: Duration::ZERO, ..self.clone() }
+    }
+}
+
+/// Table 1's measure: the percentage of `frames` whose misses exceed `threshold` bricks
+/// ("the percentage of frames of an animation where the cache misses exceed the threshold").
+/// 0 for no frames.
+pub fn percent_frames_above(frames: &[FrameStats], threshold: usize) -> f64 {
+    if frames.is_empty() {
+        return 0.0;
+    }
+    let above = frames.iter().filter(|f| f.misses > threshold).count();
+    100.0 * above as f64 / frames.len() as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentage_above_threshold() {
+        let f = |misses| FrameStats { misses, ..FrameStats::default() };
+        let frames = [f(0), f(3), f(4), f(9)];
+        assert_eq!(percent_frames_above(&frames, 3), 50.0);
+        assert_eq!(percent_frames_above(&frames, 9), 0.0);
+        assert_eq!(percent_frames_above(&[], 1), 0.0);
+        let s = FrameStats { load_time: Duration::from_millis(5), waited: Duration::from_millis(2), ..f(1) };
+        assert_eq!(s.hidden(), Duration::from_millis(3));
+        assert_eq!(s.without_times(), f(1));
+    }
+}
