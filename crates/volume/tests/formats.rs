@@ -684,11 +684,9 @@ fn a_written_file_replaces_an_existing_one() {
 // A real file, when the test data is available.
 
 #[test]
-fn reads_the_mni152_template_when_test_data_is_available() {
-    let Some(dir) = std::env::var_os("SORTFIRST_TEST_DATA") else {
-        println!("skipped: SORTFIRST_TEST_DATA is not set");
-        return;
-    };
+#[ignore = "needs SORTFIRST_TEST_DATA (the MRI head); .ci/run runs it"]
+fn mri_head_reads_as_the_mni152_template() {
+    let dir = std::env::var_os("SORTFIRST_TEST_DATA").expect("SORTFIRST_TEST_DATA must name the folder holding mni152_t1_1mm.nii.gz");
     let path = Path::new(&dir).join("mni152_t1_1mm.nii.gz");
     let h = read_header(&path).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(h.dims, [197, 233, 189]);

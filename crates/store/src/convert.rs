@@ -1,0 +1,410 @@
+//! Writing a store: a volume (from a file, from memory or from a generator) streamed into a Zarr
+//! v3 array one layer of chunks at a time.
+//!
+//! Layout: shape `[nz, ny, nx]` (Zarr's C order, so `zarr.open(path)[:][k, j, i]` is sample
+//! `(i, j, k)`), the volume's stored type, a regular grid of `brick_size`³ chunks (edge chunks
+//! partial: the samples past the volume are zero), chunk keys `c/z/y/x`, and the codec chain
+//! of [`Codec`]. Chunk `c` holds samples `[c·B, (c+1)·B)`, which brick `c` owns (its owned range
+//! `[c·B, min((c+1)·B, dims−1)]` adds one shared boundary position); a brick's stored region,
+//! one ghost layer wider, reaches into the neighbouring chunks, which [`crate::BrickStore`]
+//! reads too.
+//!
+//! Streaming: the writer takes slabs of `brick_size` whole z-planes (one chunk layer), writes
+//! their chunks and folds every plane into the min/max of each brick whose stored region holds
+//! it. No slab overlap is needed: a plane is seen once and counted towards every brick that
+//! stores it (ghost planes included). The bin masks follow at the end from each brick's min and
+//! max and the volume's range (see [`crate::metadata`] for why that equals the per-cell union),
+//! so memory stays at one slab whatever the volume's size.
+//!
+//! Atomicity: the array is written into a temporary directory next to the destination, its
+//! `zarr.json` (the one file that makes it an array, and the one holding the sortfirst
+//! attributes) last, and the directory is renamed into place only then. An error or a panic
+//! removes the temporary directory; a killed process leaves it behind under its temporary name
+//! (`.NAME.partial-PID-N`), without `zarr.json`, so it never looks like a store. zarrs syncs
+//! every file it writes (`fsync`) before returning, and the parent directory is synced after
+//! the rename, so a finished convert survives a power failure too; the per-chunk syncs are
+//! also what bounds the write speed of small chunks.
+
+use crate::codec::{zarr_data_type, zero_fill, Codec, StoreScalar};
+use crate::error::StoreError;
+use crate::metadata::{bins_of_range, StoreMetadata, ATTRIBUTE};
+use rayon::prelude::*;
+use sortfirst_volume::bricks::{BinMapping, ValueRange, DEFAULT_GHOST};
+use sortfirst_volume::generate::{self, GeneratorKind};
+use sortfirst_volume::volume::MAX_DIM;
+use sortfirst_volume::{formats, memory, BrickGrid, Scalar, ScalarType, Volume, VolumeHeader};
+use std::borrow::Cow;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+use zarrs::array::{Array, ArrayBuilder, CodecOptions};
+use zarrs::filesystem::FilesystemStore;
+
+/// What a convert wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StoreSummary {
+    /// The store's path (the `out` argument).
+    pub path: PathBuf,
+    pub header: VolumeHeader,
+    pub brick_size: usize,
+    pub codec: Codec,
+    /// Bricks per axis and in all.
+    pub brick_counts: [usize; 3],
+    pub n_bricks: usize,
+    /// Chunks written (one per `brick_size`³ block of samples, edge chunks included).
+    pub n_chunks: usize,
+    /// The volume's stored minimum and maximum.
+    pub value_range: [f32; 2],
+    /// Bytes of the samples in memory.
+    pub sample_bytes: u64,
+    /// Bytes of the store's files on disk (chunks and metadata).
+    pub stored_bytes: u64,
+}
+
+/// Converts the volume file `input` (any format [`formats::read_volume`] reads) into a store at
+/// `out`, with chunks and bricks of `brick_size` samples per axis, compressed with `codec`.
+/// `progress(done, total)` is told the z-planes written after each chunk layer.
+///
+/// The input is read whole, so it must fit the memory limit ([`memory::check_fits`]); a larger
+/// file gives [`StoreError::TooLarge`] before anything is read or written. (Generated volumes of
+/// any size stream through [`convert_generated`].) `out` must not exist.
+pub fn convert(
+    input: &Path,
+    out: &Path,
+    brick_size: usize,
+    codec: Codec,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<StoreSummary, StoreError> {
+    let header = formats::read_header(input).map_err(|e| StoreError::volume(input, "reading the header", e))?;
+    let what = format!(
+        "convert reads the input whole before bricking it; a {:?} {} volume ({}) does not fit in memory \
+         (files larger than memory cannot be converted yet; generated volumes of any size can, with convert_generated)",
+        header.dims,
+        header.scalar_type,
+        memory::human_bytes(header.data_bytes())
+    );
+    memory::check_fits(&format!("{} ({:?} {})", input.display(), header.dims, header.scalar_type), header.data_bytes())
+        .map_err(|e| StoreError::volume(input, &what, e))?;
+    check_output(out)?;
+    let volume = formats::read_volume(input).map_err(|e| StoreError::volume(input, &what, e))?;
+    convert_volume(&volume, out, brick_size, codec, progress)
+}
+
+/// Converts a volume in memory into a store at `out` (see [`convert`]).
+pub fn convert_volume(
+    volume: &Volume,
+    out: &Path,
+    brick_size: usize,
+    codec: Codec,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<StoreSummary, StoreError> {
+    let header = volume.header();
+    let plane = header.dims[0] * header.dims[1];
+    sortfirst_volume::with_voxels!(volume.data(), |v| write_store(&header, out, brick_size, codec, progress, |z| {
+        Ok(Cow::Borrowed(&v[z.start * plane..z.end * plane]))
+    }))
+}
+
+/// Generates a volume with [`generate::fill_slab`] straight into a store at `out`, one chunk
+/// layer (`brick_size` z-planes) at a time, so a volume far larger than memory (2048×1024×1878)
+/// never exists whole: memory use is about one slab of f32 values plus one of samples. The
+/// samples equal those of [`generate::generate`] (header: unit spacing, origin 0).
+pub fn convert_generated(
+    kind: GeneratorKind,
+    dims: [usize; 3],
+    scalar_type: ScalarType,
+    out: &Path,
+    brick_size: usize,
+    codec: Codec,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<StoreSummary, StoreError> {
+    check_dims(out, dims)?;
+    let header = generate::header(dims, scalar_type);
+    let plane = dims[0] * dims[1];
+    let slab_bytes = (brick_size.min(dims[2]) * plane * 4) as u64;
+    memory::check_fits(&format!("a slab of {brick_size} generated planes of {dims:?}"), slab_bytes)
+        .map_err(|e| StoreError::volume(out, "generating slab by slab", e))?;
+    let mut values = Vec::<f32>::new();
+    match scalar_type {
+        ScalarType::U8 => generated::<u8>(kind, &header, out, brick_size, codec, progress, &mut values),
+        ScalarType::U16 => generated::<u16>(kind, &header, out, brick_size, codec, progress, &mut values),
+        ScalarType::I16 => generated::<i16>(kind, &header, out, brick_size, codec, progress, &mut values),
+        ScalarType::F32 => generated::<f32>(kind, &header, out, brick_size, codec, progress, &mut values),
+    }
+}
+
+fn generated<T: StoreScalar>(
+    kind: GeneratorKind,
+    header: &VolumeHeader,
+    out: &Path,
+    brick_size: usize,
+    codec: Codec,
+    progress: &mut dyn FnMut(usize, usize),
+    values: &mut Vec<f32>,
+) -> Result<StoreSummary, StoreError> {
+    let dims = header.dims;
+    let plane = dims[0] * dims[1];
+    write_store::<T>(header, out, brick_size, codec, progress, |z| {
+        values.resize(z.len() * plane, 0.0);
+        generate::fill_slab(kind, dims, z, values);
+        // As generate::generate quantises (its quantize_into is private to the volume crate).
+        let samples = values
+            .par_iter()
+            .with_min_len(4096)
+            .map(|&v| T::from_f32(generate::quantize(v, T::TYPE)))
+            .collect::<Vec<T>>();
+        Ok(Cow::Owned(samples))
+    })
+}
+
+/// Removes the temporary directory unless the store was renamed into place.
+struct TempDir {
+    path: PathBuf,
+    keep: bool,
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        if !self.keep {
+            let _ = std::fs::remove_dir_all(&self.path);
+        }
+    }
+}
+
+/// `out` must not exist and must have a name.
+fn check_output(out: &Path) -> Result<(), StoreError> {
+    if out.file_name().is_none() {
+        return Err(StoreError::InvalidArgument {
+            path: out.to_path_buf(),
+            argument: "out",
+            message: "the store path needs a final name".into(),
+        });
+    }
+    if out.symlink_metadata().is_ok() {
+        return Err(StoreError::Exists { path: out.to_path_buf() });
+    }
+    Ok(())
+}
+
+fn check_dims(out: &Path, dims: [usize; 3]) -> Result<(), StoreError> {
+    if dims.iter().all(|&d| d >= 1 && d as u64 <= MAX_DIM) {
+        return Ok(());
+    }
+    Err(StoreError::InvalidArgument {
+        path: out.to_path_buf(),
+        argument: "dims",
+        message: format!("{dims:?}: every dimension must be between 1 and {MAX_DIM}"),
+    })
+}
+
+/// A fresh temporary directory beside `out`.
+fn temp_dir_for(out: &Path) -> Result<TempDir, StoreError> {
+    static COUNTER: AtomicUsize = AtomicUsize::new(0);
+    let parent = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let path = parent.join(format!(".{name}.partial-{}-{n}", std::process::id()));
+    std::fs::create_dir(&path).map_err(|e| StoreError::io(&path, "create the temporary store directory", e))?;
+    Ok(TempDir { path, keep: false })
+}
+
+/// The writer behind every convert: slabs of whole z-planes from `slab(z_range)` (exactly the
+/// planes asked for, `x` fastest), one chunk layer each.
+fn write_store<'s, T: StoreScalar>(
+    header: &VolumeHeader,
+    out: &Path,
+    brick_size: usize,
+    codec: Codec,
+    progress: &mut dyn FnMut(usize, usize),
+    mut slab: impl FnMut(Range<usize>) -> Result<Cow<'s, [T]>, StoreError>,
+) -> Result<StoreSummary, StoreError> {
+    debug_assert_eq!(header.scalar_type, T::TYPE);
+    check_output(out)?;
+    check_dims(out, header.dims)?;
+    let dims = header.dims;
+    let grid = BrickGrid::new(dims, brick_size, DEFAULT_GHOST).map_err(|e| StoreError::InvalidArgument {
+        path: out.to_path_buf(),
+        argument: "brick_size",
+        message: e.to_string(),
+    })?;
+    let b = brick_size;
+    let chunk_counts = dims.map(|d| d.div_ceil(b));
+    let type_size = T::TYPE.size_bytes();
+    let plane = dims[0] * dims[1];
+    // One slab, plus one chunk buffer per thread.
+    let need = (b.min(dims[2]) * plane + b * b * b * rayon::current_num_threads()) * type_size;
+    memory::check_fits(&format!("a slab of {b} planes of {dims:?} {}", T::TYPE), need as u64)
+        .map_err(|e| StoreError::volume(out, "writing slab by slab", e))?;
+
+    let tmp = temp_dir_for(out)?;
+    let store = FilesystemStore::new(&tmp.path).map_err(|e| StoreError::zarr(&tmp.path, "create the store", e))?;
+    let chain = codec.bytes_to_bytes(type_size).map_err(|m| StoreError::InvalidArgument {
+        path: out.to_path_buf(),
+        argument: "codec",
+        message: m,
+    })?;
+    let shape: Vec<u64> = [dims[2], dims[1], dims[0]].iter().map(|&d| d as u64).collect();
+    let mut array = ArrayBuilder::new(shape, vec![b as u64; 3], zarr_data_type(T::TYPE), zero_fill(T::TYPE))
+        .bytes_to_bytes_codecs(chain)
+        .dimension_names(Some(["z", "y", "x"]))
+        .build(Arc::new(store), "/")
+        .map_err(|e| StoreError::zarr(&tmp.path, "create the array", e))?;
+
+    let [cx, cy, _] = grid.counts();
+    let mut ranges: Vec<ValueRange> = vec![[f32::INFINITY, f32::NEG_INFINITY]; grid.n_bricks()];
+    for cz in 0..chunk_counts[2] {
+        let z = cz * b..((cz + 1) * b).min(dims[2]);
+        let data = slab(z.clone())?;
+        assert_eq!(data.len(), z.len() * plane, "slab of planes {z:?}");
+        // Per plane, per brick column: the min/max over the brick's stored x and y ranges.
+        let per_plane: Vec<Vec<ValueRange>> = data.par_chunks(plane).map(|p| column_ranges(p, &grid)).collect();
+        for (dz, cols) in per_plane.iter().enumerate() {
+            let zabs = z.start + dz;
+            for bz in (zabs / b).saturating_sub(1)..=(zabs / b + 1).min(grid.counts()[2] - 1) {
+                let (first, ext) = grid.stored([0, 0, bz]);
+                if zabs < first[2] || zabs >= first[2] + ext[2] {
+                    continue;
+                }
+                let layer = &mut ranges[bz * cx * cy..(bz + 1) * cx * cy];
+                for (r, c) in layer.iter_mut().zip(cols) {
+                    *r = [r[0].min(c[0]), r[1].max(c[1])];
+                }
+            }
+        }
+        write_chunk_layer(&array, &tmp.path, &data, dims, b, cz, &chunk_counts)?;
+        drop(data);
+        progress(z.end, dims[2]);
+    }
+
+    // Every sample lies in some brick's stored region, so the bricks' ranges give the volume's.
+    let value_range = ranges.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |a, r| [a[0].min(r[0]), a[1].max(r[1])]);
+    let mapping = BinMapping { min: value_range[0], max: value_range[1] };
+    let bins = ranges.iter().map(|r| bins_of_range(*r, &mapping)).collect();
+    let meta = StoreMetadata { header: header.clone(), value_range, brick_size: b, ghost: DEFAULT_GHOST, bins, ranges };
+    array.attributes_mut().insert(ATTRIBUTE.to_string(), meta.to_json());
+    array.store_metadata().map_err(|e| StoreError::zarr(&tmp.path, "write zarr.json", e))?;
+    drop(array);
+    let stored_bytes = dir_bytes(&tmp.path)?;
+    if out.symlink_metadata().is_ok() {
+        return Err(StoreError::Exists { path: out.to_path_buf() });
+    }
+    std::fs::rename(&tmp.path, out).map_err(|e| StoreError::io(out, "rename the finished store into place", e))?;
+    let mut tmp = tmp;
+    tmp.keep = true;
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        // Makes the rename durable; a failure here leaves a complete store, so it is not fatal.
+        let _ = std::fs::File::open(parent).and_then(|d| d.sync_all());
+    }
+    Ok(StoreSummary {
+        path: out.to_path_buf(),
+        header: header.clone(),
+        brick_size: b,
+        codec,
+        brick_counts: grid.counts(),
+        n_bricks: grid.n_bricks(),
+        n_chunks: chunk_counts.iter().product(),
+        value_range,
+        sample_bytes: header.data_bytes(),
+        stored_bytes,
+    })
+}
+
+/// For one z-plane: per brick column `(bx, by)` (x fastest), the min and max of the plane's
+/// samples inside the brick's stored x and y ranges.
+fn column_ranges<T: Scalar>(p: &[T], grid: &BrickGrid) -> Vec<ValueRange> {
+    let [nx, ny, _] = grid.dims();
+    let [cx, cy, _] = grid.counts();
+    let xs: Vec<Range<usize>> = (0..cx)
+        .map(|bx| {
+            let (f, e) = grid.stored([bx, 0, 0]);
+            f[0]..f[0] + e[0]
+        })
+        .collect();
+    // Per row, per x brick.
+    let mut rows = Vec::with_capacity(ny * cx);
+    for row in p.chunks_exact(nx) {
+        for x in &xs {
+            let s = &row[x.clone()];
+            let (mut lo, mut hi) = (s[0], s[0]);
+            for &v in &s[1..] {
+                if v < lo {
+                    lo = v;
+                }
+                if v > hi {
+                    hi = v;
+                }
+            }
+            rows.push([lo.to_f32(), hi.to_f32()]);
+        }
+    }
+    let mut out = vec![[f32::INFINITY, f32::NEG_INFINITY]; cx * cy];
+    for by in 0..cy {
+        let (f, e) = grid.stored([0, by, 0]);
+        for j in f[1]..f[1] + e[1] {
+            for bx in 0..cx {
+                let (r, c) = (&mut out[bx + cx * by], rows[bx + cx * j]);
+                *r = [r[0].min(c[0]), r[1].max(c[1])];
+            }
+        }
+    }
+    out
+}
+
+/// Encodes and writes the chunks of chunk layer `cz` from `data` (its planes), in parallel.
+/// Edge chunks are padded with zeros past the volume; every chunk is written, even one that is
+/// all fill value, so that a missing chunk always means damage.
+fn write_chunk_layer<T: StoreScalar>(
+    array: &Array<FilesystemStore>,
+    tmp: &Path,
+    data: &[T],
+    dims: [usize; 3],
+    b: usize,
+    cz: usize,
+    chunk_counts: &[usize; 3],
+) -> Result<(), StoreError> {
+    let [nx, ny, _] = dims;
+    let planes = data.len() / (nx * ny);
+    let options = CodecOptions::default().with_store_empty_chunks(true);
+    (0..chunk_counts[0] * chunk_counts[1]).into_par_iter().try_for_each(|i| {
+        let (ccx, ccy) = (i % chunk_counts[0], i / chunk_counts[0]);
+        let mut buf = vec![T::default(); b * b * b];
+        let (x0, y0) = (ccx * b, ccy * b);
+        let w = b.min(nx - x0);
+        for z in 0..planes {
+            for y in 0..b.min(ny - y0) {
+                let s = x0 + nx * ((y0 + y) + ny * z);
+                let d = b * (y + b * z);
+                buf[d..d + w].copy_from_slice(&data[s..s + w]);
+            }
+        }
+        let indices = [cz as u64, ccy as u64, ccx as u64];
+        array.store_chunk_opt(&indices, &buf[..], &options).map_err(|e| StoreError::WriteChunk {
+            path: tmp.to_path_buf(),
+            chunk: [ccx, ccy, cz],
+            key: array.chunk_key(&indices).to_string(),
+            source: Box::new(e),
+        })
+    })
+}
+
+/// Bytes of the regular files under `dir`.
+fn dir_bytes(dir: &Path) -> Result<u64, StoreError> {
+    let mut total = 0;
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).map_err(|e| StoreError::io(&d, "list the store", e))? {
+            let entry = entry.map_err(|e| StoreError::io(&d, "list the store", e))?;
+            let meta = entry.metadata().map_err(|e| StoreError::io(entry.path(), "stat", e))?;
+            if meta.is_dir() {
+                stack.push(entry.path());
+            } else {
+                total += meta.len();
+            }
+        }
+    }
+    Ok(total)
+}

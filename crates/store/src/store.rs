@@ -1,0 +1,298 @@
+//! Reading a store: [`BrickStore`] opens the Zarr array, checks its metadata, and serves bricks
+//! (their stored regions with ghost voxels, exactly what [`sortfirst_volume::Brick::data`]
+//! holds) assembled from the brick's chunk and its neighbours.
+
+use crate::cache::{CacheStats, ChunkCache};
+use crate::codec::{zarr_data_type, zarr_type_name, StoreScalar};
+use crate::error::StoreError;
+use crate::metadata::StoreMetadata;
+use sortfirst_volume::bricks::{BinMapping, ValueRange};
+use sortfirst_volume::{memory, BinMask, BrickGrid, ScalarType, Volume, VolumeHeader, VoxelData};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use zarrs::array::{Array, ArrayCreateError};
+use zarrs::filesystem::FilesystemStore;
+
+/// Decoded-chunk cache budget of [`BrickStore::open`].
+pub const DEFAULT_CACHE_BYTES: usize = 128 << 20;
+
+/// A bricked volume on disk, opened for reading. Cheap to share: every method takes `&self`,
+/// and it is `Send + Sync`, so render units read bricks from background threads.
+pub struct BrickStore {
+    path: PathBuf,
+    array: Array<FilesystemStore>,
+    meta: StoreMetadata,
+    grid: BrickGrid,
+    /// Chunks per axis, x first (the Zarr chunk grid reversed).
+    chunk_counts: [usize; 3],
+    cache: ChunkCache,
+}
+
+impl std::fmt::Debug for BrickStore {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("BrickStore")
+            .field("path", &self.path)
+            .field("header", &self.meta.header)
+            .field("brick_size", &self.meta.brick_size)
+            .finish_non_exhaustive()
+    }
+}
+
+impl BrickStore {
+    /// Opens the store at `path` with a decoded-chunk cache of [`DEFAULT_CACHE_BYTES`].
+    pub fn open(path: &Path) -> Result<Self, StoreError> {
+        Self::open_with_cache(path, DEFAULT_CACHE_BYTES)
+    }
+
+    /// Opens the store at `path`, keeping up to `cache_bytes` of decoded chunks (0: none).
+    ///
+    /// Checks the Zarr metadata against the sortfirst attributes: shape `[nz, ny, nx]`, data
+    /// type, regular chunks of `brick_size`³, and every attribute field (see
+    /// [`crate::metadata`]). A missing `zarr.json`, as an interrupted convert leaves, is an error.
+    pub fn open_with_cache(path: &Path, cache_bytes: usize) -> Result<Self, StoreError> {
+        let meta_file = path.join("zarr.json");
+        if !meta_file.is_file() {
+            let why = if path.exists() {
+                "no zarr.json in it: not a Zarr array, or an interrupted convert"
+            } else {
+                "no such store"
+            };
+            return Err(StoreError::metadata(path, "zarr.json", why));
+        }
+        let store = FilesystemStore::new(path).map_err(|e| StoreError::zarr(path, "open the directory", e))?;
+        let array = Array::open(Arc::new(store), "/").map_err(|e| match e {
+            ArrayCreateError::MissingMetadata => StoreError::metadata(path, "zarr.json", "missing"),
+            e => StoreError::zarr(path, "read zarr.json", e),
+        })?;
+        let meta = StoreMetadata::from_json(path, array.attributes())?;
+        let grid = meta.grid();
+        let [nx, ny, nz] = meta.header.dims;
+        let shape = [nz as u64, ny as u64, nx as u64];
+        if array.shape() != shape {
+            return Err(StoreError::metadata(
+                path,
+                "shape",
+                format!(
+                    "{:?}, but sortfirst.dims {:?} needs [nz, ny, nx] = {shape:?}",
+                    array.shape(),
+                    meta.header.dims
+                ),
+            ));
+        }
+        let t = meta.header.scalar_type;
+        if *array.data_type() != zarr_data_type(t) {
+            return Err(StoreError::metadata(
+                path,
+                "data_type",
+                format!("not {} as sortfirst.scalar_type `{t}` needs", zarr_type_name(t)),
+            ));
+        }
+        let b = meta.brick_size;
+        let chunk_counts = meta.header.dims.map(|d| d.div_ceil(b));
+        let want_grid = [chunk_counts[2], chunk_counts[1], chunk_counts[0]].map(|c| c as u64);
+        let chunk_shape = array.chunk_shape_usize(&[0, 0, 0]).ok();
+        if array.chunk_grid_shape() != want_grid || chunk_shape.as_deref() != Some(&[b, b, b][..]) {
+            return Err(StoreError::metadata(
+                path,
+                "chunk_grid",
+                format!("chunks must be regular {b}x{b}x{b} (sortfirst.brick_size), found shape {chunk_shape:?}"),
+            ));
+        }
+        Ok(Self { path: path.to_path_buf(), array, meta, grid, chunk_counts, cache: ChunkCache::new(cache_bytes) })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The volume's header: dims, spacing, origin, stored type and value scale.
+    pub fn header(&self) -> VolumeHeader {
+        self.meta.header.clone()
+    }
+
+    /// The brick grid: the same geometry [`sortfirst_volume::BrickedVolume`] uses for this
+    /// volume and brick size.
+    pub fn grid(&self) -> BrickGrid {
+        self.grid
+    }
+
+    /// The map from stored values to bins, over the volume's stored value range.
+    pub fn bin_mapping(&self) -> BinMapping {
+        self.meta.mapping()
+    }
+
+    /// The volume's stored minimum and maximum.
+    pub fn value_range(&self) -> [f32; 2] {
+        self.meta.value_range
+    }
+
+    /// The bins a trilinear sample in brick `brick_idx` can take (as
+    /// [`sortfirst_volume::Brick::bins`]).
+    ///
+    /// # Panics
+    /// When `brick_idx` is not below `grid().n_bricks()`.
+    pub fn brick_bins(&self, brick_idx: usize) -> BinMask {
+        self.meta.bins[brick_idx]
+    }
+
+    /// The stored minimum and maximum over brick `brick_idx`'s stored region (as
+    /// [`sortfirst_volume::Brick::range`]).
+    ///
+    /// # Panics
+    /// When `brick_idx` is not below `grid().n_bricks()`.
+    pub fn brick_range(&self, brick_idx: usize) -> ValueRange {
+        self.meta.ranges[brick_idx]
+    }
+
+    /// Hits and misses of the decoded-chunk cache so far.
+    pub fn cache_stats(&self) -> CacheStats {
+        self.cache.stats()
+    }
+
+    /// Drops every decoded chunk held by the cache.
+    pub fn clear_cache(&self) {
+        self.cache.clear();
+    }
+
+    /// The stored samples of brick `brick_idx`: the region [`BrickGrid::stored`] gives for its
+    /// coordinates (owned range plus ghost layer, clamped to the volume), `x` fastest, in the
+    /// volume's stored type. Equal to [`sortfirst_volume::Brick::data`] of the same brick.
+    ///
+    /// A chunk that is missing or cannot be decoded gives [`StoreError::MissingChunk`] or
+    /// [`StoreError::CorruptChunk`], naming the brick, its coordinates and the chunk.
+    pub fn read_brick(&self, brick_idx: usize) -> Result<VoxelData, StoreError> {
+        let n = self.grid.n_bricks();
+        if brick_idx >= n {
+            return Err(StoreError::NoSuchBrick { path: self.path.clone(), brick: brick_idx, n_bricks: n });
+        }
+        let coords = self.grid.coords(brick_idx);
+        let (first, ext) = self.grid.stored(coords);
+        Ok(match self.meta.header.scalar_type {
+            ScalarType::U8 => VoxelData::U8(self.read_region(first, ext, Some(brick_idx))?),
+            ScalarType::U16 => VoxelData::U16(self.read_region(first, ext, Some(brick_idx))?),
+            ScalarType::I16 => VoxelData::I16(self.read_region(first, ext, Some(brick_idx))?),
+            ScalarType::F32 => VoxelData::F32(self.read_region(first, ext, Some(brick_idx))?),
+        })
+    }
+
+    /// Reads the whole volume into memory, after checking it fits the memory limit. For small
+    /// stores and tests; a renderer reads bricks. Chunks bypass the cache.
+    pub fn read_volume(&self) -> Result<Volume, StoreError> {
+        let header = &self.meta.header;
+        memory::check_fits(
+            &format!("reading the whole store ({:?} {})", header.dims, header.scalar_type),
+            header.data_bytes(),
+        )
+        .map_err(|e| StoreError::volume(&self.path, "the volume does not fit in memory", e))?;
+        let dims = header.dims;
+        let data = match header.scalar_type {
+            ScalarType::U8 => VoxelData::U8(self.read_region([0; 3], dims, None)?),
+            ScalarType::U16 => VoxelData::U16(self.read_region([0; 3], dims, None)?),
+            ScalarType::I16 => VoxelData::I16(self.read_region([0; 3], dims, None)?),
+            ScalarType::F32 => VoxelData::F32(self.read_region([0; 3], dims, None)?),
+        };
+        Volume::new(header, data).map_err(|e| StoreError::volume(&self.path, "the stored samples", e))
+    }
+
+    /// The samples of the box `first .. first + ext` (volume coordinates, x fastest), copied
+    /// out of every chunk the box meets. `brick` (the brick being read, named in errors) goes
+    /// through the cache; `None` (the whole volume) bypasses it.
+    fn read_region<T: StoreScalar>(
+        &self,
+        first: [usize; 3],
+        ext: [usize; 3],
+        brick: Option<usize>,
+    ) -> Result<Vec<T>, StoreError> {
+        let b = self.meta.brick_size;
+        let mut out = vec![T::default(); ext.iter().product()];
+        let lo_chunk = first.map(|f| f / b);
+        let hi_chunk: [usize; 3] = std::array::from_fn(|a| (first[a] + ext[a] - 1) / b);
+        for cz in lo_chunk[2]..=hi_chunk[2] {
+            for cy in lo_chunk[1]..=hi_chunk[1] {
+                for cx in lo_chunk[0]..=hi_chunk[0] {
+                    let c = [cx, cy, cz];
+                    let chunk = self.chunk::<T>(c, brick)?;
+                    let src = T::slice(&chunk).expect("chunk decoded in the store's type");
+                    // The part of the box inside this chunk, volume coordinates, half-open.
+                    let lo: [usize; 3] = std::array::from_fn(|a| first[a].max(c[a] * b));
+                    let hi: [usize; 3] = std::array::from_fn(|a| (first[a] + ext[a]).min((c[a] + 1) * b));
+                    let len = hi[0] - lo[0];
+                    for z in lo[2]..hi[2] {
+                        for y in lo[1]..hi[1] {
+                            let s = (lo[0] - cx * b) + b * ((y - cy * b) + b * (z - cz * b));
+                            let d = (lo[0] - first[0]) + ext[0] * ((y - first[1]) + ext[1] * (z - first[2]));
+                            out[d..d + len].copy_from_slice(&src[s..s + len]);
+                        }
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// The decoded chunk at chunk coordinates `c` (x first), from the cache or the store. Errors
+    /// name `brick`, or without one the brick whose owned range starts in the chunk (the last
+    /// brick for the one-plane chunks past the last brick).
+    fn chunk<T: StoreScalar>(&self, c: [usize; 3], brick: Option<usize>) -> Result<Arc<VoxelData>, StoreError> {
+        let cached = brick.is_some();
+        let counts = self.grid.counts();
+        let brick = brick.unwrap_or_else(|| self.grid.index(std::array::from_fn(|a| c[a].min(counts[a] - 1))));
+        let key = c[0] + self.chunk_counts[0] * (c[1] + self.chunk_counts[1] * c[2]);
+        if cached {
+            if let Some(hit) = self.cache.get(key) {
+                return Ok(hit);
+            }
+        }
+        let indices = [c[2] as u64, c[1] as u64, c[0] as u64];
+        let b = self.meta.brick_size;
+        let coords = self.grid.coords(brick);
+        let store_key = || self.array.chunk_key(&indices).to_string();
+        let data = match self.array.retrieve_chunk_if_exists::<Vec<T>>(&indices) {
+            Ok(Some(v)) if v.len() == b * b * b => Arc::new(T::wrap(v)),
+            Ok(Some(v)) => {
+                return Err(StoreError::CorruptChunk {
+                    path: self.path.clone(),
+                    brick,
+                    coords,
+                    chunk: c,
+                    key: store_key(),
+                    source: format!("decoded to {} samples, expected {}", v.len(), b * b * b).into(),
+                })
+            }
+            Ok(None) => {
+                return Err(StoreError::MissingChunk {
+                    path: self.path.clone(),
+                    brick,
+                    coords,
+                    chunk: c,
+                    key: store_key(),
+                })
+            }
+            Err(e) => {
+                return Err(StoreError::CorruptChunk {
+                    path: self.path.clone(),
+                    brick,
+                    coords,
+                    chunk: c,
+                    key: store_key(),
+                    source: Box::new(e),
+                })
+            }
+        };
+        if cached {
+            self.cache.insert(key, data.clone());
+        }
+        Ok(data)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn brick_store_is_send_and_sync() {
+        fn check<T: Send + Sync>() {}
+        check::<BrickStore>();
+    }
+}

@@ -1,0 +1,158 @@
+//! Stores give back exactly what they were made from, brick by brick, for every codec, voxel
+//! type and awkward shape, and each way of making one gives the same store.
+
+mod common;
+
+use common::{assert_store_matches, quiet, test_volume};
+use sortfirst_store::{convert, convert_generated, convert_volume, BrickStore, Codec, StoreError};
+use sortfirst_volume::generate::{self, GeneratorKind};
+use sortfirst_volume::{formats, ScalarType};
+
+#[test]
+fn every_codec_type_and_shape_round_trips() {
+    let dir = tempfile::tempdir().unwrap();
+    // Non-cubic dims not divisible by the brick size; dims - 1 divisible by it (a last chunk
+    // layer one plane thick that no brick owns); a volume thinner than a brick; one sample.
+    let shapes: [([usize; 3], &[usize]); 4] =
+        [([37, 20, 13], &[8, 17]), ([17, 9, 33], &[8, 2]), ([3, 40, 2], &[16]), ([1, 1, 1], &[2])];
+    let mut n = 0;
+    for t in ScalarType::ALL {
+        for (dims, sizes) in shapes {
+            let vol = test_volume(dims, t);
+            for &bs in sizes {
+                for codec in Codec::ALL {
+                    let what = format!("{t} {dims:?} brick {bs} {codec}");
+                    let out = dir.path().join(format!("s{n}.zarr"));
+                    n += 1;
+                    let mut calls = Vec::new();
+                    let summary =
+                        convert_volume(&vol, &out, bs, codec, &mut |d, total| calls.push((d, total))).unwrap();
+                    assert_eq!(calls.last(), Some(&(dims[2], dims[2])), "{what}: progress");
+                    assert!(calls.windows(2).all(|w| w[0].0 < w[1].0), "{what}: progress increases");
+                    assert_eq!(summary.value_range, vol.value_range(), "{what}");
+                    assert_eq!(summary.n_chunks, dims.iter().map(|d| d.div_ceil(bs)).product::<usize>());
+                    assert!(summary.stored_bytes > 0);
+                    let store = BrickStore::open(&out).unwrap();
+                    assert_store_matches(&store, &vol, bs, &what);
+                    // Without the decoded-chunk cache, too.
+                    let uncached = BrickStore::open_with_cache(&out, 0).unwrap();
+                    for i in 0..store.grid().n_bricks() {
+                        assert_eq!(uncached.read_brick(i).unwrap(), store.read_brick(i).unwrap(), "{what}: {i}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn generated_streaming_equals_converting_the_generated_volume() {
+    let dir = tempfile::tempdir().unwrap();
+    for (kind, t, dims, bs) in [
+        (GeneratorKind::SheppLogan, ScalarType::I16, [30, 26, 21], 8),
+        (GeneratorKind::Cloud, ScalarType::U8, [24, 17, 40], 16),
+        (GeneratorKind::MarschnerLobb, ScalarType::F32, [19, 19, 19], 6),
+        (GeneratorKind::Shells, ScalarType::U16, [16, 16, 17], 4),
+    ] {
+        let what = format!("{kind} {t} {dims:?} brick {bs}");
+        let a = dir.path().join(format!("{kind}-{t}-gen.zarr"));
+        let b = dir.path().join(format!("{kind}-{t}-vol.zarr"));
+        let vol = generate::generate(kind, dims, t).unwrap();
+        let sa = convert_generated(kind, dims, t, &a, bs, Codec::Zstd, &mut quiet()).unwrap();
+        let sb = convert_volume(&vol, &b, bs, Codec::Zstd, &mut quiet()).unwrap();
+        assert_eq!(sa.value_range, sb.value_range, "{what}");
+        let (sa_store, sb_store) = (BrickStore::open(&a).unwrap(), BrickStore::open(&b).unwrap());
+        assert_store_matches(&sa_store, &vol, bs, &what);
+        assert_store_matches(&sb_store, &vol, bs, &what);
+        // The same metadata, byte for byte.
+        let meta = |p: &std::path::Path| std::fs::read_to_string(p.join("zarr.json")).unwrap();
+        assert_eq!(meta(&a), meta(&b), "{what}: zarr.json");
+    }
+}
+
+#[test]
+fn converting_a_file_keeps_spacing_origin_and_scale() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = test_volume([21, 14, 9], ScalarType::I16);
+    let mut header = vol.header();
+    header.origin = [1.5, -2.0, 0.25];
+    header.value_scale = sortfirst_volume::ValueScale { slope: 0.5, inter: -3.0 };
+    let vol = sortfirst_volume::Volume::new(&header, vol.data().clone()).unwrap();
+    let file = dir.path().join("ct.raw");
+    formats::write_volume(&file, &vol).unwrap();
+    let from_file = formats::read_volume(&file).unwrap();
+    let out = dir.path().join("ct.zarr");
+    let summary = convert(&file, &out, 8, Codec::BloscLz4, &mut quiet()).unwrap();
+    assert_eq!(summary.header, from_file.header());
+    let store = BrickStore::open(&out).unwrap();
+    assert_store_matches(&store, &from_file, 8, "raw file");
+}
+
+#[test]
+fn convert_refuses_existing_output_bad_brick_size_and_missing_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = test_volume([5, 5, 5], ScalarType::U8);
+    let out = dir.path().join("a.zarr");
+    std::fs::create_dir(&out).unwrap();
+    let err = convert_volume(&vol, &out, 4, Codec::Zstd, &mut quiet()).unwrap_err();
+    assert!(matches!(err, StoreError::Exists { .. }), "{err}");
+    assert!(err.to_string().contains("a.zarr"), "{err}");
+
+    let out = dir.path().join("b.zarr");
+    let err = convert_volume(&vol, &out, 1, Codec::Zstd, &mut quiet()).unwrap_err();
+    assert!(matches!(err, StoreError::InvalidArgument { argument: "brick_size", .. }), "{err}");
+    assert!(!out.exists());
+    // Nothing left behind, not even the temporary directory.
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+
+    let err = convert(&dir.path().join("nope.raw"), &out, 4, Codec::Zstd, &mut quiet()).unwrap_err();
+    assert!(matches!(err, StoreError::Input { .. }), "{err}");
+    assert!(err.to_string().contains("nope.raw"), "{err}");
+
+    let err = BrickStore::open(&dir.path().join("missing.zarr")).unwrap_err();
+    assert!(err.to_string().contains("missing.zarr"), "{err}");
+}
+
+#[test]
+fn codec_names_parse() {
+    for c in Codec::ALL {
+        assert_eq!(c.name().parse::<Codec>(), Ok(c));
+    }
+    assert!("lzma".parse::<Codec>().is_err());
+}
+
+#[test]
+fn bricks_read_from_many_threads_equal_bricks_read_in_order() {
+    use rayon::prelude::*;
+    let dir = tempfile::tempdir().unwrap();
+    let vol = test_volume([45, 38, 29], ScalarType::F32);
+    let out = dir.path().join("par.zarr");
+    convert_volume(&vol, &out, 8, Codec::BloscLz4, &mut quiet()).unwrap();
+    let ordered = BrickStore::open_with_cache(&out, 0).unwrap();
+    let want: Vec<_> = (0..ordered.grid().n_bricks()).map(|i| ordered.read_brick(i).unwrap()).collect();
+    // A cache of a few chunks, so threads race on evictions and on decoding the same chunk.
+    let shared = std::sync::Arc::new(BrickStore::open_with_cache(&out, 5 * 8 * 8 * 8 * 4).unwrap());
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(4).build().unwrap();
+    for _ in 0..3 {
+        // Backwards, so that threads start at different ends of the grid.
+        let n = want.len();
+        let got: Vec<_> = pool
+            .install(|| (0..n).into_par_iter().map(|i| (n - 1 - i, shared.read_brick(n - 1 - i).unwrap())).collect());
+        for (i, data) in got {
+            assert!(data == want[i], "brick {i} read in parallel differs");
+        }
+    }
+    let stats = shared.cache_stats();
+    assert!(stats.hits > 0 && stats.bytes <= 5 * 8 * 8 * 8 * 4, "{stats:?}");
+    // And from plain threads.
+    std::thread::scope(|s| {
+        for t in 0..3 {
+            let (shared, want) = (&shared, &want);
+            s.spawn(move || {
+                for i in (t..want.len()).step_by(3) {
+                    assert!(shared.read_brick(i).unwrap() == want[i], "brick {i} read by thread {t} differs");
+                }
+            });
+        }
+    });
+}
