@@ -24,6 +24,8 @@ enum Command {
     Demo(cmd::demo::DemoArgs),
     /// Write a deterministic test volume of any size.
     Generate(cmd::generate::GenerateArgs),
+    /// Convert a volume (or stream a generated one) into the bricked Zarr store.
+    Convert(cmd::convert::ConvertArgs),
     /// Describe a volume: dims, type, spacing, value range, histogram, brick statistics.
     Info(cmd::info::InfoArgs),
     /// Render one image of a volume (on sort-first units with --units N).
@@ -48,6 +50,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Generate(a) => cmd::generate::run(a),
+        Command::Convert(a) => cmd::convert::run(a),
         Command::Info(a) => cmd::info::run(a),
         Command::Render(a) => cmd::render::run(a),
         Command::Animate(a) => cmd::animate::run(a),

@@ -2,6 +2,8 @@
 //! and preparing a volume for rendering (bricks, classifier, visibility) with its timings.
 
 use anyhow::{bail, Context, Result};
+use clap::Args;
+use sortfirst_render::{RenderParams, Shading};
 use sortfirst_render::{Classifier, Visibility};
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_volume::{BrickedVolume, Volume};
@@ -33,6 +35,73 @@ pub fn camera(path: Option<&Path>, volume_bounds: ([f32; 3], [f32; 3])) -> Resul
     match path {
         Some(p) => Camera::from_json_file(p).with_context(|| format!("reading camera {}", p.display())),
         None => Ok(Camera::looking_at_box(volume_bounds.0, volume_bounds.1, [0.6, 1.0, 0.35], [0.0, 0.0, 1.0], 30.0)),
+    }
+}
+
+/// How a volume is looked at and rendered: the flags `render` and `animate` share.
+#[derive(Args)]
+pub struct LookArgs {
+    /// Transfer function: a ParaView preset JSON file, or a built-in name (ct-bone, ct-skin,
+    /// mri-brain, cloud, grey-ramp).
+    #[arg(long)]
+    pub tf: String,
+    /// Preset name inside the --tf file (default: the first).
+    #[arg(long)]
+    pub preset: Option<String>,
+    #[arg(long, default_value_t = DEFAULT_BRICK_SIZE)]
+    pub brick_size: usize,
+    /// World distance between samples (default: half the smallest spacing).
+    #[arg(long)]
+    pub sample_distance: Option<f32>,
+    /// Opacity unit distance (default: the smallest spacing).
+    #[arg(long)]
+    pub unit_distance: Option<f32>,
+    /// Blinn–Phong shading from gradients (headlight).
+    #[arg(long)]
+    pub shade: bool,
+    /// Early ray termination threshold; 1 disables it.
+    #[arg(long, default_value_t = sortfirst_render::DEFAULT_ERT_THRESHOLD)]
+    pub ert: f32,
+    /// Skip empty bricks and macrocells (never changes the image).
+    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
+    pub culling: String,
+    /// Background colour r,g,b in [0, 1].
+    #[arg(long, value_parser = parse_rgb, default_value = "0,0,0")]
+    pub background: [f32; 3],
+}
+
+impl LookArgs {
+    pub fn transfer_function(&self) -> Result<TransferFunction> {
+        transfer_function(&self.tf, self.preset.as_deref())
+    }
+
+    pub fn prepare_options(&self) -> PrepareOptions {
+        PrepareOptions {
+            brick_size: self.brick_size,
+            sample_distance: self.sample_distance,
+            unit_distance: self.unit_distance,
+            culling: self.culling == "on",
+        }
+    }
+
+    pub fn render_params(&self) -> RenderParams {
+        RenderParams {
+            ert_threshold: self.ert,
+            shading: self.shade.then(Shading::default),
+            background: self.background,
+            ..RenderParams::default()
+        }
+    }
+}
+
+fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f32>().map_err(|_| format!("`{p}` is not a number")))
+        .collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [r, g, b] if v.iter().all(|c| (0.0..=1.0).contains(c)) => Ok([*r, *g, *b]),
+        _ => Err(format!("`{s}`: expected three numbers in [0, 1]")),
     }
 }
 

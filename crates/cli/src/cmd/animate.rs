@@ -3,12 +3,11 @@
 
 use crate::cluster_run::{self, ClusterArgs};
 use crate::output::{write_png_rgba8, write_text};
-use crate::pipeline::{self, PrepareOptions, DEFAULT_BRICK_SIZE};
+use crate::pipeline::{self, LookArgs};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use sortfirst_cluster::FrameReport;
-use sortfirst_render::{RenderParams, Shading};
 use sortfirst_scene::camera_path::CameraPath;
 use sortfirst_scene::Camera;
 use sortfirst_volume::{formats, VolumeHeader};
@@ -18,11 +17,8 @@ use std::path::{Path, PathBuf};
 #[derive(Args)]
 pub struct AnimateArgs {
     pub volume: PathBuf,
-    /// Transfer function: a ParaView preset file or a built-in name.
-    #[arg(long)]
-    pub tf: String,
-    #[arg(long)]
-    pub preset: Option<String>,
+    #[command(flatten)]
+    pub look: LookArgs,
     /// A camera path (JSON keyframes; times are frame numbers).
     #[arg(long, conflicts_with_all = ["orbit", "explore"])]
     pub path: Option<PathBuf>,
@@ -41,14 +37,6 @@ pub struct AnimateArgs {
     pub skip: usize,
     #[arg(long, default_value = "512x512")]
     pub size: String,
-    #[arg(long, default_value_t = DEFAULT_BRICK_SIZE)]
-    pub brick_size: usize,
-    #[arg(long)]
-    pub sample_distance: Option<f32>,
-    #[arg(long)]
-    pub shade: bool,
-    #[arg(long, default_value_t = sortfirst_render::DEFAULT_ERT_THRESHOLD)]
-    pub ert: f32,
     /// Directory for the frames (frame_00000.png, ...).
     #[arg(short, long)]
     pub output: PathBuf,
@@ -104,24 +92,15 @@ pub fn run(args: AnimateArgs) -> Result<()> {
         bail!("--skip must be at least 1");
     }
     let size = pipeline::parse_size(&args.size)?;
-    let tf = pipeline::transfer_function(&args.tf, args.preset.as_deref())?;
+    let tf = args.look.transfer_function()?;
     let vol = formats::read_volume(&args.volume).with_context(|| format!("reading {}", args.volume.display()))?;
     let cams: Vec<Camera> =
         cameras(&vol.header(), args.path.as_deref(), args.orbit, args.explore, args.camera.as_deref())?
             .into_iter()
             .step_by(args.skip)
             .collect();
-    let prep = pipeline::prepare(
-        &vol,
-        &tf,
-        &PrepareOptions {
-            brick_size: args.brick_size,
-            sample_distance: args.sample_distance,
-            ..PrepareOptions::default()
-        },
-    )?;
-    let params =
-        RenderParams { ert_threshold: args.ert, shading: args.shade.then(Shading::default), ..RenderParams::default() };
+    let prep = pipeline::prepare(&vol, &tf, &args.look.prepare_options())?;
+    let params = args.look.render_params();
     let n = args.cluster.units.unwrap_or(1);
     let display = cluster_run::is_display_rank();
     let bar = if display { ProgressBar::new(cams.len() as u64) } else { ProgressBar::hidden() };

@@ -2,6 +2,7 @@
 
 pub mod animate;
 pub mod bench;
+pub mod convert;
 pub mod demo;
 pub mod generate;
 pub mod info;

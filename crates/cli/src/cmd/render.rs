@@ -3,11 +3,11 @@
 
 use crate::cluster_run::{self, ClusterArgs};
 use crate::output::{write_png, write_png_rgba8, write_text};
-use crate::pipeline::{self, ms, PrepareOptions, DEFAULT_BRICK_SIZE};
+use crate::pipeline::{self, ms, LookArgs};
 use anyhow::{Context, Result};
 use clap::Args;
 use serde::Serialize;
-use sortfirst_render::{render, RenderParams, Shading};
+use sortfirst_render::{render, RenderParams};
 use sortfirst_volume::formats;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -15,38 +15,13 @@ use std::time::Instant;
 #[derive(Args)]
 pub struct RenderArgs {
     pub volume: PathBuf,
-    /// Transfer function: a ParaView preset JSON file, or a built-in name (ct-bone, ct-skin,
-    /// mri-brain, cloud, grey-ramp).
-    #[arg(long)]
-    pub tf: String,
-    /// Preset name inside the --tf file (default: the first).
-    #[arg(long)]
-    pub preset: Option<String>,
+    #[command(flatten)]
+    pub look: LookArgs,
     /// Camera JSON (VTK names); default: the whole volume from the front right.
     #[arg(long)]
     pub camera: Option<PathBuf>,
     #[arg(long, default_value = "1024x1024")]
     pub size: String,
-    #[arg(long, default_value_t = DEFAULT_BRICK_SIZE)]
-    pub brick_size: usize,
-    /// World distance between samples (default: half the smallest spacing).
-    #[arg(long)]
-    pub sample_distance: Option<f32>,
-    /// Opacity unit distance (default: the smallest spacing).
-    #[arg(long)]
-    pub unit_distance: Option<f32>,
-    /// Blinn–Phong shading from gradients (headlight).
-    #[arg(long)]
-    pub shade: bool,
-    /// Early ray termination threshold; 1 disables it.
-    #[arg(long, default_value_t = sortfirst_render::DEFAULT_ERT_THRESHOLD)]
-    pub ert: f32,
-    /// Skip empty bricks and macrocells (never changes the image).
-    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
-    pub culling: String,
-    /// Background colour r,g,b in [0, 1].
-    #[arg(long, value_parser = parse_rgb, default_value = "0,0,0")]
-    pub background: [f32; 3],
     #[arg(short, long)]
     pub output: PathBuf,
     /// Write the frame's statistics as JSON.
@@ -54,17 +29,6 @@ pub struct RenderArgs {
     pub stats: Option<PathBuf>,
     #[command(flatten)]
     pub cluster: ClusterArgs,
-}
-
-fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|p| p.trim().parse::<f32>().map_err(|_| format!("`{p}` is not a number")))
-        .collect::<Result<_, _>>()?;
-    match v.as_slice() {
-        [r, g, b] if v.iter().all(|c| (0.0..=1.0).contains(c)) => Ok([*r, *g, *b]),
-        _ => Err(format!("`{s}`: expected three numbers in [0, 1]")),
-    }
 }
 
 /// The statistics of one rendered frame (`--stats`).
@@ -93,27 +57,13 @@ struct FrameStats {
 
 pub fn run(args: RenderArgs) -> Result<()> {
     let (w, h) = pipeline::parse_size(&args.size)?;
-    let tf = pipeline::transfer_function(&args.tf, args.preset.as_deref())?;
+    let tf = args.look.transfer_function()?;
     let t = Instant::now();
     let vol = formats::read_volume(&args.volume).with_context(|| format!("reading {}", args.volume.display()))?;
     let load_time = t.elapsed();
     let camera = pipeline::camera(args.camera.as_deref(), vol.world_bounds())?;
-    let prep = pipeline::prepare(
-        &vol,
-        &tf,
-        &PrepareOptions {
-            brick_size: args.brick_size,
-            sample_distance: args.sample_distance,
-            unit_distance: args.unit_distance,
-            culling: args.culling == "on",
-        },
-    )?;
-    let params = RenderParams {
-        ert_threshold: args.ert,
-        shading: args.shade.then(Shading::default),
-        background: args.background,
-        ..RenderParams::default()
-    };
+    let prep = pipeline::prepare(&vol, &tf, &args.look.prepare_options())?;
+    let params = args.look.render_params();
     if let Some(n) = args.cluster.units {
         return render_on_units(&args, &prep, params, (w, h), &camera, n);
     }
@@ -126,7 +76,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
         dims: vol.dims(),
         image: [w, h],
         threads: rayon::current_num_threads(),
-        brick_size: args.brick_size,
+        brick_size: args.look.brick_size,
         bricks: prep.bricked.bricks().len(),
         bricks_nonempty: prep.visibility.n_nonempty(),
         load_ms: ms(load_time),
