@@ -21,6 +21,9 @@ pub struct Classifier {
     inv_step: f32,
     /// `visible_prefix[e]` = number of entries before `e` with non-zero opacity.
     visible_prefix: Vec<u32>,
+    /// The entries with non-zero opacity when they are one interval `[first, last]` (as most
+    /// transfer functions make them): a sample's visibility is then two comparisons.
+    visible_interval: Option<(u32, u32)>,
     bins: BinMask,
     sample_distance: f32,
 }
@@ -57,7 +60,16 @@ impl Classifier {
             let last = *visible_prefix.last().unwrap();
             visible_prefix.push(last + u32::from(e[3] > 0.0));
         }
-        let mut cls = Self { lut, min, inv_step, visible_prefix, bins: BinMask::default(), sample_distance };
+        let first = lut.iter().position(|e| e[3] > 0.0);
+        let last = lut.iter().rposition(|e| e[3] > 0.0);
+        let visible_interval = match (first, last) {
+            (Some(a), Some(b)) if visible_prefix[b + 1] - visible_prefix[a] == (b + 1 - a) as u32 => {
+                Some((a as u32, b as u32))
+            }
+            _ => None,
+        };
+        let mut cls =
+            Self { lut, min, inv_step, visible_prefix, visible_interval, bins: BinMask::default(), sample_distance };
         for b in 0..N_BINS {
             let (lo, hi) = mapping.bin_interval(b);
             if cls.range_visible(lo, hi) {
@@ -76,10 +88,57 @@ impl Classifier {
         unsafe { x.to_int_unchecked::<u32>() as usize }
     }
 
+    /// [`Classifier::index`] of eight values at once, the same operations in the same order.
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[inline(always)]
+    pub(crate) fn index_lanes(&self, v: std::arch::x86_64::__m256) -> std::arch::x86_64::__m256i {
+        use std::arch::x86_64::*;
+        // SAFETY: the build enables AVX2 (the `cfg` above).
+        unsafe {
+            let x = _mm256_add_ps(
+                _mm256_mul_ps(_mm256_sub_ps(v, _mm256_set1_ps(self.min)), _mm256_set1_ps(self.inv_step)),
+                _mm256_set1_ps(0.5),
+            );
+            // `max`/`min` return their second operand for NaN, as `f32::max`/`f32::min` here.
+            let x = _mm256_min_ps(_mm256_max_ps(x, _mm256_setzero_ps()), _mm256_set1_ps((LUT_SIZE - 1) as f32));
+            _mm256_cvttps_epi32(x)
+        }
+    }
+
     /// Premultiplied, opacity-corrected RGBA of stored value `v`.
     #[inline(always)]
     pub fn lookup(&self, v: f32) -> [f32; 4] {
         self.lut[self.index(v)]
+    }
+
+    /// Table entry `e` (an [`Classifier::index`]).
+    #[inline(always)]
+    pub(crate) fn entry(&self, e: usize) -> [f32; 4] {
+        self.lut[e]
+    }
+
+    /// Bit `l` set where table entry `e[l]` (from [`Classifier::index_lanes`]) has non-zero
+    /// opacity.
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[inline(always)]
+    pub(crate) fn visible_lanes(&self, e: std::arch::x86_64::__m256i) -> u32 {
+        use std::arch::x86_64::*;
+        // SAFETY: the build enables AVX2 (the `cfg` above); every lane of `e` is a table index,
+        // so the opacity read, float `4 * e + 3` of the table, is inside it.
+        unsafe {
+            let visible = match self.visible_interval {
+                Some((first, last)) => _mm256_andnot_si256(
+                    _mm256_cmpgt_epi32(_mm256_set1_epi32(first as i32), e),
+                    _mm256_cmpgt_epi32(_mm256_set1_epi32(last as i32 + 1), e),
+                ),
+                None => {
+                    let alpha =
+                        _mm256_i32gather_ps::<4>(self.lut.as_ptr().cast::<f32>().add(3), _mm256_slli_epi32::<2>(e));
+                    _mm256_castps_si256(_mm256_cmp_ps::<_CMP_GT_OQ>(alpha, _mm256_setzero_ps()))
+                }
+            };
+            _mm256_movemask_ps(_mm256_castsi256_ps(visible)) as u32
+        }
     }
 
     /// Whether any value in `[lo, hi]` (one table entry of slack either side, for rounding) has

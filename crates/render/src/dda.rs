@@ -3,6 +3,27 @@
 
 use glam::Vec3;
 
+/// The smaller of `a` and `b` (`a` on ties) in one instruction: `f32::min` also orders NaN,
+/// which these finite ray parameters never are, at the price of three.
+#[inline(always)]
+fn min(a: f32, b: f32) -> f32 {
+    if b < a {
+        b
+    } else {
+        a
+    }
+}
+
+/// The larger of `a` and `b` (`a` on ties), as [`min`].
+#[inline(always)]
+fn max(a: f32, b: f32) -> f32 {
+    if b > a {
+        b
+    } else {
+        a
+    }
+}
+
 /// The parametric interval where the ray `o + t d` is inside `[0, far]` with `t >= 0`.
 #[inline]
 pub fn intersect_box(o: Vec3, d: Vec3, far: Vec3) -> Option<(f32, f32)> {
@@ -17,11 +38,40 @@ pub fn intersect_box(o: Vec3, d: Vec3, far: Vec3) -> Option<(f32, f32)> {
             let inv = 1.0 / d[a];
             let ta = (0.0 - o[a]) * inv;
             let tb = (far[a] - o[a]) * inv;
-            t0 = t0.max(ta.min(tb));
-            t1 = t1.min(ta.max(tb));
+            t0 = max(t0, min(ta, tb));
+            t1 = min(t1, max(ta, tb));
         }
     }
     (t0 < t1 && far.min_element() > 0.0).then_some((t0, t1))
+}
+
+/// A grid for [`Dda`]: cells of `size` from `lo`, `counts` per axis, the last cell per axis
+/// ending at `far`. Built once for the many rays that walk the same grid.
+#[derive(Clone, Copy, Debug)]
+pub struct DdaGrid {
+    lo: Vec3,
+    size: f32,
+    inv_size: f32,
+    /// The last cell index per axis, as a float (for clamping) and as an integer.
+    last: Vec3,
+    last_cell: [i32; 3],
+    /// Linear index stride of each axis (x fastest).
+    stride: [isize; 3],
+    far: Vec3,
+}
+
+impl DdaGrid {
+    pub fn new(lo: Vec3, size: f32, counts: [usize; 3], far: Vec3) -> Self {
+        DdaGrid {
+            lo,
+            size,
+            inv_size: 1.0 / size,
+            last: Vec3::new((counts[0] - 1) as f32, (counts[1] - 1) as f32, (counts[2] - 1) as f32),
+            last_cell: counts.map(|c| c as i32 - 1),
+            stride: [1, counts[0] as isize, (counts[0] * counts[1]) as isize],
+            far,
+        }
+    }
 }
 
 /// A 3D DDA over a grid of cells of `size` starting at `lo`, the last cell per axis ending at
@@ -32,15 +82,17 @@ pub fn intersect_box(o: Vec3, d: Vec3, far: Vec3) -> Option<(f32, f32)> {
 /// span ends and the next begins, identically for a given ray, so images do not depend on it;
 /// bricks and macrocells keep one voxel of slack for it.
 pub struct Dda {
-    cell: [i32; 3],
-    step: [i32; 3],
     t_next: [f32; 3],
     t_delta: [f32; 3],
-    counts: [i32; 3],
-    /// Linear index of `cell` (x fastest) and its change per step along each axis.
+    /// Steps left along each axis before the ray leaves the grid (`i32::MAX` where it does not
+    /// move), so leaving is one test rather than a cell comparison per direction.
+    left: [i32; 3],
+    /// Linear index of the current cell (x fastest) and its change per step along each axis
+    /// (signed by the ray's direction).
     index: isize,
     stride: [isize; 3],
-    /// The ray in the grid's frame, for the exact last boundary.
+    /// Where the ray leaves the grid along each axis it moves up (the exact last boundary),
+    /// infinite for the others.
     far_t: [f32; 3],
 }
 
@@ -49,39 +101,49 @@ impl Dda {
     #[allow(clippy::too_many_arguments)]
     #[inline]
     pub fn new(o: Vec3, d: Vec3, inv_d: Vec3, t: f32, lo: Vec3, size: f32, counts: [usize; 3], far: Vec3) -> Self {
+        Self::in_grid(&DdaGrid::new(lo, size, counts, far), o, d, inv_d, t)
+    }
+
+    /// [`Dda::new`] on a prepared grid.
+    #[inline]
+    pub fn in_grid(grid: &DdaGrid, o: Vec3, d: Vec3, inv_d: Vec3, t: f32) -> Self {
         let p = o + d * t;
-        let inv_size = 1.0 / size;
-        let mut cell = [0i32; 3];
-        let mut step = [0i32; 3];
-        let mut t_next = [f32::INFINITY; 3];
-        let mut t_delta = [f32::INFINITY; 3];
-        let mut far_t = [f32::INFINITY; 3];
-        let stride = [1, counts[0] as isize, (counts[0] * counts[1]) as isize];
+        let size = grid.size;
+        let mut dda = Dda {
+            t_next: [f32::INFINITY; 3],
+            t_delta: [f32::INFINITY; 3],
+            left: [i32::MAX; 3],
+            index: 0,
+            stride: grid.stride,
+            far_t: [f32::INFINITY; 3],
+        };
         for a in 0..3 {
-            // `max`/`min` map NaN to 0, so the value is finite and within the grid.
-            let c = ((p[a] - lo[a]) * inv_size).floor().max(0.0).min((counts[a] - 1) as f32);
+            // Written as comparisons so NaN becomes 0 and the value is finite, in the grid.
+            let c = ((p[a] - grid.lo[a]) * grid.inv_size).floor();
+            let c = min(max(c, 0.0), grid.last[a]);
             // SAFETY: c is finite and in [0, counts - 1].
-            cell[a] = unsafe { c.to_int_unchecked::<i32>() };
+            let c = unsafe { c.to_int_unchecked::<i32>() };
+            dda.index += grid.stride[a] * c as isize;
             if d[a] > 0.0 {
-                step[a] = 1;
-                let x = (lo[a] + (cell[a] + 1) as f32 * size).min(far[a]);
-                t_next[a] = (x - o[a]) * inv_d[a];
-                t_delta[a] = size * inv_d[a];
-                far_t[a] = (far[a] - o[a]) * inv_d[a];
+                dda.left[a] = grid.last_cell[a] - c;
+                let x = min(grid.lo[a] + (c + 1) as f32 * size, grid.far[a]);
+                dda.t_next[a] = (x - o[a]) * inv_d[a];
+                dda.t_delta[a] = size * inv_d[a];
+                dda.far_t[a] = (grid.far[a] - o[a]) * inv_d[a];
             } else if d[a] < 0.0 {
-                step[a] = -1;
-                t_next[a] = (lo[a] + cell[a] as f32 * size - o[a]) * inv_d[a];
-                t_delta[a] = -size * inv_d[a];
+                dda.left[a] = c;
+                dda.stride[a] = -grid.stride[a];
+                dda.t_next[a] = (grid.lo[a] + c as f32 * size - o[a]) * inv_d[a];
+                dda.t_delta[a] = -size * inv_d[a];
             }
         }
-        let index = cell[0] as isize + stride[1] * cell[1] as isize + stride[2] * cell[2] as isize;
-        Dda { cell, step, t_next, t_delta, counts: counts.map(|c| c as i32), index, stride, far_t }
+        dda
     }
 
     /// Where the ray leaves the current cell.
     #[inline]
     pub fn exit_t(&self) -> f32 {
-        self.t_next[0].min(self.t_next[1]).min(self.t_next[2])
+        min(min(self.t_next[0], self.t_next[1]), self.t_next[2])
     }
 
     /// Linear index of the current cell (x fastest).
@@ -93,21 +155,25 @@ impl Dda {
     /// Steps into the next cell; `false` when the ray leaves the grid.
     #[inline]
     pub fn advance(&mut self) -> bool {
-        let a = if self.t_next[0] <= self.t_next[1] && self.t_next[0] <= self.t_next[2] {
-            0
-        } else if self.t_next[1] <= self.t_next[2] {
-            1
-        } else {
-            2
-        };
-        let c = self.cell[a] + self.step[a];
-        if c < 0 || c >= self.counts[a] {
-            return false;
+        // The axis of the nearest boundary, ties to the lowest axis.
+        let [x, y, z] = self.t_next;
+        let (yz, m) = if y <= z { (1, y) } else { (2, z) };
+        let a = if x <= m { 0 } else { yz };
+        // Constant indices only, so the state can stay in registers.
+        let mut inside = false;
+        for i in 0..3 {
+            if i == a && self.left[i] != 0 {
+                inside = true;
+                self.left[i] -= 1;
+                self.index += self.stride[i];
+                // Entering the last cell upwards: its far side is the grid's far face, exactly.
+                self.t_next[i] = if self.left[i] == 0 && self.far_t[i] < f32::INFINITY {
+                    self.far_t[i]
+                } else {
+                    self.t_next[i] + self.t_delta[i]
+                };
+            }
         }
-        self.cell[a] = c;
-        self.index += self.step[a] as isize * self.stride[a];
-        self.t_next[a] =
-            if self.step[a] > 0 && c == self.counts[a] - 1 { self.far_t[a] } else { self.t_next[a] + self.t_delta[a] };
-        true
+        inside
     }
 }

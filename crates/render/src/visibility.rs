@@ -2,6 +2,7 @@
 //! non-empty. Recomputed when the transfer function changes; the ray caster skips the rest.
 
 use crate::classify::Classifier;
+use rayon::prelude::*;
 use sortfirst_volume::BrickedVolume;
 
 /// Per-brick and per-macrocell emptiness for one transfer function.
@@ -9,8 +10,8 @@ use sortfirst_volume::BrickedVolume;
 pub struct Visibility {
     /// Brick `b` may hold a visible sample.
     pub brick_nonempty: Vec<bool>,
-    /// Per brick, per macrocell (x fastest): may hold a visible sample.
-    pub macro_nonempty: Vec<Vec<bool>>,
+    /// Per brick, its macrocells: which may hold a visible sample.
+    pub macro_nonempty: Vec<MacroCells>,
 }
 
 impl Visibility {
@@ -19,14 +20,10 @@ impl Visibility {
         let brick_nonempty: Vec<bool> = volume.bricks().iter().map(|b| b.bins.intersects(cls.bins())).collect();
         let macro_nonempty = volume
             .bricks()
-            .iter()
+            .par_iter()
             .zip(&brick_nonempty)
             .map(|(b, &ne)| {
-                if ne {
-                    b.macro_ranges.iter().map(|r| cls.range_visible(r[0], r[1])).collect()
-                } else {
-                    vec![false; b.macro_ranges.len()]
-                }
+                MacroCells::new(b.macro_counts, |i| ne && cls.range_visible(b.macro_ranges[i][0], b.macro_ranges[i][1]))
             })
             .collect();
         Self { brick_nonempty, macro_nonempty }
@@ -36,11 +33,120 @@ impl Visibility {
     pub fn all(volume: &BrickedVolume) -> Self {
         Self {
             brick_nonempty: vec![true; volume.bricks().len()],
-            macro_nonempty: volume.bricks().iter().map(|b| vec![true; b.macro_ranges.len()]).collect(),
+            macro_nonempty: volume.bricks().iter().map(|b| MacroCells::new(b.macro_counts, |_| true)).collect(),
         }
     }
 
     pub fn n_nonempty(&self) -> usize {
         self.brick_nonempty.iter().filter(|&&b| b).count()
+    }
+}
+
+/// The macrocells of one brick for one transfer function: which may hold a visible sample,
+/// and, for the others, how far the nearest one that may is, so that a ray can leap over
+/// empty space rather than step through it cell by cell.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct MacroCells {
+    /// Per macrocell (x fastest): 0 if it may hold a visible sample, else a lower bound (at
+    /// least 1) on the Chebyshev distance, in macrocells, to the nearest one of the brick that
+    /// may: every macrocell less than that far away is empty.
+    distance: Vec<u8>,
+}
+
+impl MacroCells {
+    /// Distances are exact up to this many macrocells; farther ones are reported as this.
+    pub const MAX_DISTANCE: u8 = 32;
+
+    /// The macrocells of a brick with `counts` per axis, `nonempty(i)` for macrocell `i`.
+    pub fn new(counts: [usize; 3], nonempty: impl Fn(usize) -> bool) -> Self {
+        let n: usize = counts.iter().product();
+        let mut distance: Vec<u8> = (0..n).map(|i| if nonempty(i) { 0 } else { Self::MAX_DISTANCE }).collect();
+        // Grow the set of non-empty cells by one cell in every direction (a 3×3×3 dilation, as
+        // three 1D ones) per round: the cells first reached in round r are at distance r.
+        let mut reached: Vec<bool> = distance.iter().map(|&d| d == 0).collect();
+        let mut grown = reached.clone();
+        let [nx, ny, nz] = counts;
+        let strides = [1, nx, nx * ny];
+        for r in 1..Self::MAX_DISTANCE {
+            if reached.iter().all(|&x| x) || !reached.iter().any(|&x| x) {
+                break;
+            }
+            for (a, &stride) in strides.iter().enumerate() {
+                let mut i = 0;
+                for z in 0..nz {
+                    for y in 0..ny {
+                        for x in 0..nx {
+                            let c = [x, y, z][a];
+                            grown[i] = reached[i]
+                                || (c > 0 && reached[i - stride])
+                                || (c + 1 < counts[a] && reached[i + stride]);
+                            i += 1;
+                        }
+                    }
+                }
+                std::mem::swap(&mut reached, &mut grown);
+            }
+            for (d, &now) in distance.iter_mut().zip(&reached) {
+                if now && *d == Self::MAX_DISTANCE {
+                    *d = r;
+                }
+            }
+        }
+        Self { distance }
+    }
+
+    /// Number of macrocells.
+    pub fn len(&self) -> usize {
+        self.distance.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.distance.is_empty()
+    }
+
+    /// Whether macrocell `i` may hold a visible sample.
+    pub fn is_nonempty(&self, i: usize) -> bool {
+        self.distance[i] == 0
+    }
+
+    /// 0 for a macrocell that may hold a visible sample; else every macrocell of the brick
+    /// closer than this (in the Chebyshev metric, in macrocells) is empty.
+    pub fn empty_distance(&self, i: usize) -> u8 {
+        self.distance[i]
+    }
+
+    /// [`MacroCells::empty_distance`] of every macrocell, x fastest.
+    pub fn distances(&self) -> &[u8] {
+        &self.distance
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn distances_are_the_chebyshev_distance_to_the_nearest_nonempty_cell() {
+        for (counts, seed) in [([8, 8, 8], 1u64), ([3, 9, 5], 7), ([1, 12, 2], 3), ([17, 2, 1], 11)] {
+            let n: usize = counts.iter().product();
+            let mut x = seed;
+            let nonempty: Vec<bool> = (0..n)
+                .map(|_| {
+                    x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    (x >> 60) == 0
+                })
+                .collect();
+            let cells = MacroCells::new(counts, |i| nonempty[i]);
+            let coords = |i: usize| [i % counts[0], (i / counts[0]) % counts[1], i / (counts[0] * counts[1])];
+            for i in 0..n {
+                let want = (0..n)
+                    .filter(|&j| nonempty[j])
+                    .map(|j| (0..3).map(|a| coords(i)[a].abs_diff(coords(j)[a])).max().unwrap())
+                    .min()
+                    .map_or(MacroCells::MAX_DISTANCE, |d| d.min(MacroCells::MAX_DISTANCE as usize) as u8);
+                assert_eq!(cells.empty_distance(i), want, "counts {counts:?} cell {i}");
+                assert_eq!(cells.is_nonempty(i), nonempty[i]);
+            }
+        }
     }
 }
