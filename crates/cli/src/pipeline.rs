@@ -3,8 +3,8 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use sortfirst_render::{RenderParams, Shading};
 use sortfirst_render::{Classifier, Visibility};
+use sortfirst_render::{RenderParams, Shading};
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_volume::{BrickedVolume, Volume};
 use std::path::Path;

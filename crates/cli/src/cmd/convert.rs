@@ -38,19 +38,29 @@ pub struct ConvertArgs {
 pub fn run(args: ConvertArgs) -> Result<()> {
     let t = Instant::now();
     let bar = ProgressBar::new(0).with_style(
-        ProgressStyle::with_template("convert [{bar:40}] {pos}/{len} planes ({eta} left)").expect("static template").progress_chars("=> "),
+        ProgressStyle::with_template("convert [{bar:40}] {pos}/{len} planes ({eta} left)")
+            .expect("static template")
+            .progress_chars("=> "),
     );
     let mut progress = |done: usize, total: usize| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     };
     let summary = match (&args.input, args.generate, args.dims) {
-        (Some(input), None, _) => sortfirst_store::convert(input, &args.output, args.brick_size, args.codec, &mut progress)
-            .with_context(|| format!("converting {} to {}", input.display(), args.output.display()))?,
-        (None, Some(kind), Some(dims)) => {
-            sortfirst_store::convert_generated(kind, dims, args.scalar_type, &args.output, args.brick_size, args.codec, &mut progress)
-                .with_context(|| format!("writing a generated {kind} to {}", args.output.display()))?
+        (Some(input), None, _) => {
+            sortfirst_store::convert(input, &args.output, args.brick_size, args.codec, &mut progress)
+                .with_context(|| format!("converting {} to {}", input.display(), args.output.display()))?
         }
+        (None, Some(kind), Some(dims)) => sortfirst_store::convert_generated(
+            kind,
+            dims,
+            args.scalar_type,
+            &args.output,
+            args.brick_size,
+            args.codec,
+            &mut progress,
+        )
+        .with_context(|| format!("writing a generated {kind} to {}", args.output.display()))?,
         _ => bail!("give an INPUT file, or --generate KIND with --dims X,Y,Z"),
     };
     bar.finish_and_clear();

@@ -102,6 +102,7 @@ struct Quality {
 
 pub fn run_bench(args: BenchBalanceArgs) -> Result<()> {
     let size = pipeline::parse_size(&args.size)?;
+    let load_before = machine::load_average();
     let head_path = find_head(args.head.as_deref())?;
     let head = formats::read_volume(&head_path).with_context(|| format!("reading {}", head_path.display()))?;
     let longest = *head.dims().iter().max().expect("3 dims");
@@ -153,7 +154,8 @@ pub fn run_bench(args: BenchBalanceArgs) -> Result<()> {
             overhead = overhead_runs(&prep, &path, &args)?;
         }
     }
-    let report = report(&args, size, &quality, &overhead);
+    let load = (load_before, machine::load_average());
+    let report = report(&args, size, &quality, &overhead, &load);
     println!("{report}");
     if let Some(p) = &args.output {
         write_text(p, &report)?;
@@ -200,10 +202,17 @@ fn overhead_runs(prep: &Prepared, path: &[Camera], args: &BenchBalanceArgs) -> R
     Ok(out)
 }
 
-fn report(args: &BenchBalanceArgs, size: (usize, usize), q: &[Quality], o: &[Overhead]) -> String {
+fn report(
+    args: &BenchBalanceArgs,
+    size: (usize, usize),
+    q: &[Quality],
+    o: &[Overhead],
+    load: &(String, String),
+) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# `sortfirst bench balance`\n");
-    let _ = writeln!(s, "Machine: {}.  ", machine::describe());
+    let _ =
+        writeln!(s, "Machine: {}; load average {} at the start, {} at the end.  ", machine::describe(), load.0, load.1);
     let _ = writeln!(
         s,
         "Command: `sortfirst bench balance --units {} --size {}x{} --frames {} --skips {}` — sequential virtual cluster (each unit timed alone), exploration path, low-opacity TF, brick size {}, cost grid factor {DEFAULT_COST_FACTOR}.\n",

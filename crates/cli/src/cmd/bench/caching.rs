@@ -82,17 +82,20 @@ fn cone(frame: &CameraFrame, rect: Rect) -> Cone {
 
 /// Per unit, the requests of every frame (the cost-balanced partition of each frame).
 fn requests(prep: &Prepared, frames: &[CameraFrame], n: usize) -> Result<Vec<Vec<FrameRequest>>> {
-    let candidates: Vec<usize> = (0..prep.bricked.bricks().len()).filter(|&b| prep.visibility.brick_nonempty[b]).collect();
+    let candidates: Vec<usize> =
+        (0..prep.bricked.bricks().len()).filter(|&b| prep.visibility.brick_nonempty[b]).collect();
     let mut per_unit = vec![Vec::new(); n];
     for frame in frames {
         let (w, h) = (frame.width, frame.height);
         let dims = GridDims::new(w, h, DEFAULT_COST_FACTOR)?;
-        let costs = cell_costs(&prep.bricked, &prep.visibility, frame, DEFAULT_COST_FACTOR, Rect::full(dims.gw(), dims.gh()));
+        let costs =
+            cell_costs(&prep.bricked, &prep.visibility, frame, DEFAULT_COST_FACTOR, Rect::full(dims.gw(), dims.gh()));
         let partition = cost_partition_full(&CostGrid::new(dims, costs)?, &mesh_shape(n, w, h));
         for (u, rect) in partition.regions().into_iter().enumerate() {
             let mut bricks = frustum_bricks(&prep.bricked, &prep.visibility, frame, rect);
             sort_front_to_back(&prep.bricked, frame, &mut bricks);
-            per_unit[u].push(FrameRequest::new(bricks).with_bound(cone(frame, rect)).with_candidates(candidates.clone()));
+            per_unit[u]
+                .push(FrameRequest::new(bricks).with_bound(cone(frame, rect)).with_candidates(candidates.clone()));
         }
     }
     Ok(per_unit)
@@ -116,7 +119,8 @@ pub fn run(args: BenchCachingArgs) -> Result<()> {
     let f = args.head_dims as f32 / *head.dims().iter().max().expect("3 dims") as f32;
     let head = resample(&head, head.dims().map(|d| (d as f32 * f).round() as usize))?;
     let tf = TransferFunction::builtin("grey-ramp").context("built-in grey-ramp")?;
-    let prep = pipeline::prepare(&head, &tf, &PrepareOptions { brick_size: args.brick_size, ..PrepareOptions::default() })?;
+    let prep =
+        pipeline::prepare(&head, &tf, &PrepareOptions { brick_size: args.brick_size, ..PrepareOptions::default() })?;
     let sizes: Vec<usize> = prep.bricked.bricks().iter().map(|b| b.size_bytes()).collect();
     let nonempty: usize = sizes.iter().zip(&prep.visibility.brick_nonempty).filter(|(_, &ne)| ne).map(|(s, _)| s).sum();
     let budget = Budget::bytes((nonempty as f64 * args.budget_fraction) as usize);
@@ -124,8 +128,11 @@ pub fn run(args: BenchCachingArgs) -> Result<()> {
     let (lo, hi) = head.world_bounds();
     let centre: [f32; 3] = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]));
     let radius = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f32>().sqrt() * 0.5;
-    let frames: Vec<CameraFrame> =
-        CameraPath::exploration(centre, radius, args.frames).frames(args.frames).iter().map(|c| c.frame(w, h)).collect();
+    let frames: Vec<CameraFrame> = CameraPath::exploration(centre, radius, args.frames)
+        .frames(args.frames)
+        .iter()
+        .map(|c| c.frame(w, h))
+        .collect();
     eprintln!(
         "{} non-empty of {} bricks ({}), budget {} per unit",
         prep.visibility.n_nonempty(),
@@ -149,7 +156,9 @@ pub fn run(args: BenchCachingArgs) -> Result<()> {
         let lru = replay(Policy::Lru)?;
         for &t in &args.thresholds {
             let prox = replay(Policy::Proximity { precache: t })?;
-            let avg = |units: &[Vec<FrameStats>]| units.iter().map(|f| percent_frames_above(f, t)).sum::<f64>() / units.len() as f64;
+            let avg = |units: &[Vec<FrameStats>]| {
+                units.iter().map(|f| percent_frames_above(f, t)).sum::<f64>() / units.len() as f64
+            };
             let loads = |units: &[Vec<FrameStats>]| units.iter().flatten().map(|f| f.loads()).sum::<usize>();
             let worst = |units: &[Vec<FrameStats>]| units.iter().flatten().map(|f| f.loads()).max().unwrap_or(0);
             let row = Row {
@@ -178,10 +187,21 @@ pub fn run(args: BenchCachingArgs) -> Result<()> {
     Ok(())
 }
 
-fn report(args: &BenchCachingArgs, (w, h): (usize, usize), prep: &Prepared, nonempty: usize, budget: Budget, rows: &[Row]) -> String {
+fn report(
+    args: &BenchCachingArgs,
+    (w, h): (usize, usize),
+    prep: &Prepared,
+    nonempty: usize,
+    budget: Budget,
+    rows: &[Row],
+) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# `sortfirst bench caching`\n");
-    let _ = writeln!(s, "Machine: {} (the replay counts bricks; it does not depend on the machine).  ", machine::describe());
+    let _ = writeln!(
+        s,
+        "Machine: {} (the replay counts bricks; it does not depend on the machine).  ",
+        machine::describe()
+    );
     let dims = prep.bricked.grid().dims();
     let _ = writeln!(
         s,
@@ -211,9 +231,17 @@ fn report(args: &BenchCachingArgs, (w, h): (usize, usize), prep: &Prepared, none
 fn plot(md: &Path, args: &BenchCachingArgs, rows: &[Row]) -> Result<()> {
     let mut series = Vec::new();
     for &n in &args.units {
-        let pick = |f: &dyn Fn(&Row) -> f64| rows.iter().filter(|r| r.units == n).map(|r| (r.threshold as f64, f(r))).collect();
+        let pick = |f: &dyn Fn(&Row) -> f64| {
+            rows.iter().filter(|r| r.units == n).map(|r| (r.threshold as f64, f(r))).collect()
+        };
         series.push(Series { name: format!("{n} units, LRU"), points: pick(&|r| r.lru) });
         series.push(Series { name: format!("{n} units, proximity"), points: pick(&|r| r.proximity) });
     }
-    line_plot(&md.with_extension("svg"), "frames whose cache misses exceed the threshold", "threshold (bricks)", "% of frames", &series)
+    line_plot(
+        &md.with_extension("svg"),
+        "frames whose cache misses exceed the threshold",
+        "threshold (bricks)",
+        "% of frames",
+        &series,
+    )
 }

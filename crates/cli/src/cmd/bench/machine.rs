@@ -19,3 +19,11 @@ pub fn describe() -> String {
         .unwrap_or_default();
     format!("{model}, {cores} logical cores{mem}, {} rayon threads", rayon::current_num_threads())
 }
+
+/// The 1-minute load average, to tell a quiet run from a contended one.
+pub fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|t| t.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "unknown".into())
+}

@@ -102,6 +102,7 @@ pub fn run(args: BenchRenderArgs) -> Result<()> {
     if args.repeats == 0 || args.size == 0 || args.reference_size == 0 {
         bail!("--repeats, --size and --reference-size must be positive");
     }
+    let load_before = machine::load_average();
     let head_path = find_head(args.head.as_deref())?;
     let head = formats::read_volume(&head_path).with_context(|| format!("reading {}", head_path.display()))?;
     let n = args.phantom_dims;
@@ -193,7 +194,8 @@ pub fn run(args: BenchRenderArgs) -> Result<()> {
         );
         brick_rows.push((bs, m, prep.visibility.n_nonempty(), prep.bricked.bricks().len()));
     }
-    let report = report(&args, &rows, &brick_rows, &head_path);
+    let load = (load_before, machine::load_average());
+    let report = report(&args, &rows, &brick_rows, &head_path, &load);
     println!("{report}");
     if let Some(p) = &args.output {
         write_text(p, &report)?;
@@ -212,10 +214,17 @@ fn on_off(b: bool) -> &'static str {
 /// VTK 9.7's fixed-point ray cast mapper on this view, measured on the same kind of machine.
 const VTK_MS: f64 = 730.0;
 
-fn report(args: &BenchRenderArgs, rows: &[Row], bricks: &[(usize, f64, usize, usize)], head: &Path) -> String {
+fn report(
+    args: &BenchRenderArgs,
+    rows: &[Row],
+    bricks: &[(usize, f64, usize, usize)],
+    head: &Path,
+    load: &(String, String),
+) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# `sortfirst bench render`\n");
-    let _ = writeln!(s, "Machine: {}.  ", machine::describe());
+    let _ =
+        writeln!(s, "Machine: {}; load average {} at the start, {} at the end.  ", machine::describe(), load.0, load.1);
     let _ = writeln!(
         s,
         "Command: `sortfirst bench render --size {} --repeats {} --reference-size {}` (head: `{}`); median of {} runs, brick size {DEFAULT_BRICK_SIZE}, sample distance 0.5, ERT threshold {}.\n",
@@ -226,6 +235,14 @@ fn report(args: &BenchRenderArgs, rows: &[Row], bricks: &[(usize, f64, usize, us
         args.repeats,
         sortfirst_render::DEFAULT_ERT_THRESHOLD
     );
+    if args.reference_size < args.size {
+        let _ = writeln!(
+            s,
+            "The reference marcher rendered at {0}x{0} once per volume and TF (ERT on); its time is scaled to {1}x{1} by pixel count.\n",
+            args.reference_size,
+            args.size
+        );
+    }
     let _ = writeln!(s, "| volume | TF | ERT | culling | ms/frame | M samples | M samples/s/core | reference ms | speed-up vs reference |");
     let _ = writeln!(s, "|---|---|---|---|---:|---:|---:|---:|---:|");
     for r in rows {
