@@ -686,7 +686,8 @@ fn a_written_file_replaces_an_existing_one() {
 #[test]
 #[ignore = "needs SORTFIRST_TEST_DATA (the MRI head); .ci/run runs it"]
 fn mri_head_reads_as_the_mni152_template() {
-    let dir = std::env::var_os("SORTFIRST_TEST_DATA").expect("SORTFIRST_TEST_DATA must name the folder holding mni152_t1_1mm.nii.gz");
+    let dir = std::env::var_os("SORTFIRST_TEST_DATA")
+        .expect("SORTFIRST_TEST_DATA must name the folder holding mni152_t1_1mm.nii.gz");
     let path = Path::new(&dir).join("mni152_t1_1mm.nii.gz");
     let h = read_header(&path).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(h.dims, [197, 233, 189]);
