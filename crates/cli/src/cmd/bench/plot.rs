@@ -20,7 +20,9 @@ pub fn line_plot(path: &Path, title: &str, x_label: &str, y_label: &str, series:
             y1 = y1.max(y);
         }
     }
-    if !(x0 < x1) {
+    if !x0.is_finite() {
+        (x0, x1) = (0.0, 1.0);
+    } else if x1 <= x0 {
         x1 = x0 + 1.0;
     }
     let y1 = if y1 > 0.0 { y1 * 1.1 } else { 1.0 };
