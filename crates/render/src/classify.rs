@@ -111,10 +111,11 @@ impl Classifier {
         self.lut[self.index(v)]
     }
 
-    /// Table entry `e` (an [`Classifier::index`]).
+    /// Table entry `e` (an [`Classifier::index`], so below [`LUT_SIZE`]: the wrap only spares
+    /// a bounds check).
     #[inline(always)]
     pub(crate) fn entry(&self, e: usize) -> [f32; 4] {
-        self.lut[e]
+        self.lut[e % LUT_SIZE]
     }
 
     /// Bit `l` set where table entry `e[l]` (from [`Classifier::index_lanes`]) has non-zero
@@ -124,7 +125,7 @@ impl Classifier {
     pub(crate) fn visible_lanes(&self, e: std::arch::x86_64::__m256i) -> u32 {
         use std::arch::x86_64::*;
         // SAFETY: the build enables AVX2 (the `cfg` above); every lane of `e` is a table index,
-        // so the opacity read, float `4 * e + 3` of the table, is inside it.
+        // so the opacity read without an interval, float `4 * e + 3` of the table, is inside it.
         unsafe {
             let visible = match self.visible_interval {
                 Some((first, last)) => _mm256_andnot_si256(

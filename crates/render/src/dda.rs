@@ -3,27 +3,6 @@
 
 use glam::Vec3;
 
-/// The smaller of `a` and `b` (`a` on ties) in one instruction: `f32::min` also orders NaN,
-/// which these finite ray parameters never are, at the price of three.
-#[inline(always)]
-fn min(a: f32, b: f32) -> f32 {
-    if b < a {
-        b
-    } else {
-        a
-    }
-}
-
-/// The larger of `a` and `b` (`a` on ties), as [`min`].
-#[inline(always)]
-fn max(a: f32, b: f32) -> f32 {
-    if b > a {
-        b
-    } else {
-        a
-    }
-}
-
 /// The parametric interval where the ray `o + t d` is inside `[0, far]` with `t >= 0`.
 #[inline]
 pub fn intersect_box(o: Vec3, d: Vec3, far: Vec3) -> Option<(f32, f32)> {
@@ -38,8 +17,8 @@ pub fn intersect_box(o: Vec3, d: Vec3, far: Vec3) -> Option<(f32, f32)> {
             let inv = 1.0 / d[a];
             let ta = (0.0 - o[a]) * inv;
             let tb = (far[a] - o[a]) * inv;
-            t0 = max(t0, min(ta, tb));
-            t1 = min(t1, max(ta, tb));
+            t0 = t0.max(ta.min(tb));
+            t1 = t1.min(ta.max(tb));
         }
     }
     (t0 < t1 && far.min_element() > 0.0).then_some((t0, t1))
@@ -118,15 +97,14 @@ impl Dda {
             far_t: [f32::INFINITY; 3],
         };
         for a in 0..3 {
-            // Written as comparisons so NaN becomes 0 and the value is finite, in the grid.
-            let c = ((p[a] - grid.lo[a]) * grid.inv_size).floor();
-            let c = min(max(c, 0.0), grid.last[a]);
+            // `max`/`min` map NaN to 0, so the value is finite and within the grid.
+            let c = ((p[a] - grid.lo[a]) * grid.inv_size).floor().max(0.0).min(grid.last[a]);
             // SAFETY: c is finite and in [0, counts - 1].
             let c = unsafe { c.to_int_unchecked::<i32>() };
             dda.index += grid.stride[a] * c as isize;
             if d[a] > 0.0 {
                 dda.left[a] = grid.last_cell[a] - c;
-                let x = min(grid.lo[a] + (c + 1) as f32 * size, grid.far[a]);
+                let x = (grid.lo[a] + (c + 1) as f32 * size).min(grid.far[a]);
                 dda.t_next[a] = (x - o[a]) * inv_d[a];
                 dda.t_delta[a] = size * inv_d[a];
                 dda.far_t[a] = (grid.far[a] - o[a]) * inv_d[a];
@@ -143,7 +121,7 @@ impl Dda {
     /// Where the ray leaves the current cell.
     #[inline]
     pub fn exit_t(&self) -> f32 {
-        min(min(self.t_next[0], self.t_next[1]), self.t_next[2])
+        self.t_next[0].min(self.t_next[1]).min(self.t_next[2])
     }
 
     /// Linear index of the current cell (x fastest).

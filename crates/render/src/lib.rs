@@ -28,5 +28,5 @@ pub use shading::Shading;
 pub use visibility::Visibility;
 
 /// Default early-ray-termination threshold: a ray stops once its accumulated opacity reaches
-/// it. What is left can change a channel by at most `1 - threshold` (under 1/255 here).
-pub const DEFAULT_ERT_THRESHOLD: f32 = 0.998;
+/// it. What is left can change a channel by at most `1 - threshold` (0.01 here).
+pub const DEFAULT_ERT_THRESHOLD: f32 = 0.99;

@@ -2,6 +2,22 @@
 //! inside each brick through its non-empty macrocells, with trilinear post-classified samples
 //! on one lattice per ray (`t_k = k * dt` from the ray origin), so that no brick, tile or
 //! screen split ever shifts, skips or doubles a sample.
+//!
+//! Per ray, fastest first:
+//! - a ray that misses the box of everything visible is background at once, and a ray stops
+//!   where it leaves that box;
+//! - a brick DDA (the one [`crate::cost`] uses too) decides which brick each sample comes
+//!   from; empty bricks cost one DDA step;
+//! - inside a non-empty brick only the part of the segment in the box of its non-empty
+//!   macrocells is walked, by a macrocell DDA that leaps over empty space using each
+//!   macrocell's distance to the nearest non-empty one ([`MacroCells`]);
+//! - a run of consecutive non-empty macrocells is one span of samples, taken eight at a time
+//!   (AVX2 where the build has it, plain code otherwise, the same operations either way);
+//!   only the visible samples of a batch are composited, in order, and early ray
+//!   termination is checked after each.
+//!
+//! Skipping never changes the image: every skipped sample is proved transparent by the
+//! classifier, and the sample index `k` moves past skipped samples exactly as marching would.
 
 use crate::classify::Classifier;
 use crate::dda::{intersect_box, Dda, DdaGrid};
@@ -124,14 +140,14 @@ pub fn render_region<S: BrickSource + ?Sized>(
     (out, stats)
 }
 
-/// Samples computed together along one ray: positions, cells and trilinear values of a batch
-/// are independent, so they are computed lane by lane (vectorised and overlapped by the
-/// compiler) before the batch is composited in order.
+/// Samples computed together along one ray: positions, cells, trilinear values and table
+/// entries of a batch are independent, so they are computed for all lanes at once (eight
+/// `f32` fill an AVX2 register) before the batch is composited in order.
 const LANES: usize = 8;
 
 /// A ray leaps over empty macrocells, rather than stepping through them, from a macrocell at
 /// least this far (in macrocells) from any non-empty one: a leap costs a few steps.
-const LEAP_DISTANCE: u8 = 4;
+const LEAP_DISTANCE: u8 = 3;
 
 /// What marching needs of one non-empty brick, gathered once per frame so that a ray entering
 /// it only offsets its origin.
@@ -161,9 +177,10 @@ struct FieldGeometry {
     sx: usize,
     sxy: usize,
     /// Largest first voxel of a cell per axis (`extent - 2`) and largest coordinate (`extent - 1`).
-    max_cell: [i32; 3],
+    max_cell: [usize; 3],
     lim: Vec3,
-    /// Whether voxel offsets fit `i32` lanes (any brick under 2^31 stored voxels).
+    /// Whether voxel offsets (and so extents) fit `i32` lanes: any brick under 2^31 stored
+    /// voxels.
     offsets_fit_i32: bool,
 }
 
@@ -175,16 +192,22 @@ impl<'a> BrickView<'a> {
         let ext = brick.stored_dims;
         // The macrocell index range of the non-empty cells, then their voxel extent.
         let mut range: Option<([usize; 3], [usize; 3])> = None;
-        for (i, &d) in cells.distances().iter().enumerate() {
-            if d == 0 {
-                let c = [i % counts[0], (i / counts[0]) % counts[1], i / (counts[0] * counts[1])];
-                let (lo, hi) = range.get_or_insert((c, c));
-                *lo = std::array::from_fn(|a| lo[a].min(c[a]));
-                *hi = std::array::from_fn(|a| hi[a].max(c[a]));
+        let mut cell = cells.distances().iter();
+        for z in 0..counts[2] {
+            for y in 0..counts[1] {
+                for x in 0..counts[0] {
+                    if cell.next() == Some(&0) {
+                        let c = [x, y, z];
+                        let (lo, hi) = range.get_or_insert((c, c));
+                        *lo = std::array::from_fn(|a| lo[a].min(c[a]));
+                        *hi = std::array::from_fn(|a| hi[a].max(c[a]));
+                    }
+                }
             }
         }
         // Widened by a voxel: a sample the brick DDA gives this brick may lie a rounding error
-        // outside it, where no macrocell of the brick vouches for it.
+        // outside the brick, where none of its macrocells proves it transparent, so the box
+        // must not cut it off.
         let occupied = range.map(|(cl, ch)| Bounds {
             lo: vec(std::array::from_fn(|a| brick.owned_lo[a] + cl[a] * MACROCELL)) - 1.0,
             hi: vec(std::array::from_fn(|a| (brick.owned_lo[a] + (ch[a] + 1) * MACROCELL).min(brick.owned_hi[a])))
@@ -203,7 +226,7 @@ impl<'a> BrickView<'a> {
                 slo: vec(brick.stored_lo),
                 sx: ext[0],
                 sxy: ext[0] * ext[1],
-                max_cell: ext.map(|e| e as i32 - 2),
+                max_cell: ext.map(|e| e - 2),
                 lim: vec(ext.map(|e| e - 1)),
                 offsets_fit_i32: ext.iter().product::<usize>() <= i32::MAX as usize,
             },
@@ -226,7 +249,7 @@ impl Bounds {
 
     /// The part of `[ta, tb]` where `ray` is inside the box (slabs; where the ray does not
     /// move along an axis, inside means between the faces), if any. Rounding moves the ends by
-    /// far less than the voxel of slack the emptiness of what lies outside has.
+    /// far less than the voxel the boxes here are widened by.
     #[inline(always)]
     fn clip(&self, ray: &Ray, ta: f32, tb: f32) -> Option<(f32, f32)> {
         let (mut t0, mut t1) = (ta, tb);
@@ -277,7 +300,7 @@ struct Ray {
     inv_d: Vec3,
     /// The world direction (for shading).
     dir: Vec3,
-    /// Per axis: the ray moves up (1), down (-1) or not at all (0), and whether up as a float ...
+    /// Per axis: the ray moves up (1), down (-1) or not at all (0), and 1.0 where it moves up ...
     step: [i32; 3],
     up: [f32; 3],
     /// ... and the change of `t` per macrocell, and its smallest value: the ray stays within
@@ -687,15 +710,15 @@ impl<T: Voxel> Field<'_, T> {
                 // is larger/smaller, as the comparisons there do.
                 let x = _mm256_add_ps(_mm256_set1_ps(self.ol[a]), _mm256_mul_ps(_mm256_set1_ps(ray.d[a]), t));
                 let x = _mm256_min_ps(_mm256_max_ps(x, _mm256_setzero_ps()), _mm256_set1_ps(g.lim[a]));
-                cell[a] = _mm256_min_epi32(_mm256_cvttps_epi32(x), _mm256_set1_epi32(g.max_cell[a]));
+                cell[a] = _mm256_min_epi32(_mm256_cvttps_epi32(x), _mm256_set1_epi32(g.max_cell[a] as i32));
                 frac[a] = _mm256_sub_ps(x, _mm256_cvtepi32_ps(cell[a]));
             }
-            let (sx, sxy) = (g.sx as i32, g.sxy as i32);
+            // The block has under 2^31 voxels (checked by the caller): offsets fit `i32`.
             let base = _mm256_add_epi32(
                 cell[0],
                 _mm256_add_epi32(
-                    _mm256_mullo_epi32(cell[1], _mm256_set1_epi32(sx)),
-                    _mm256_mullo_epi32(cell[2], _mm256_set1_epi32(sxy)),
+                    _mm256_mullo_epi32(cell[1], _mm256_set1_epi32(g.sx as i32)),
+                    _mm256_mullo_epi32(cell[2], _mm256_set1_epi32(g.sxy as i32)),
                 ),
             );
             let mut at = [0u32; LANES];
@@ -728,9 +751,9 @@ impl<T: Voxel> Field<'_, T> {
     #[inline(always)]
     fn cell(&self, p: Vec3) -> (usize, [f32; 3]) {
         let g = self.g;
-        let (ix, fx) = cell_and_fraction(p.x, g.lim.x, g.max_cell[0] as usize);
-        let (iy, fy) = cell_and_fraction(p.y, g.lim.y, g.max_cell[1] as usize);
-        let (iz, fz) = cell_and_fraction(p.z, g.lim.z, g.max_cell[2] as usize);
+        let (ix, fx) = cell_and_fraction(p.x, g.lim.x, g.max_cell[0]);
+        let (iy, fy) = cell_and_fraction(p.y, g.lim.y, g.max_cell[1]);
+        let (iz, fz) = cell_and_fraction(p.z, g.lim.z, g.max_cell[2]);
         (ix + g.sx * iy + g.sxy * iz, [fx, fy, fz])
     }
 
@@ -919,5 +942,90 @@ mod tests {
                 assert_eq!(Lattice::new(dt).skip_to(0, t), k, "t {t} dt {dt}");
             }
         }
+    }
+
+    /// A tiny deterministic generator for the test cases.
+    struct Lcg(u64);
+
+    impl Lcg {
+        /// Uniform in `[lo, hi)`.
+        fn next(&mut self, lo: f32, hi: f32) -> f32 {
+            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            lo + (hi - lo) * ((self.0 >> 40) as f32 / (1u64 << 24) as f32)
+        }
+    }
+
+    /// `Field::entries` (eight lanes at once where the CPU has AVX2) against `Field::sample`
+    /// and `Classifier::index` sample by sample, bit for bit, for bricks of every voxel type,
+    /// rays starting inside and outside the bricks (so clamping happens) and samples in the
+    /// farthest cells (where the byte loads read up to the last voxel).
+    fn check_entries<T: Voxel>(values: impl Fn(f32) -> T, max: f32) {
+        use sortfirst_scene::TransferFunction;
+        use sortfirst_volume::{BrickedVolume, Volume};
+        let dims = [23, 19, 17];
+        let mut rng = Lcg(7);
+        let data: Vec<T> = (0..dims.iter().product::<usize>()).map(|_| values(rng.next(0.0, max))).collect();
+        let vol = Volume::from_vec(dims, [1.0, 1.2, 0.8], data).unwrap();
+        let text = format!(
+            r#"{{"RGBPoints":[0,0,0,1, {max},1,1,1],"Points":[0,0,0.5,0, {h},0,0.5,0, {max},0.7,0.5,0]}}"#,
+            h = max * 0.4
+        );
+        let tf = TransferFunction::from_json_str(&text, None, std::path::Path::new("test")).unwrap();
+        for brick_size in [8, 16] {
+            let bv = BrickedVolume::from_volume(&vol, brick_size).unwrap();
+            let cls = Classifier::new(&tf, vol.value_range(), vol.value_scale(), bv.mapping(), 0.37, 1.0);
+            for brick in bv.bricks() {
+                let cells = MacroCells::new(brick.macro_counts, |_| true);
+                let view = BrickView::new(brick, &cells);
+                let data = T::slice(&brick.data).unwrap();
+                for _ in 0..200 {
+                    let o = Vec3::new(rng.next(-30.0, 50.0), rng.next(-30.0, 50.0), rng.next(-30.0, 50.0));
+                    let d = Vec3::new(rng.next(-1.0, 1.0), rng.next(-1.0, 1.0), rng.next(-1.0, 1.0));
+                    let step = [0, 1, 2].map(|a| if d[a] > 0.0 { 1 } else { -1 });
+                    let ray = Ray {
+                        o,
+                        d,
+                        inv_d: d.recip(),
+                        dir: d.normalize(),
+                        step,
+                        up: step.map(|s| if s > 0 { 1.0 } else { 0.0 }),
+                        macro_t_delta: [1.0; 3],
+                        macro_t_min: 1.0,
+                    };
+                    let field = Field { data, g: &view.field, ol: o - view.field.slo };
+                    let k = rng.next(0.0, 300.0) as u32;
+                    let (entries, visible) = field.entries(&ray, &cls, k, 0.37);
+                    for (l, &e) in entries.iter().enumerate() {
+                        let p = field.position(&ray, (k + l as u32) as f32 * 0.37);
+                        let want = cls.index(field.sample(p));
+                        assert_eq!(e as usize, want, "lane {l} at {p}");
+                        assert_eq!(visible >> l & 1 == 1, cls.entry(want)[3] > 0.0, "lane {l} at {p}");
+                    }
+                }
+                // The farthest cell of the block, reached exactly.
+                let far = view.field.lim + view.field.slo;
+                let ray = Ray {
+                    o: far,
+                    d: Vec3::ONE,
+                    inv_d: Vec3::ONE,
+                    dir: Vec3::ONE.normalize(),
+                    step: [1; 3],
+                    up: [1.0; 3],
+                    macro_t_delta: [1.0; 3],
+                    macro_t_min: 1.0,
+                };
+                let field = Field { data, g: &view.field, ol: far - view.field.slo };
+                let (entries, _) = field.entries(&ray, &cls, 0, 0.37);
+                assert_eq!(entries[0] as usize, cls.index(field.sample(field.position(&ray, 0.0))));
+            }
+        }
+    }
+
+    #[test]
+    fn lane_entries_equal_sample_by_sample_entries() {
+        check_entries(|v| v as u8, 255.0);
+        check_entries(|v| v as u16, 4095.0);
+        check_entries(|v| (v - 1000.0) as i16, 3000.0);
+        check_entries(|v| v, 1.0);
     }
 }

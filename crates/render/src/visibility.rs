@@ -61,37 +61,27 @@ impl MacroCells {
     pub fn new(counts: [usize; 3], nonempty: impl Fn(usize) -> bool) -> Self {
         let n: usize = counts.iter().product();
         let mut distance: Vec<u8> = (0..n).map(|i| if nonempty(i) { 0 } else { Self::MAX_DISTANCE }).collect();
-        // Grow the set of non-empty cells by one cell in every direction (a 3×3×3 dilation, as
-        // three 1D ones) per round: the cells first reached in round r are at distance r.
-        let mut reached: Vec<bool> = distance.iter().map(|&d| d == 0).collect();
-        let mut grown = reached.clone();
-        let [nx, ny, nz] = counts;
-        let strides = [1, nx, nx * ny];
-        for r in 1..Self::MAX_DISTANCE {
-            if reached.iter().all(|&x| x) || !reached.iter().any(|&x| x) {
-                break;
-            }
-            for (a, &stride) in strides.iter().enumerate() {
-                let mut i = 0;
-                for z in 0..nz {
-                    for y in 0..ny {
-                        for x in 0..nx {
-                            let c = [x, y, z][a];
-                            grown[i] = reached[i]
-                                || (c > 0 && reached[i - stride])
-                                || (c + 1 < counts[a] && reached[i + stride]);
-                            i += 1;
-                        }
-                    }
-                }
-                std::mem::swap(&mut reached, &mut grown);
-            }
-            for (d, &now) in distance.iter_mut().zip(&reached) {
-                if now && *d == Self::MAX_DISTANCE {
-                    *d = r;
-                }
-            }
+        if distance.iter().all(|&d| d == Self::MAX_DISTANCE) {
+            return Self { distance };
         }
+        // The Chebyshev distance is separable: along x, then y, then z, each cell takes the
+        // smallest `max(|i - j|, d[j])` over its line, which composes to
+        // `min over non-empty cells of max(|dx|, |dy|, |dz|)`.
+        let [nx, ny, nz] = counts;
+        let mut line = Vec::new();
+        let mut pass = |starts: &mut dyn Iterator<Item = usize>, stride: usize, len: usize| {
+            for start in starts {
+                line.clear();
+                line.extend((0..len).map(|j| distance[start + j * stride]));
+                for i in 0..len {
+                    let d = line.iter().enumerate().map(|(j, &dj)| dj.max(i.abs_diff(j).min(255) as u8)).min();
+                    distance[start + i * stride] = d.map_or(Self::MAX_DISTANCE, |d| d.min(Self::MAX_DISTANCE));
+                }
+            }
+        };
+        pass(&mut (0..ny * nz).map(|yz| yz * nx), 1, nx);
+        pass(&mut (0..nz).flat_map(|z| (0..nx).map(move |x| z * nx * ny + x)), nx, ny);
+        pass(&mut (0..nx * ny), nx * ny, nz);
         Self { distance }
     }
 
