@@ -10,7 +10,8 @@ use sortfirst_volume::{BrickedVolume, Volume};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// Default brick edge in cells; see docs/benchmarks.md for the measurement that chose it.
+/// Default brick edge in cells: as fast as 64 and faster than 16 on the VTK comparison view
+/// (docs/benchmarks.md), with finer culling and less data shared between units' frusta.
 pub const DEFAULT_BRICK_SIZE: usize = 32;
 
 /// A transfer function from a preset file (`--tf FILE [--preset NAME]`) or a built-in name.
