@@ -72,14 +72,18 @@ pub fn cameras(
         return Ok(path.frames(n));
     }
     if let Some(n) = explore {
-        let (lo, hi) = world_bounds(vol);
-        let centre: [f32; 3] = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]));
-        let radius = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f32>().sqrt() * 0.5;
-        return Ok(CameraPath::exploration(centre, radius, n).frames(n));
+        return Ok(exploration(world_bounds(vol), n));
     }
     let Some((deg, n)) = orbit else { bail!("give one of --path, --orbit or --explore") };
     let start = pipeline::camera(start, world_bounds(vol))?;
     Ok(CameraPath::orbit(&start, deg, n).frames(n))
+}
+
+/// `n` frames of the generated exploration path around the world box `(lo, hi)`.
+pub fn exploration((lo, hi): ([f32; 3], [f32; 3]), n: usize) -> Vec<Camera> {
+    let centre: [f32; 3] = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]));
+    let radius = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f32>().sqrt() * 0.5;
+    CameraPath::exploration(centre, radius, n).frames(n)
 }
 
 /// The world box of a volume with this header.

@@ -8,7 +8,8 @@
 
 use super::plot::{line_plot, Series};
 use super::{machine, median};
-use crate::cmd::bench::render::find_head;
+use crate::cmd::animate::exploration;
+use crate::cmd::bench::render::upsampled_head;
 use crate::output::write_text;
 use crate::pipeline::{self, PrepareOptions, Prepared};
 use anyhow::{Context, Result};
@@ -17,11 +18,9 @@ use sortfirst_balance::{Balancer, DEFAULT_COST_FACTOR};
 use sortfirst_cluster::{render_frame, run_units, Backend, FrameOptions, FrameReport, Scene, UnitState};
 use sortfirst_comm::NetworkModel;
 use sortfirst_render::RenderParams;
-use sortfirst_scene::camera_path::CameraPath;
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_volume::generate::{self, GeneratorKind};
-use sortfirst_volume::resample::resample;
-use sortfirst_volume::{formats, ScalarType, Volume};
+use sortfirst_volume::{ScalarType, Volume};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -103,11 +102,7 @@ struct Quality {
 pub fn run_bench(args: BenchBalanceArgs) -> Result<()> {
     let size = pipeline::parse_size(&args.size)?;
     let load_before = machine::load_average();
-    let head_path = find_head(args.head.as_deref())?;
-    let head = formats::read_volume(&head_path).with_context(|| format!("reading {}", head_path.display()))?;
-    let longest = *head.dims().iter().max().expect("3 dims");
-    let f = args.head_dims as f32 / longest as f32;
-    let head = resample(&head, head.dims().map(|d| (d as f32 * f).round() as usize))?;
+    let head = upsampled_head(args.head.as_deref(), args.head_dims)?;
     let n = args.phantom_dims;
     let phantom = generate::generate(GeneratorKind::SheppLogan, [n, n, n], ScalarType::U8)?;
     let tf = TransferFunction::from_json_str(
@@ -123,10 +118,7 @@ pub fn run_bench(args: BenchBalanceArgs) -> Result<()> {
     let mut overhead = Vec::new();
     for (vi, (name, vol)) in volumes.iter().enumerate() {
         let prep = pipeline::prepare(vol, &tf, &PrepareOptions::default())?;
-        let (lo, hi) = vol.world_bounds();
-        let centre: [f32; 3] = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]));
-        let radius = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f32>().sqrt() * 0.5;
-        let path = CameraPath::exploration(centre, radius, args.frames).frames(args.frames);
+        let path = exploration(vol.world_bounds(), args.frames);
         for &skip in &args.skips {
             let cams: Vec<Camera> = path.iter().step_by(skip + 1).cloned().collect();
             for balancer in [Balancer::Cost, Balancer::Performance] {

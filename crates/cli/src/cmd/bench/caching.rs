@@ -10,7 +10,8 @@
 
 use super::machine;
 use super::plot::{line_plot, Series};
-use crate::cmd::bench::render::find_head;
+use crate::cmd::animate::exploration;
+use crate::cmd::bench::render::upsampled_head;
 use crate::output::write_text;
 use crate::pipeline::{self, PrepareOptions, Prepared};
 use anyhow::{Context, Result};
@@ -22,11 +23,9 @@ use sortfirst_render::cost::{cell_costs, ray_at};
 use sortfirst_render::frustum::{frustum_bricks, sort_front_to_back};
 use sortfirst_render::Rect;
 use sortfirst_scene::camera::CameraFrame;
-use sortfirst_scene::camera_path::CameraPath;
 use sortfirst_scene::TransferFunction;
 use sortfirst_volume::memory::human_bytes;
-use sortfirst_volume::resample::resample;
-use sortfirst_volume::{formats, BrickSource};
+use sortfirst_volume::BrickSource;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -114,10 +113,7 @@ struct Row {
 
 pub fn run(args: BenchCachingArgs) -> Result<()> {
     let (w, h) = pipeline::parse_size(&args.size)?;
-    let head_path = find_head(args.head.as_deref())?;
-    let head = formats::read_volume(&head_path).with_context(|| format!("reading {}", head_path.display()))?;
-    let f = args.head_dims as f32 / *head.dims().iter().max().expect("3 dims") as f32;
-    let head = resample(&head, head.dims().map(|d| (d as f32 * f).round() as usize))?;
+    let head = upsampled_head(args.head.as_deref(), args.head_dims)?;
     let tf = TransferFunction::builtin("grey-ramp").context("built-in grey-ramp")?;
     let prep =
         pipeline::prepare(&head, &tf, &PrepareOptions { brick_size: args.brick_size, ..PrepareOptions::default() })?;
@@ -125,14 +121,8 @@ pub fn run(args: BenchCachingArgs) -> Result<()> {
     let nonempty: usize = sizes.iter().zip(&prep.visibility.brick_nonempty).filter(|(_, &ne)| ne).map(|(s, _)| s).sum();
     let budget = Budget::bytes((nonempty as f64 * args.budget_fraction) as usize);
     let layout = layout(&prep);
-    let (lo, hi) = head.world_bounds();
-    let centre: [f32; 3] = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]));
-    let radius = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f32>().sqrt() * 0.5;
-    let frames: Vec<CameraFrame> = CameraPath::exploration(centre, radius, args.frames)
-        .frames(args.frames)
-        .iter()
-        .map(|c| c.frame(w, h))
-        .collect();
+    let frames: Vec<CameraFrame> =
+        exploration(head.world_bounds(), args.frames).iter().map(|c| c.frame(w, h)).collect();
     eprintln!(
         "{} non-empty of {} bricks ({}), budget {} per unit",
         prep.visibility.n_nonempty(),

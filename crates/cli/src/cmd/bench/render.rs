@@ -60,6 +60,14 @@ pub fn find_head(explicit: Option<&Path>) -> Result<PathBuf> {
     })
 }
 
+/// The MRI head (see [`find_head`]) resampled so its longest axis has `longest` samples.
+pub fn upsampled_head(explicit: Option<&Path>, longest: usize) -> Result<Volume> {
+    let path = find_head(explicit)?;
+    let head = formats::read_volume(&path).with_context(|| format!("reading {}", path.display()))?;
+    let f = longest as f32 / *head.dims().iter().max().expect("3 dims") as f32;
+    Ok(sortfirst_volume::resample::resample(&head, head.dims().map(|d| (d as f32 * f).round() as usize))?)
+}
+
 /// The benchmark's two transfer functions for u8 data 0..255: `high` is the grey ramp of the
 /// VTK comparison (opacity 0 at 40 to 0.8 at 255); `low` is ten times more transparent.
 fn bench_tfs() -> Result<[(&'static str, TransferFunction); 2]> {
