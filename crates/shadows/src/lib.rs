@@ -1,0 +1,1 @@
+//! Volumetric shadows by half-angle slicing (paper §5.2).

@@ -1,0 +1,1 @@
+//! The sort-last baseline (paper §6.4).
