@@ -87,11 +87,14 @@ pub struct FrameRequest {
     /// The bricks that may be precached: every brick *not* culled for the transfer function.
     /// `None`: all bricks. Bricks outside it rank as infinitely far (evicted first).
     pub candidates: Option<Vec<usize>>,
+    /// Precache nothing after this request: it is not the frame's last (a unit that requests its
+    /// bricks chunk by chunk, culling occluded ones in between, precaches after the last chunk).
+    pub skip_precache: bool,
 }
 
 impl FrameRequest {
     pub fn new(bricks: Vec<usize>) -> Self {
-        FrameRequest { bricks, bound: None, candidates: None }
+        FrameRequest { bricks, bound: None, candidates: None, skip_precache: false }
     }
 
     pub fn with_bound(self, bound: impl Into<ViewBound>) -> Self {
@@ -100,6 +103,10 @@ impl FrameRequest {
 
     pub fn with_candidates(self, candidates: Vec<usize>) -> Self {
         FrameRequest { candidates: Some(candidates), ..self }
+    }
+
+    pub fn without_precache(self) -> Self {
+        FrameRequest { skip_precache: true, ..self }
     }
 }
 
@@ -169,6 +176,7 @@ struct FrameState<E: std::error::Error + 'static> {
     issued: usize,
     cursor: usize,
     has_bound: bool,
+    skip_precache: bool,
     candidates: Vec<usize>,
     precache_done: bool,
     aborted: bool,
@@ -223,6 +231,7 @@ impl<V: Send + Sync + 'static, L: Loader<V>> BrickCache<V, L> {
                 issued: 0,
                 cursor: 0,
                 has_bound: false,
+                skip_precache: false,
                 candidates: Vec::new(),
                 precache_done: false,
                 aborted: false,
@@ -320,6 +329,7 @@ impl<V: Send + Sync + 'static, L: Loader<V>> BrickCache<V, L> {
         f.pending = None;
         f.stats = FrameStats::default();
         f.has_bound = false;
+        f.skip_precache = request.skip_precache;
         f.candidates.clear();
         for &b in &request.bricks {
             if self.pos[b] == NONE {
@@ -503,7 +513,7 @@ impl<V: Send + Sync + 'static, L: Loader<V>> BrickCache<V, L> {
     /// bricks farther than itself.
     fn precache(&mut self) -> Result<(), CacheError<L::Error>> {
         let limit = self.policy.precache_limit();
-        if limit == 0 || !self.frame.has_bound {
+        if limit == 0 || !self.frame.has_bound || self.frame.skip_precache {
             return Ok(());
         }
         let mut candidates: Vec<(usize, f32)> = self

@@ -62,6 +62,27 @@ impl FrameStats {
         self.misses + self.precached
     }
 
+    /// Adds the statistics of a later request of the same frame (a unit that requests its
+    /// bricks chunk by chunk): counts and durations add up, the high-water mark is the larger,
+    /// the resident bytes are the later.
+    pub fn merge(&mut self, later: &FrameStats) {
+        self.requested += later.requested;
+        self.served += later.served;
+        self.hits += later.hits;
+        self.misses += later.misses;
+        self.reloaded += later.reloaded;
+        self.precached += later.precached;
+        self.precache_failures += later.precache_failures;
+        self.evictions += later.evictions;
+        self.bytes_loaded += later.bytes_loaded;
+        self.load_time += later.load_time;
+        self.waited += later.waited;
+        self.resident_bytes = later.resident_bytes;
+        self.high_water_bytes = self.high_water_bytes.max(later.high_water_bytes);
+        self.streamed |= later.streamed;
+        self.groups += later.groups;
+    }
+
     /// The same statistics with the durations set to zero: what a deterministic replay must
     /// reproduce exactly.
     pub fn without_times(&self) -> FrameStats {

@@ -119,6 +119,23 @@ fn bricks_culled_for_the_transfer_function_are_never_precached() {
 }
 
 #[test]
+fn a_request_without_precache_loads_only_its_bricks() {
+    // A unit requesting its bricks chunk by chunk precaches after the last chunk only.
+    let centres = vec![Vec3::new(0.0, 0.0, 10.0), Vec3::new(11.0, 0.0, 10.0), Vec3::new(12.0, 0.0, 10.0)];
+    let (loader, probe) = TestLoader::new(vec![1; 3], 10);
+    let config = CacheConfig::new(Budget::bytes(10), Policy::Proximity { precache: 5 }).with_threads(0);
+    let mut c = BrickCache::new(loader, BrickLayout::new(centres), config);
+    let (_, s) = serve(&mut c, &FrameRequest::new(vec![0]).with_bound(cone()).without_precache());
+    assert_eq!((s.misses, s.precached, probe.log()), (1, 0, vec![0]));
+    let (_, s) = serve(&mut c, &FrameRequest::new(vec![0]).with_bound(cone()));
+    assert_eq!((s.hits, s.precached, probe.log()), (1, 2, vec![0, 1, 2]));
+    // Two requests of one frame add up.
+    let mut both = FrameStats { misses: 1, high_water_bytes: 3, ..FrameStats::default() };
+    both.merge(&FrameStats { hits: 2, misses: 1, high_water_bytes: 2, resident_bytes: 2, ..FrameStats::default() });
+    assert_eq!((both.misses, both.hits, both.high_water_bytes, both.resident_bytes), (2, 2, 3, 2));
+}
+
+#[test]
 fn a_working_set_over_the_budget_streams_in_groups() {
     for threads in [0, 2] {
         let mut c = cache(vec![10; 10], vec![Vec3::ZERO; 10], 35, Policy::Lru, threads);

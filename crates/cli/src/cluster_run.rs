@@ -1,16 +1,20 @@
 //! Running frames on a cluster of render units from the command line: the shared flags
-//! (`--units`, `--cluster`, `--balance`, `--network`, `--show-partition`), the run itself, and
-//! the per-unit table of the stages.
+//! (`--units`, `--cluster`, `--balance`, `--network`, `--show-partition`; the units' memory
+//! `--unit-memory`, `--cache`, `--precache`, `--loader-threads`; `--occlusion-culling`,
+//! `--chunks`), the run itself, and the per-unit table of the stages.
 
 use crate::pipeline::Prepared;
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args;
 use sortfirst_balance::{Balancer, DEFAULT_COST_FACTOR};
+use sortfirst_cache::{Budget, CacheConfig, Policy};
 use sortfirst_cluster::image_gather::draw_partition;
 use sortfirst_cluster::{render_frame, run_units, Backend, FrameOptions, FrameOutput, FrameReport, Scene, UnitState};
 use sortfirst_comm::NetworkChoice;
 use sortfirst_render::RenderParams;
 use sortfirst_scene::Camera;
+use sortfirst_volume::memory::human_bytes;
+use sortfirst_volume::BrickSource;
 use std::sync::Mutex;
 
 #[derive(Args, Clone)]
@@ -35,6 +39,69 @@ pub struct ClusterArgs {
     /// Draw the screen partition over the image.
     #[arg(long)]
     pub show_partition: bool,
+    /// Each unit's memory budget for bricks (e.g. 850MiB, 2GiB): its resident bricks never
+    /// exceed it, and a frame whose bricks do not fit streams them through it. Default: none
+    /// for a volume in memory; for a brick store, the memory limit shared among the units.
+    #[arg(long, value_parser = parse_memory)]
+    pub unit_memory: Option<u64>,
+    /// lru (load bricks as they enter the frustum, evict the least recently used) or proximity
+    /// (evict the farthest from the frustum's cone, precache the nearest).
+    #[arg(long, default_value = "proximity", value_parser = ["lru", "proximity"])]
+    pub cache: String,
+    /// Proximity: most bricks loaded ahead per frame.
+    #[arg(long, default_value_t = 8)]
+    pub precache: usize,
+    /// Background threads loading bricks while the unit renders (0: load on the unit's thread).
+    #[arg(long, default_value_t = sortfirst_cache::DEFAULT_THREADS)]
+    pub loader_threads: usize,
+    /// Whole-brick occlusion culling: bricks behind finished rays are neither loaded nor
+    /// rendered (never changes the image).
+    #[arg(long, default_value = "off", value_parser = ["on", "off"])]
+    pub occlusion_culling: String,
+    /// Occlusion culling: chunks of slabs (front to back) tested, one test before each.
+    #[arg(long, default_value_t = 6)]
+    pub chunks: usize,
+}
+
+fn parse_memory(s: &str) -> Result<u64, String> {
+    match sortfirst_volume::memory::parse_bytes(s) {
+        Some(b) if b > 0 => Ok(b),
+        _ => Err(format!("`{s}`: expected a size such as 850MiB or 2GiB")),
+    }
+}
+
+impl ClusterArgs {
+    /// Whether the flags ask for anything only units do (so a plain render runs on one unit).
+    pub fn needs_units(&self) -> bool {
+        self.units.is_some() || self.unit_memory.is_some() || self.occlusion_culling == "on"
+    }
+
+    pub fn frame_options(&self) -> Result<FrameOptions> {
+        if self.chunks == 0 {
+            bail!("--chunks must be at least 1");
+        }
+        Ok(FrameOptions {
+            balancer: self.balance,
+            cost_factor: self.cost_factor,
+            occlusion_chunks: (self.occlusion_culling == "on").then_some(self.chunks),
+        })
+    }
+
+    /// Each unit's cache, if it has one: with `--unit-memory`, or for a brick store (then the
+    /// memory limit divided among the `n` units).
+    pub fn cache_config(&self, prep: &Prepared, n: usize) -> Option<CacheConfig> {
+        let budget = match self.unit_memory {
+            Some(b) => b,
+            None if prep.is_store() => sortfirst_volume::memory::limit_bytes() / n.max(1) as u64,
+            None => return None,
+        };
+        let policy = match self.cache.as_str() {
+            "lru" => Policy::Lru,
+            _ => Policy::Proximity { precache: self.precache },
+        };
+        let budget = Budget::bytes(usize::try_from(budget).unwrap_or(usize::MAX));
+        Some(CacheConfig::new(budget, policy).with_threads(self.loader_threads))
+    }
 }
 
 /// Whether this process shows results: always, except MPI ranks other than 0.
@@ -54,18 +121,25 @@ pub fn run_frames(
     sink: impl FnMut(FrameOutput) -> Result<()> + Send,
 ) -> Result<()> {
     let scene = Scene {
-        volume: &prep.bricked,
+        volume: &prep.source,
         visibility: &prep.visibility,
         classifier: &prep.classifier,
         params,
         width,
         height,
     };
-    let opts = FrameOptions { balancer: args.balance, cost_factor: args.cost_factor };
+    let opts = args.frame_options()?;
+    let cache = args.cache_config(prep, n);
+    if let Some(c) = &cache {
+        check_budget(prep, c.budget.get())?;
+    }
     let sink = Mutex::new(sink);
     let show = args.show_partition;
     run_units(args.cluster, n, |comm| {
-        let mut state = UnitState::new(comm.size(), width, height);
+        let mut state = match cache {
+            Some(c) => UnitState::with_cache(comm.size(), width, height, &prep.source, c),
+            None => UnitState::new(comm.size(), width, height),
+        };
         for cam in cameras {
             if let Some(mut out) = render_frame(comm, &scene, cam, &mut state, &opts)? {
                 if show {
@@ -78,6 +152,20 @@ pub fn run_frames(
         Ok(())
     })
     .with_context(|| format!("running {n} units on the {} backend", args.cluster))
+}
+
+/// A budget must hold the largest brick, or nothing can be loaded.
+fn check_budget(prep: &Prepared, budget: usize) -> Result<()> {
+    let source = &prep.source;
+    let largest = (0..source.grid().n_bricks()).map(|b| source.brick_bytes(b)).max().unwrap_or(0);
+    if budget < largest {
+        bail!(
+            "--unit-memory {}: smaller than one brick ({}); give at least that, or use smaller bricks",
+            human_bytes(budget as u64),
+            human_bytes(largest as u64)
+        );
+    }
+    Ok(())
 }
 
 /// Prints the per-unit table of one frame's stages.
@@ -110,6 +198,7 @@ pub fn print_unit_table(report: &FrameReport, network: &NetworkChoice) {
             u.gather_ms
         );
     }
+    print_cache_lines(report);
     let (slow, fast) = report.render_spread();
     let moved: usize = report.units.iter().map(|u| u.balance_stage1_bytes + u.balance_stage2_bytes).sum();
     print!(
@@ -127,5 +216,41 @@ pub fn print_unit_table(report: &FrameReport, network: &NetworkChoice) {
             report.modelled_ms(net),
             report.modelled_balance_ms(net)
         );
+    }
+}
+
+/// The units' caches and occlusion culling, where they ran.
+fn print_cache_lines(report: &FrameReport) {
+    for u in &report.units {
+        let mut line = String::new();
+        if let Some(c) = &u.cache {
+            line += &format!(
+                "cache {} hits, {} misses, {} precached, {} evicted; loads {:.1} ms, {:.1} ms hidden behind rendering; \
+                 high water {} of {}",
+                c.hits,
+                c.misses,
+                c.precached,
+                c.evictions,
+                c.load_ms,
+                c.hidden_ms,
+                human_bytes(c.high_water_bytes as u64),
+                human_bytes(c.budget_bytes as u64)
+            );
+            if c.streamed {
+                line += &format!("; STREAMED in {} groups (the frame's bricks exceed the budget)", c.groups);
+            }
+        }
+        if u.chunks > 1 {
+            line += &format!(
+                "{}occlusion: {} bricks culled in {} chunks ({} loads skipped)",
+                if line.is_empty() { "" } else { "; " },
+                u.bricks_culled,
+                u.chunks,
+                u.loads_skipped
+            );
+        }
+        if !line.is_empty() {
+            println!("{:>4} {line}", u.rank);
+        }
     }
 }

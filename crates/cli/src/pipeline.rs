@@ -3,11 +3,15 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use sortfirst_cluster::VolumeSource;
 use sortfirst_render::{Classifier, Visibility};
 use sortfirst_render::{RenderParams, Shading};
 use sortfirst_scene::{Camera, TransferFunction};
-use sortfirst_volume::{BrickedVolume, Volume};
+use sortfirst_store::BrickStore;
+use sortfirst_volume::bricks::BinMapping;
+use sortfirst_volume::{formats, BrickSource, BrickedVolume, Volume, VolumeHeader};
 use std::path::Path;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Default brick edge in cells: as fast as 64 and faster than 16 on the VTK comparison view
@@ -118,13 +122,40 @@ pub fn parse_size(s: &str) -> Result<(usize, usize)> {
     Ok((w, h))
 }
 
-/// A volume ready to render for one transfer function and sample distance.
+/// A volume ready to render for one transfer function and sample distance: in memory
+/// (bricked) or a brick store read brick by brick.
 pub struct Prepared {
-    pub bricked: BrickedVolume,
+    pub source: VolumeSource,
+    pub header: VolumeHeader,
     pub classifier: Classifier,
     pub visibility: Visibility,
+    /// Reading the input (0 for a store: its bricks are read as units need them), bricking,
+    /// and classifying.
+    pub load_time: Duration,
     pub brick_time: Duration,
     pub classify_time: Duration,
+}
+
+impl Prepared {
+    /// The bricked volume of a [`prepare`]d volume. Commands that need the whole volume in
+    /// memory (benchmarks, the single-process path) only prepare volumes, never stores.
+    pub fn bricked(&self) -> &BrickedVolume {
+        self.source.in_memory().expect("a volume prepared in memory")
+    }
+
+    /// The world box of the volume.
+    pub fn world_bounds(&self) -> ([f32; 3], [f32; 3]) {
+        world_bounds(&self.header)
+    }
+
+    pub fn is_store(&self) -> bool {
+        self.source.in_memory().is_none()
+    }
+}
+
+/// The world box of a volume with this header.
+pub fn world_bounds(h: &VolumeHeader) -> ([f32; 3], [f32; 3]) {
+    (h.origin, std::array::from_fn(|a| h.origin[a] + (h.dims[a] as f32 - 1.0) * h.spacing[a]))
 }
 
 /// Settings for [`prepare`].
@@ -144,37 +175,102 @@ impl Default for PrepareOptions {
     }
 }
 
+/// Whether `path` is a brick store (a Zarr array directory, as `sortfirst convert` writes).
+pub fn is_store(path: &Path) -> bool {
+    path.join("zarr.json").is_file() || path.extension().is_some_and(|e| e.eq_ignore_ascii_case("zarr"))
+}
+
+/// Opens `path` (a volume file, read whole, or a brick store, opened) and prepares it for `tf`.
+pub fn open(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared> {
+    if is_store(path) {
+        return prepare_store(path, tf, opts);
+    }
+    let t = Instant::now();
+    let vol = formats::read_volume(path).with_context(|| format!("reading {}", path.display()))?;
+    let load_time = t.elapsed();
+    Ok(Prepared { load_time, ..prepare(&vol, tf, opts)? })
+}
+
 /// Bricks `volume` and classifies the bricks for `tf`.
 pub fn prepare(volume: &Volume, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared> {
     let t = Instant::now();
     let bricked = BrickedVolume::from_volume(volume, opts.brick_size).context("bricking the volume")?;
     let brick_time = t.elapsed();
     let t = Instant::now();
-    let classifier = classifier_for(volume, &bricked, tf, opts)?;
-    let visibility = if opts.culling { Visibility::classify(&bricked, &classifier) } else { Visibility::all(&bricked) };
-    Ok(Prepared { bricked, classifier, visibility, brick_time, classify_time: t.elapsed() })
+    let header = volume.header();
+    let classifier = classifier_for(&header, volume.value_range(), bricked.mapping(), tf, opts)?;
+    let visibility = if opts.culling {
+        Visibility::classify(&bricked, &classifier)
+    } else {
+        Visibility::all(bricked.bricks().len())
+    };
+    Ok(Prepared {
+        source: VolumeSource::memory(Arc::new(bricked)),
+        header,
+        classifier,
+        visibility,
+        load_time: Duration::ZERO,
+        brick_time,
+        classify_time: t.elapsed(),
+    })
 }
 
-/// The classifier of `tf` for `volume` bricked as `bricked`.
+/// Opens the brick store at `path` and classifies its bricks for `tf` from the bin masks in its
+/// metadata (no brick is read). Its brick size is the one it was converted with.
+pub fn prepare_store(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared> {
+    let t = Instant::now();
+    // No chunk cache of the store's own: every brick is one chunk, and the units' caches
+    // (inside their budgets) keep what is worth keeping.
+    let store =
+        BrickStore::open_with_cache(path, 0).with_context(|| format!("opening the brick store {}", path.display()))?;
+    let header = store.header();
+    let source = VolumeSource::store(Arc::new(store));
+    let classifier = classifier_for(&header, source_range(&source, path)?, &source.mapping(), tf, opts)?;
+    let n = source.grid().n_bricks();
+    let visibility = if opts.culling { Visibility::from_bins(source.bins(), &classifier) } else { Visibility::all(n) };
+    Ok(Prepared {
+        source,
+        header,
+        classifier,
+        visibility,
+        load_time: Duration::ZERO,
+        brick_time: Duration::ZERO,
+        classify_time: t.elapsed(),
+    })
+}
+
+/// The stored value range of a store (the range its bins map).
+fn source_range(source: &VolumeSource, path: &Path) -> Result<[f32; 2]> {
+    let m = source.mapping();
+    if !(m.min.is_finite() && m.max.is_finite()) {
+        bail!("{}: the store's value range is not finite", path.display());
+    }
+    Ok([m.min, m.max])
+}
+
+/// The classifier of `tf` for a volume with `header` and stored value `range`, bricked with
+/// bin `mapping`.
 pub fn classifier_for(
-    volume: &Volume,
-    bricked: &BrickedVolume,
+    header: &VolumeHeader,
+    range: [f32; 2],
+    mapping: &BinMapping,
     tf: &TransferFunction,
     opts: &PrepareOptions,
 ) -> Result<Classifier> {
-    let dt = opts.sample_distance.unwrap_or(volume.min_spacing() * 0.5);
-    let unit = opts.unit_distance.unwrap_or(volume.min_spacing());
+    let min_spacing = header.spacing.iter().copied().fold(f32::INFINITY, f32::min);
+    let dt = opts.sample_distance.unwrap_or(min_spacing * 0.5);
+    let unit = opts.unit_distance.unwrap_or(min_spacing);
     if !(dt.is_finite() && dt > 0.0) {
         bail!("--sample-distance {dt}: must be positive");
     }
     if !(unit.is_finite() && unit > 0.0) {
         bail!("opacity unit distance {unit}: must be positive");
     }
-    let steps = volume.dims().iter().map(|&d| d as f32).fold(0.0, f32::max) * volume.min_spacing() / dt;
+    let steps = header.dims.iter().map(|&d| d as f32).fold(0.0, f32::max) * min_spacing / dt;
     if steps > 1e6 {
         bail!("--sample-distance {dt}: over a million samples per ray; use a larger distance");
     }
-    Ok(Classifier::new(tf, volume.value_range(), volume.value_scale(), bricked.mapping(), dt, unit))
+    Ok(Classifier::new(tf, range, header.value_scale, mapping, dt, unit))
 }
 
 /// Milliseconds of a duration, for reports.

@@ -40,6 +40,46 @@ fn render_on_units_equals_the_plain_render() {
 }
 
 #[test]
+fn a_brick_store_renders_within_a_unit_budget_as_the_volume_in_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = small_volume(dir.path());
+    let store = dir.path().join("shells.zarr");
+    run_ok(&["convert", &vol, "-o", store.to_str().unwrap(), "--brick-size", "8"]);
+    let one = dir.path().join("one.png");
+    run_ok(&["render", &vol, "--tf", "cloud", "--size", "80x64", "--brick-size", "8", "-o", one.to_str().unwrap()]);
+    let want = png_pixels(&one).2;
+    // A store on one and on three units; a volume in memory through a budget of a few bricks
+    // (streamed), with occlusion culling, on LRU.
+    let runs: [(&str, &[&str]); 3] = [
+        (store.to_str().unwrap(), &["--unit-memory", "16KiB"]),
+        (store.to_str().unwrap(), &["--units", "3", "--unit-memory", "64KiB", "--occlusion-culling", "on"]),
+        (
+            &vol,
+            &["--units", "2", "--unit-memory", "12KiB", "--cache", "lru", "--occlusion-culling", "on", "--chunks", "3"],
+        ),
+    ];
+    for (i, (input, extra)) in runs.iter().enumerate() {
+        let p = dir.path().join(format!("run{i}.png"));
+        let mut args =
+            vec!["render", input, "--tf", "cloud", "--size", "80x64", "--brick-size", "8", "-o", p.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let stdout = run_ok(&args);
+        assert!(stdout.contains("high water"), "the cache is reported:\n{stdout}");
+        assert_eq!(png_pixels(&p).2, want, "run {i}: {extra:?}");
+        if i == 2 {
+            assert!(stdout.contains("STREAMED"), "a 12 KiB budget streams the frame:\n{stdout}");
+        }
+    }
+    // A budget smaller than a brick is refused with the sizes.
+    let out = sortfirst()
+        .args(["render", store.to_str().unwrap(), "--tf", "cloud", "--unit-memory", "100B", "-o", "x.png"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("smaller than one brick"), "{err}");
+}
+
+#[test]
 fn info_reports_dims_and_bricks() {
     let dir = tempfile::tempdir().unwrap();
     let vol = small_volume(dir.path());

@@ -19,6 +19,15 @@ pub enum ClusterError {
     Unit { rank: usize, message: String },
     #[error("{0}")]
     Config(String),
+    /// Boxed: a store error is large, and every frame's result carries the variant.
+    #[error("brick cache: {0}")]
+    Cache(Box<sortfirst_cache::CacheError<sortfirst_store::StoreError>>),
     #[error("writing the frame's output: {0}")]
     Sink(String),
+}
+
+impl From<sortfirst_cache::CacheError<sortfirst_store::StoreError>> for ClusterError {
+    fn from(e: sortfirst_cache::CacheError<sortfirst_store::StoreError>) -> Self {
+        ClusterError::Cache(Box::new(e))
+    }
 }

@@ -4,20 +4,25 @@
 use crate::balance_stage::balance;
 use crate::error::ClusterError;
 use crate::image_gather::{encode, paste};
-use crate::resident::Resident;
-use crate::stats::{FrameReport, UnitFrameStats};
+use crate::source::{SourceLoader, VolumeSource};
+use crate::stats::{CacheRecord, FrameReport, UnitFrameStats};
+use crate::unit_render::render_unit;
 use sortfirst_balance::{mesh_shape, Balancer, Partition, DEFAULT_COST_FACTOR};
+use sortfirst_cache::{BrickCache, CacheConfig};
 use sortfirst_comm::Communicator;
-use sortfirst_render::frustum::frustum_bricks;
-use sortfirst_render::{render_region, Classifier, RenderParams, Visibility};
+use sortfirst_render::frustum::{frustum_bricks, sort_front_to_back};
+use sortfirst_render::{Classifier, RenderParams, Visibility};
 use sortfirst_scene::Camera;
-use sortfirst_volume::BrickedVolume;
+use sortfirst_volume::Brick;
 use std::time::Instant;
+
+/// A unit's brick cache: bricks loaded from the scene's volume source into a budget.
+pub type UnitCache = BrickCache<Brick, SourceLoader>;
 
 /// What every unit renders: the same volume, classification and settings.
 #[derive(Clone, Copy)]
 pub struct Scene<'a> {
-    pub volume: &'a BrickedVolume,
+    pub volume: &'a VolumeSource,
     pub visibility: &'a Visibility,
     pub classifier: &'a Classifier,
     pub params: RenderParams,
@@ -31,11 +36,14 @@ pub struct FrameOptions {
     pub balancer: Balancer,
     /// Pixels per cost cell along each axis (the paper: a quarter of the resolution, 4).
     pub cost_factor: usize,
+    /// Whole-brick occlusion culling (§5.1): the number of chunks of slabs, front to back,
+    /// before each of which bricks hidden behind finished rays are dropped. `None`: off.
+    pub occlusion_chunks: Option<usize>,
 }
 
 impl Default for FrameOptions {
     fn default() -> Self {
-        Self { balancer: Balancer::Cost, cost_factor: DEFAULT_COST_FACTOR }
+        Self { balancer: Balancer::Cost, cost_factor: DEFAULT_COST_FACTOR, occlusion_chunks: None }
     }
 }
 
@@ -43,8 +51,11 @@ impl Default for FrameOptions {
 pub struct UnitState {
     /// The previous frame's partition (the uniform mesh before the first frame).
     pub partition: Partition,
-    /// Bricks held since the previous frame.
+    /// Bricks held since the previous frame (without a cache: every brick of the previous
+    /// frame's sub-frustum).
     resident: Vec<usize>,
+    /// The unit's brick cache, if it has a memory budget (a brick store needs one).
+    pub cache: Option<UnitCache>,
     /// The previous frame's render time (for performance-based balancing).
     last_render_s: f64,
     frame: usize,
@@ -56,9 +67,16 @@ impl UnitState {
         Self {
             partition: Partition::uniform(width, height, &shape),
             resident: Vec::new(),
+            cache: None,
             last_render_s: 0.0,
             frame: 0,
         }
+    }
+
+    /// A unit whose bricks come from `source` through a cache of `config`.
+    pub fn with_cache(n_units: usize, width: usize, height: usize, source: &VolumeSource, config: CacheConfig) -> Self {
+        let cache = BrickCache::new(SourceLoader(source.clone()), source.layout(), config);
+        Self { cache: Some(cache), ..Self::new(n_units, width, height) }
     }
 }
 
@@ -90,26 +108,25 @@ pub fn render_frame(
     let balance_wall = t.elapsed().as_secs_f64();
     let balance_comm = comm.take_stats();
 
-    // Stage 2: the bricks of this unit's sub-frustum, then its rectangle.
-    let t = Instant::now();
+    // Stage 2: the bricks of this unit's sub-frustum, front to back, then its rectangle.
     let region = partition.region(rank);
-    let needed = frustum_bricks(scene.volume, scene.visibility, &frame, region);
-    let (mut loaded, mut bytes_loaded) = (0, 0u64);
-    for &b in &needed {
-        if state.resident.binary_search(&b).is_err() {
-            loaded += 1;
-            bytes_loaded += scene.volume.bricks()[b].size_bytes() as u64;
+    let mut needed = frustum_bricks(scene.volume, scene.visibility, &frame, region);
+    sort_front_to_back(scene.volume, &frame, &mut needed);
+    let (loaded, bytes_loaded) = match &state.cache {
+        Some(_) => (0, 0),
+        None => {
+            let fresh = needed.iter().filter(|b| state.resident.binary_search(b).is_err());
+            fresh.fold((0, 0u64), |(n, bytes), &b| (n + 1, bytes + scene.volume.brick_bytes(b) as u64))
         }
-    }
-    let source = Resident::new(scene.volume, &needed);
-    let load_s = t.elapsed().as_secs_f64();
-    let t = Instant::now();
-    let (pixels, rstats) = render_region(&source, scene.visibility, scene.classifier, &frame, region, &scene.params);
-    let render_s = t.elapsed().as_secs_f64();
+    };
+    let unit = render_unit(scene, &frame, region, &needed, state, opts.occlusion_chunks)?;
+    let (loaded, bytes_loaded) =
+        unit.cache.as_ref().map_or((loaded, bytes_loaded), |c| (c.misses + c.precached, c.bytes_loaded as u64));
+    let (pixels, rstats, render_s) = (&unit.pixels, unit.stats, unit.render_s);
 
     // Stage 3: the sub-images at rank 0.
     comm.take_stats();
-    let payload = encode(region, &pixels);
+    let payload = encode(region, pixels);
     let gathered = comm.gather(&payload, 0)?;
     let gather_comm = comm.take_stats();
     let mut image = None;
@@ -132,9 +149,14 @@ pub fn render_frame(
         bricks_needed: needed.len(),
         bricks_loaded: loaded,
         bytes_loaded,
-        load_ms: load_s * 1e3,
+        load_ms: unit.load_s * 1e3,
         render_ms: render_s * 1e3,
         samples: rstats.samples,
+        bricks_culled: unit.culled,
+        loads_skipped: unit.skipped_loads,
+        chunks: unit.chunks,
+        passes: unit.passes,
+        cache: unit.cache.as_ref().map(|c| CacheRecord::new(c, state.cache.as_ref().map_or(0, |c| c.budget()))),
         gather_bytes: payload.len(),
         gather_ms: gather_comm.comm_time_s * 1e3,
     };
@@ -142,6 +164,7 @@ pub fn render_frame(
     let records = comm.gather(&serde_json::to_vec(&me).expect("stats serialise"), 0)?;
     comm.take_stats();
     state.partition = partition.clone();
+    needed.sort_unstable();
     state.resident = needed;
     state.last_render_s = render_s;
     let frame_idx = state.frame;

@@ -18,9 +18,12 @@ pub mod error;
 pub mod frame;
 pub mod image_gather;
 pub mod resident;
+pub mod source;
 pub mod stats;
+mod unit_render;
 
 pub use backend::{run_units, Backend};
 pub use error::ClusterError;
-pub use frame::{render_frame, FrameOptions, FrameOutput, Scene, UnitState};
-pub use stats::{FrameReport, UnitFrameStats};
+pub use frame::{render_frame, FrameOptions, FrameOutput, Scene, UnitCache, UnitState};
+pub use source::{view_bound, SourceLoader, VolumeSource};
+pub use stats::{CacheRecord, FrameReport, UnitFrameStats};

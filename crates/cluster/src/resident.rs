@@ -1,42 +1,46 @@
-//! The bricks a unit holds for a frame: a [`BrickSource`] that answers only for them, so a unit
-//! provably renders from the bricks of its own sub-frustum and nothing else.
+//! The bricks a unit holds for one pass: a [`BrickSource`] that answers only for them, so a unit
+//! provably renders from the bricks of its own sub-frustum (and, with a cache, from the bricks
+//! its budget holds) and nothing else.
 
-use sortfirst_volume::{Brick, BrickGrid, BrickSource, BrickedVolume};
+use crate::source::VolumeSource;
+use sortfirst_volume::{Brick, BrickGrid, BrickSource};
 
-/// The listed bricks of `volume`; asking for any other gives `None`.
+/// The listed bricks; asking for any other gives `None`.
 pub struct Resident<'a> {
-    volume: &'a BrickedVolume,
-    present: Vec<bool>,
+    source: &'a VolumeSource,
+    held: Vec<Option<&'a Brick>>,
 }
 
 impl<'a> Resident<'a> {
-    pub fn new(volume: &'a BrickedVolume, bricks: &[usize]) -> Self {
-        let mut present = vec![false; volume.bricks().len()];
-        for &b in bricks {
-            present[b] = true;
+    /// `bricks` with their samples.
+    pub fn new(source: &'a VolumeSource, bricks: impl IntoIterator<Item = (usize, &'a Brick)>) -> Self {
+        let mut held = vec![None; source.grid().n_bricks()];
+        for (b, brick) in bricks {
+            held[b] = Some(brick);
         }
-        Self { volume, present }
+        Self { source, held }
+    }
+
+    /// The listed bricks of a volume in memory (none of a store).
+    pub fn of_memory(source: &'a VolumeSource, bricks: &[usize]) -> Self {
+        Self::new(source, bricks.iter().filter_map(|&b| source.brick(b).map(|brick| (b, brick))))
     }
 }
 
 impl BrickSource for Resident<'_> {
     fn grid(&self) -> &BrickGrid {
-        self.volume.grid()
+        self.source.grid()
     }
 
     fn spacing(&self) -> [f32; 3] {
-        self.volume.spacing()
+        self.source.spacing()
     }
 
     fn origin(&self) -> [f32; 3] {
-        self.volume.origin()
+        self.source.origin()
     }
 
     fn brick(&self, brick_idx: usize) -> Option<&Brick> {
-        if self.present[brick_idx] {
-            self.volume.bricks().get(brick_idx)
-        } else {
-            None
-        }
+        self.held[brick_idx]
     }
 }

@@ -2,6 +2,7 @@
 //! network model beside the measured times.
 
 use serde::{Deserialize, Serialize};
+use sortfirst_cache::FrameStats;
 use sortfirst_comm::NetworkModel;
 
 /// One unit's record of one frame.
@@ -27,9 +28,58 @@ pub struct UnitFrameStats {
     pub load_ms: f64,
     pub render_ms: f64,
     pub samples: u64,
+    /// Stage 2, occlusion culling: bricks of the sub-frustum dropped because every ray of their
+    /// footprint had finished, and of those the ones not resident (loads skipped); the chunks
+    /// tested and the ray caster's passes.
+    pub bricks_culled: usize,
+    pub loads_skipped: usize,
+    pub chunks: usize,
+    pub passes: usize,
+    /// Stage 2: the brick cache's account, if the unit has one.
+    pub cache: Option<CacheRecord>,
     /// Stage 3: bytes of this unit's sub-image and time inside the gather.
     pub gather_bytes: usize,
     pub gather_ms: f64,
+}
+
+/// A unit's brick cache in one frame (§4.2).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CacheRecord {
+    pub budget_bytes: usize,
+    /// Requested bricks found resident, and loaded on request (Table 1's misses).
+    pub hits: usize,
+    pub misses: usize,
+    /// Bricks loaded ahead (proximity) and evicted.
+    pub precached: usize,
+    pub evictions: usize,
+    /// Time the loads took (on the loader threads), and the part the unit did not wait for
+    /// (hidden behind rendering).
+    pub load_ms: f64,
+    pub hidden_ms: f64,
+    pub resident_bytes: usize,
+    /// The most bytes resident or being loaded at any instant (never above the budget).
+    pub high_water_bytes: usize,
+    /// The working set exceeded the budget: bricks were streamed through it in `groups`.
+    pub streamed: bool,
+    pub groups: usize,
+}
+
+impl CacheRecord {
+    pub fn new(s: &FrameStats, budget_bytes: usize) -> Self {
+        CacheRecord {
+            budget_bytes,
+            hits: s.hits,
+            misses: s.misses,
+            precached: s.precached,
+            evictions: s.evictions,
+            load_ms: s.load_time.as_secs_f64() * 1e3,
+            hidden_ms: s.hidden().as_secs_f64() * 1e3,
+            resident_bytes: s.resident_bytes,
+            high_water_bytes: s.high_water_bytes,
+            streamed: s.streamed,
+            groups: s.groups,
+        }
+    }
 }
 
 /// A frame as the display unit sees it.

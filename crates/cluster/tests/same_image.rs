@@ -2,12 +2,13 @@
 //! count, balancer, projection and in-process backend, frame after frame.
 
 use sortfirst_balance::Balancer;
-use sortfirst_cluster::{render_frame, run_units, Backend, FrameOptions, Scene, UnitState};
+use sortfirst_cluster::{render_frame, run_units, Backend, FrameOptions, Scene, UnitState, VolumeSource};
 use sortfirst_render::{render, Classifier, RenderParams, Shading, Visibility};
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_volume::generate::{self, GeneratorKind};
 use sortfirst_volume::{BrickedVolume, ScalarType, Volume};
 use std::path::Path;
+use std::sync::Arc;
 
 fn tf() -> TransferFunction {
     TransferFunction::from_json_str(
@@ -40,7 +41,8 @@ fn n_units_equal_one_unit_bit_for_bit() {
     let vis = Visibility::classify(&bv, &cls);
     let (w, h) = (61, 47);
     let params = RenderParams { shading: Some(Shading::default()), ..Default::default() };
-    let scene = Scene { volume: &bv, visibility: &vis, classifier: &cls, params, width: w, height: h };
+    let source = VolumeSource::memory(Arc::new(bv.clone()));
+    let scene = Scene { volume: &source, visibility: &vis, classifier: &cls, params, width: w, height: h };
     for parallel in [false, true] {
         let cams = cameras(&vol, parallel);
         let want: Vec<Vec<u8>> =
@@ -49,7 +51,7 @@ fn n_units_equal_one_unit_bit_for_bit() {
         for backend in [Backend::Threads, Backend::Sequential] {
             for balancer in [Balancer::Cost, Balancer::Performance, Balancer::Static] {
                 for n in [1, 2, 3, 5, 8, 16] {
-                    let opts = FrameOptions { balancer, cost_factor: 4 };
+                    let opts = FrameOptions { balancer, cost_factor: 4, ..FrameOptions::default() };
                     let got = run_units(backend, n, |comm| {
                         let mut state = UnitState::new(comm.size(), w, h);
                         let mut images = Vec::new();
@@ -80,8 +82,15 @@ fn cost_balancing_moves_work_and_reports_it() {
     let cls = Classifier::new(&tf(), vol.value_range(), vol.value_scale(), bv.mapping(), 0.5, 1.0);
     let vis = Visibility::classify(&bv, &cls);
     let (w, h) = (128, 96);
-    let scene =
-        Scene { volume: &bv, visibility: &vis, classifier: &cls, params: RenderParams::default(), width: w, height: h };
+    let source = VolumeSource::memory(Arc::new(bv));
+    let scene = Scene {
+        volume: &source,
+        visibility: &vis,
+        classifier: &cls,
+        params: RenderParams::default(),
+        width: w,
+        height: h,
+    };
     let (lo, hi) = vol.world_bounds();
     let cam = Camera::looking_at_box(lo, hi, [1.0, 0.2, 0.3], [0.0, 0.0, 1.0], 30.0);
     let reports = run_units(Backend::Sequential, 4, |comm| {

@@ -60,6 +60,7 @@ impl DdaGrid {
 /// shorter, is computed exactly). The small rounding this leaves only moves where one cell's
 /// span ends and the next begins, identically for a given ray, so images do not depend on it;
 /// bricks and macrocells keep one voxel of slack for it.
+#[derive(Clone, Debug)]
 pub struct Dda {
     t_next: [f32; 3],
     t_delta: [f32; 3],

@@ -60,15 +60,10 @@ pub fn frustum_bricks<S: BrickSource + ?Sized>(
         return Vec::new();
     }
     let planes = planes(frame, rect);
-    let grid = source.grid();
-    let spacing = Vec3::from(source.spacing());
-    let origin = Vec3::from(source.origin());
-    (0..grid.n_bricks())
+    (0..source.grid().n_bricks())
         .filter(|&b| vis.brick_nonempty[b])
         .filter(|&b| {
-            let (lo, hi) = grid.owned(grid.coords(b));
-            let lo = origin + (Vec3::new(lo[0] as f32, lo[1] as f32, lo[2] as f32) - 1.0) * spacing;
-            let hi = origin + (Vec3::new(hi[0] as f32, hi[1] as f32, hi[2] as f32) + 1.0) * spacing;
+            let (lo, hi) = brick_box(source, b);
             planes.iter().all(|p| {
                 // The box corner farthest along the normal.
                 let v = Vec3::select(p.n.cmpge(Vec3::ZERO), hi, lo);
@@ -82,10 +77,21 @@ pub fn frustum_bricks<S: BrickSource + ?Sized>(
 /// ray, bricks appear in the order the ray crosses them. For perspective the grid is split into
 /// the octants around the eye's brick (each axis: the eye's brick and beyond it, then the bricks
 /// before it), octants in increasing bit order, and within an octant lexicographically by the
-/// steps away from the eye along z, y, x; a ray from the eye only ever moves away from it, so it
-/// never returns to an earlier octant or step. For parallel projection the single octant is
-/// given by the view direction.
+/// steps away from the eye, the axis most aligned with the view direction first (so that runs
+/// of the order are slabs across the view: [`depth_chunks`]); a ray from the eye only ever moves
+/// away from it along every axis, so it never returns to an earlier octant or step, whatever the
+/// order of the axes. For parallel projection the single octant is given by the view direction.
 pub fn sort_front_to_back<S: BrickSource + ?Sized>(source: &S, frame: &CameraFrame, bricks: &mut [usize]) {
+    let key = order_key(source, frame);
+    bricks.sort_by_key(|&b| key(b));
+}
+
+/// The key [`sort_front_to_back`] sorts by: (octant, steps along the major axis, then along
+/// the other two).
+fn order_key<'a, S: BrickSource + ?Sized>(
+    source: &'a S,
+    frame: &'a CameraFrame,
+) -> impl Fn(usize) -> (u32, [i64; 3]) + 'a {
     let grid = source.grid();
     let counts = grid.counts().map(|c| c as i64);
     let spacing = Vec3::from(source.spacing());
@@ -96,7 +102,8 @@ pub fn sort_front_to_back<S: BrickSource + ?Sized>(source: &S, frame: &CameraFra
         let v = (frame.position[a] - origin[a]) / spacing[a] / bs;
         v.floor().clamp(-1.0, counts[a] as f32) as i64
     });
-    let key = |b: usize| -> (u32, i64, i64, i64) {
+    let axes = axes_by_alignment(frame);
+    move |b: usize| {
         let c = grid.coords(b).map(|x| x as i64);
         let mut octant = 0u32;
         let mut steps = [0i64; 3];
@@ -110,7 +117,89 @@ pub fn sort_front_to_back<S: BrickSource + ?Sized>(source: &S, frame: &CameraFra
                 steps[a] = eye[a] - 1 - c[a];
             }
         }
-        (octant, steps[2], steps[1], steps[0])
+        (octant, axes.map(|a| steps[a]))
+    }
+}
+
+/// The axes, most aligned with the view direction first (ties to the higher axis).
+fn axes_by_alignment(frame: &CameraFrame) -> [usize; 3] {
+    let mut axes = [2, 1, 0];
+    axes.sort_by(|&a, &b| frame.forward[b].abs().total_cmp(&frame.forward[a].abs()));
+    axes
+}
+
+/// Cuts a [`sort_front_to_back`] order into at most `n_chunks` consecutive chunks of whole
+/// slabs (bricks of one octant at one step along the axis most aligned with the view), as
+/// evenly as the slabs allow: the depth layers between which a unit tests for occlusion (§5.1).
+pub fn depth_chunks<'o, S: BrickSource + ?Sized>(
+    source: &S,
+    frame: &CameraFrame,
+    order: &'o [usize],
+    n_chunks: usize,
+) -> Vec<&'o [usize]> {
+    let key = order_key(source, frame);
+    let slab = |b: usize| {
+        let (octant, steps) = key(b);
+        (octant, steps[0])
     };
-    bricks.sort_by_key(|&b| key(b));
+    // Where each slab starts in the order.
+    let mut starts: Vec<usize> = (0..order.len()).filter(|&i| i == 0 || slab(order[i]) != slab(order[i - 1])).collect();
+    starts.push(order.len());
+    let n_slabs = starts.len() - 1;
+    let n = n_chunks.clamp(1, n_slabs.max(1));
+    (0..n).map(|c| &order[starts[c * n_slabs / n]..starts[(c + 1) * n_slabs / n]]).filter(|c| !c.is_empty()).collect()
+}
+
+/// The screen pixels whose rays can meet the box `lo..hi` (world space), as a rectangle:
+/// the bounding rectangle of the projected corners widened by a pixel, or the whole screen if
+/// the box reaches behind the eye. `None` if it is off the screen.
+pub fn screen_footprint(frame: &CameraFrame, lo: Vec3, hi: Vec3) -> Option<Rect> {
+    let (w, h) = (frame.width as f32, frame.height as f32);
+    let half_w = w / h * frame.half_height;
+    let (mut x0, mut x1, mut y0, mut y1) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+    for i in 0..8 {
+        let p = Vec3::new(
+            if i & 1 == 0 { lo.x } else { hi.x },
+            if i & 2 == 0 { lo.y } else { hi.y },
+            if i & 4 == 0 { lo.z } else { hi.z },
+        );
+        let v = p - frame.position;
+        let (mut sx, mut sy) = (v.dot(frame.right), v.dot(frame.up));
+        if !frame.parallel {
+            let z = v.dot(frame.forward);
+            if z <= 1e-6 * v.length().max(1.0) {
+                return Some(Rect::full(frame.width, frame.height));
+            }
+            sx /= z;
+            sy /= z;
+        }
+        // Pixel coordinates of the projection (pixel centres at integers), as in `CameraFrame::ray`.
+        let px = (sx / half_w + 1.0) * 0.5 * w - 0.5;
+        let py = (1.0 - sy / frame.half_height) * 0.5 * h - 0.5;
+        x0 = x0.min(px);
+        x1 = x1.max(px);
+        y0 = y0.min(py);
+        y1 = y1.max(py);
+    }
+    let clamp = |v: f32, n: usize| (v.max(0.0) as usize).min(n);
+    let (ax, bx) = (clamp(x0.floor() - 1.0, frame.width), clamp(x1.ceil() + 2.0, frame.width));
+    let (ay, by) = (clamp(y0.floor() - 1.0, frame.height), clamp(y1.ceil() + 2.0, frame.height));
+    (ax < bx && ay < by).then(|| Rect::new(ax, ay, bx - ax, by - ay))
+}
+
+/// [`screen_footprint`] of brick `b`'s owned box widened by one voxel (what its samples span).
+pub fn brick_footprint<S: BrickSource + ?Sized>(source: &S, frame: &CameraFrame, b: usize) -> Option<Rect> {
+    let (lo, hi) = brick_box(source, b);
+    screen_footprint(frame, lo, hi)
+}
+
+/// The world box of brick `b`'s owned range widened by one voxel.
+fn brick_box<S: BrickSource + ?Sized>(source: &S, b: usize) -> (Vec3, Vec3) {
+    let grid = source.grid();
+    let spacing = Vec3::from(source.spacing());
+    let origin = Vec3::from(source.origin());
+    let (lo, hi) = grid.owned(grid.coords(b));
+    let lo = origin + (Vec3::new(lo[0] as f32, lo[1] as f32, lo[2] as f32) - 1.0) * spacing;
+    let hi = origin + (Vec3::new(hi[0] as f32, hi[1] as f32, hi[2] as f32) + 1.0) * spacing;
+    (lo, hi)
 }

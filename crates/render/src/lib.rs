@@ -16,6 +16,7 @@ pub mod cost;
 pub mod dda;
 pub mod frustum;
 pub mod image;
+pub mod passes;
 pub mod raycast;
 pub mod reference;
 pub mod shading;
@@ -23,6 +24,7 @@ pub mod visibility;
 
 pub use classify::{Classifier, LUT_SIZE};
 pub use image::{Image, Rect};
+pub use passes::{render_pass, OpenPixels, RegionRays};
 pub use raycast::{render, render_region, RenderParams, RenderStats};
 pub use shading::Shading;
 pub use visibility::Visibility;

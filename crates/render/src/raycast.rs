@@ -103,16 +103,7 @@ pub fn render_region<S: BrickSource + ?Sized>(
     rect: Rect,
     params: &RenderParams,
 ) -> (Vec<Rgba>, RenderStats) {
-    let ts = params.tile_size.max(1);
-    let tiles: Vec<Rect> = (0..rect.height.div_ceil(ts))
-        .flat_map(|ty| {
-            (0..rect.width.div_ceil(ts)).map(move |tx| {
-                let x0 = tx * ts;
-                let y0 = ty * ts;
-                Rect::new(x0, y0, ts.min(rect.width - x0), ts.min(rect.height - y0))
-            })
-        })
-        .collect();
+    let tiles = tiles(rect, params.tile_size);
     let marcher = Marcher::new(volume, vis, cls, params);
     let done: Vec<(Rect, Vec<Rgba>, RenderStats)> = tiles
         .into_par_iter()
@@ -122,7 +113,15 @@ pub fn render_region<S: BrickSource + ?Sized>(
             for y in t.y0..t.y0 + t.height {
                 for x in t.x0..t.x0 + t.width {
                     let ray = frame.ray(rect.x0 + x, rect.y0 + y);
-                    px.push(marcher.march(ray.origin, ray.dir, params.background, &mut stats));
+                    match marcher.march(ray.origin, ray.dir, params.background, Slot::Fresh, &mut stats) {
+                        Slot::Done(c) => px.push(c),
+                        Slot::Fresh | Slot::Waiting(_) => panic!(
+                            "a ray of pixel ({}, {}) reached a non-empty brick the source does not hold: the \
+                             caller must supply every brick of its frustum, or render in passes (`RegionRays`)",
+                            rect.x0 + x,
+                            rect.y0 + y
+                        ),
+                    }
                 }
             }
             (t, px, stats)
@@ -138,6 +137,51 @@ pub fn render_region<S: BrickSource + ?Sized>(
         stats.add(&s);
     }
     (out, stats)
+}
+
+/// The square tiles of edge `size` (at least 1) covering `rect`, relative to its corner, row by
+/// row: what one thread takes at a time.
+pub(crate) fn tiles(rect: Rect, size: usize) -> Vec<Rect> {
+    let ts = size.max(1);
+    (0..rect.height.div_ceil(ts))
+        .flat_map(|ty| {
+            (0..rect.width.div_ceil(ts)).map(move |tx| {
+                let x0 = tx * ts;
+                let y0 = ty * ts;
+                Rect::new(x0, y0, ts.min(rect.width - x0), ts.min(rect.height - y0))
+            })
+        })
+        .collect()
+}
+
+/// Where one ray stands between the passes of [`crate::passes::render_pass`].
+#[derive(Clone, Debug)]
+pub(crate) enum Slot {
+    /// Not started.
+    Fresh,
+    /// Stopped in front of the brick its DDA is on, which the last pass did not hold.
+    Waiting(Waiting),
+    /// Finished (terminated or out of the volume): its colour over the background.
+    Done(Rgba),
+}
+
+/// A ray stopped in front of a brick: everything needed to go on exactly as if it had not
+/// stopped (the brick DDA itself, not a position to restart it from, so that every later
+/// boundary falls where it would have).
+#[derive(Clone, Debug)]
+pub(crate) struct Waiting {
+    state: RayState,
+    dda: Dda,
+    /// Where the segment in the awaited brick starts, and where the ray leaves the visible box.
+    t: f32,
+    t1: f32,
+}
+
+impl Waiting {
+    /// The brick the ray waits for.
+    pub(crate) fn brick(&self) -> usize {
+        self.dda.index()
+    }
 }
 
 /// Samples computed together along one ray: positions, cells, trilinear values and table
@@ -275,7 +319,7 @@ const EMPTY: u32 = u32::MAX;
 const MISSING: u32 = u32::MAX - 1;
 
 /// Everything a ray needs, fixed for the frame.
-struct Marcher<'a> {
+pub(crate) struct Marcher<'a> {
     cls: &'a Classifier,
     /// Per brick, its index in `views`, or [`EMPTY`] or [`MISSING`].
     view_of: Vec<u32>,
@@ -309,7 +353,34 @@ struct Ray {
     macro_t_min: f32,
 }
 
+impl Ray {
+    fn new(o: Vec3, d: Vec3, dir: Vec3) -> Self {
+        let inv_d = d.recip();
+        let macro_t_delta = [0, 1, 2].map(|a| (MACROCELL as f32 * inv_d[a]).abs());
+        let step = [0, 1, 2].map(|a| {
+            if d[a] > 0.0 {
+                1
+            } else if d[a] < 0.0 {
+                -1
+            } else {
+                0
+            }
+        });
+        Ray {
+            o,
+            d,
+            inv_d,
+            dir,
+            step,
+            up: step.map(|s| if s > 0 { 1.0 } else { 0.0 }),
+            macro_t_delta,
+            macro_t_min: macro_t_delta[0].min(macro_t_delta[1]).min(macro_t_delta[2]),
+        }
+    }
+}
+
 /// The accumulated colour of a ray and where it is on its sample lattice.
+#[derive(Clone, Debug)]
 struct RayState {
     /// Premultiplied colour and opacity.
     rgba: Rgba,
@@ -319,7 +390,7 @@ struct RayState {
 }
 
 impl<'a> Marcher<'a> {
-    fn new<S: BrickSource + ?Sized>(
+    pub(crate) fn new<S: BrickSource + ?Sized>(
         volume: &'a S,
         vis: &'a Visibility,
         cls: &'a Classifier,
@@ -336,7 +407,7 @@ impl<'a> Marcher<'a> {
             if vis.brick_nonempty[b] {
                 *slot = match volume.brick(b) {
                     Some(brick) => {
-                        let view = BrickView::new(brick, &vis.macro_nonempty[b]);
+                        let view = BrickView::new(brick, vis.macro_cells(b, brick, cls));
                         view.occupied.map(&mut include);
                         views.push(view);
                         views.len() as u32 - 1
@@ -366,54 +437,50 @@ impl<'a> Marcher<'a> {
         }
     }
 
-    /// The premultiplied colour of one ray (world origin, unit world direction).
-    fn march(&self, origin: Vec3, dir: Vec3, bg: [f32; 3], stats: &mut RenderStats) -> Rgba {
-        stats.rays += 1;
+    /// Marches one ray (world origin, unit world direction) from where `slot` left it, through
+    /// the bricks held, front to back: `Done` with its colour over `bg`, or `Waiting` at the
+    /// first non-empty brick on its way that the source does not hold.
+    pub(crate) fn march(&self, origin: Vec3, dir: Vec3, bg: [f32; 3], slot: Slot, stats: &mut RenderStats) -> Slot {
+        if let Slot::Waiting(w) = &slot {
+            if self.view_of[w.dda.index()] == MISSING {
+                return slot;
+            }
+        }
         // Voxel space: position (p - origin) / spacing; t stays world distance.
         let o = (origin - self.origin) * self.inv_spacing;
         let d = dir * self.inv_spacing;
-        let Some((t0, t1)) = intersect_box(o, d, self.far) else {
-            return [bg[0], bg[1], bg[2], 0.0];
-        };
-        stats.rays_in_volume += 1;
-        let inv_d = d.recip();
-        let macro_t_delta = [0, 1, 2].map(|a| (MACROCELL as f32 * inv_d[a]).abs());
-        let step = [0, 1, 2].map(|a| {
-            if d[a] > 0.0 {
-                1
-            } else if d[a] < 0.0 {
-                -1
-            } else {
-                0
+        let ray = Ray::new(o, d, dir);
+        let Waiting { mut state, mut dda, mut t, t1 } = match slot {
+            Slot::Done(_) => return slot,
+            Slot::Waiting(w) => w,
+            Slot::Fresh => {
+                stats.rays += 1;
+                let Some((t0, t1)) = intersect_box(o, d, self.far) else {
+                    return Slot::Done([bg[0], bg[1], bg[2], 0.0]);
+                };
+                stats.rays_in_volume += 1;
+                // A ray that misses everything visible stays background, and one that leaves it
+                // stops there (the brick walk must start at `t0` all the same, so that brick
+                // boundaries fall where they always do).
+                let Some((_, t1)) = self.content.and_then(|c| c.clip(&ray, t0, t1)) else {
+                    return Slot::Done([bg[0], bg[1], bg[2], 0.0]);
+                };
+                let state = RayState { rgba: [0.0; 4], k: self.lattice.skip_to(0, t0), done: false };
+                Waiting { state, dda: Dda::in_grid(&self.grid, o, d, ray.inv_d, t0), t: t0, t1 }
             }
-        });
-        let ray = Ray {
-            o,
-            d,
-            inv_d,
-            dir,
-            step,
-            up: step.map(|s| if s > 0 { 1.0 } else { 0.0 }),
-            macro_t_delta,
-            macro_t_min: macro_t_delta[0].min(macro_t_delta[1]).min(macro_t_delta[2]),
         };
-        // A ray that misses everything visible stays background, and one that leaves it stops
-        // there (the brick walk must start at `t0` all the same, so that brick boundaries fall
-        // where they always do).
-        let Some((_, t1)) = self.content.and_then(|c| c.clip(&ray, t0, t1)) else {
-            return [bg[0], bg[1], bg[2], 0.0];
-        };
-        let mut state = RayState { rgba: [0.0; 4], k: self.lattice.skip_to(0, t0), done: false };
-        let mut dda = Dda::in_grid(&self.grid, o, d, inv_d, t0);
         let (mut culled, mut marched) = (0, 0);
-        let mut t = t0;
         loop {
             let t_end = dda.exit_t();
             let t_end = if t_end < t1 { t_end } else { t1 };
             let b = dda.index();
             let slot = self.view_of[b];
+            if slot == MISSING {
+                stats.brick_segments += marched;
+                stats.culled_segments += culled;
+                return Slot::Waiting(Waiting { state, dda, t, t1 });
+            }
             if slot != EMPTY {
-                assert!(slot != MISSING, "brick {b} is non-empty and on the ray but not resident: the caller must supply every brick of its frustum");
                 marched += 1;
                 let view = &self.views[slot as usize];
                 with_voxels!(&view.brick.data, |v| self.march_brick(v, view, &ray, t, t_end, &mut state, stats));
@@ -433,7 +500,7 @@ impl<'a> Marcher<'a> {
         stats.culled_segments += culled;
         let [r, g, b, a] = state.rgba;
         let w = 1.0 - a;
-        [r + w * bg[0], g + w * bg[1], b + w * bg[2], a]
+        Slot::Done([r + w * bg[0], g + w * bg[1], b + w * bg[2], a])
     }
 
     /// Marches `[ta, tb)` of a ray through one non-empty brick (stored samples `data`): a DDA

@@ -3,42 +3,67 @@
 
 use crate::classify::Classifier;
 use rayon::prelude::*;
-use sortfirst_volume::BrickedVolume;
+use sortfirst_volume::{BinMask, Brick, BrickedVolume};
+use std::sync::OnceLock;
 
 /// Per-brick and per-macrocell emptiness for one transfer function.
+///
+/// Brick emptiness comes from the bricks' bin masks alone, so it is known for every brick of a
+/// volume that is not in memory (a brick store keeps the masks in its metadata). Macrocell
+/// emptiness needs the brick's samples: it is computed for all bricks at once for an in-memory
+/// volume, and for a store the first time a loaded brick is rendered, then kept (a few hundred
+/// bytes per brick) until the transfer function changes.
 #[derive(Clone, Debug)]
 pub struct Visibility {
     /// Brick `b` may hold a visible sample.
     pub brick_nonempty: Vec<bool>,
-    /// Per brick, its macrocells: which may hold a visible sample.
-    pub macro_nonempty: Vec<MacroCells>,
+    /// Per brick, its macrocells, once known.
+    macro_cells: Vec<OnceLock<MacroCells>>,
+    /// Nothing is culled: every macrocell counts as non-empty.
+    cull_nothing: bool,
 }
 
 impl Visibility {
     /// Culling by the brick bitmasks (paper §4.1) and by the macrocell value ranges.
     pub fn classify(volume: &BrickedVolume, cls: &Classifier) -> Self {
-        let brick_nonempty: Vec<bool> = volume.bricks().iter().map(|b| b.bins.intersects(cls.bins())).collect();
-        let macro_nonempty = volume
-            .bricks()
-            .par_iter()
-            .zip(&brick_nonempty)
-            .map(|(b, &ne)| {
-                MacroCells::new(b.macro_counts, |i| ne && cls.range_visible(b.macro_ranges[i][0], b.macro_ranges[i][1]))
-            })
-            .collect();
-        Self { brick_nonempty, macro_nonempty }
+        let vis = Self::from_bins(volume.bricks().iter().map(|b| b.bins), cls);
+        volume.bricks().par_iter().enumerate().for_each(|(i, b)| {
+            vis.macro_cells(i, b, cls);
+        });
+        vis
     }
 
-    /// Nothing culled: every brick and macrocell is marched (to check culling is exact).
-    pub fn all(volume: &BrickedVolume) -> Self {
+    /// Culling by the bricks' bin masks (`bins`, one per brick in index order); the macrocells
+    /// of a brick are classified when [`Visibility::macro_cells`] first sees its samples.
+    pub fn from_bins(bins: impl IntoIterator<Item = BinMask>, cls: &Classifier) -> Self {
+        let brick_nonempty: Vec<bool> = bins.into_iter().map(|m| m.intersects(cls.bins())).collect();
+        let macro_cells = brick_nonempty.iter().map(|_| OnceLock::new()).collect();
+        Self { brick_nonempty, macro_cells, cull_nothing: false }
+    }
+
+    /// Nothing culled among `n_bricks`: every brick and macrocell is marched (to check culling
+    /// is exact).
+    pub fn all(n_bricks: usize) -> Self {
         Self {
-            brick_nonempty: vec![true; volume.bricks().len()],
-            macro_nonempty: volume.bricks().iter().map(|b| MacroCells::new(b.macro_counts, |_| true)).collect(),
+            brick_nonempty: vec![true; n_bricks],
+            macro_cells: (0..n_bricks).map(|_| OnceLock::new()).collect(),
+            cull_nothing: true,
         }
     }
 
     pub fn n_nonempty(&self) -> usize {
         self.brick_nonempty.iter().filter(|&&b| b).count()
+    }
+
+    /// The macrocells of brick `brick_idx`, whose samples are `brick`, for the classifier this
+    /// visibility was made with (`cls`).
+    pub fn macro_cells(&self, brick_idx: usize, brick: &Brick, cls: &Classifier) -> &MacroCells {
+        self.macro_cells[brick_idx].get_or_init(|| {
+            let nonempty = self.brick_nonempty[brick_idx];
+            MacroCells::new(brick.macro_counts, |i| {
+                self.cull_nothing || (nonempty && cls.range_visible(brick.macro_ranges[i][0], brick.macro_ranges[i][1]))
+            })
+        })
     }
 }
 

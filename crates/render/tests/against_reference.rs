@@ -55,7 +55,7 @@ struct Setup {
 fn fast(vol: &Volume, tf: &TransferFunction, cam: &Camera, brick: usize, s: &Setup, culling: bool) -> Image {
     let bv = BrickedVolume::from_volume(vol, brick).unwrap();
     let cls = Classifier::new(tf, vol.value_range(), vol.value_scale(), bv.mapping(), s.dt, vol.min_spacing());
-    let vis = if culling { Visibility::classify(&bv, &cls) } else { Visibility::all(&bv) };
+    let vis = if culling { Visibility::classify(&bv, &cls) } else { Visibility::all(bv.bricks().len()) };
     let params = RenderParams { ert_threshold: s.ert, shading: s.shading, ..RenderParams::default() };
     render(&bv, &vis, &cls, &cam.frame(64, 48), &params).0
 }

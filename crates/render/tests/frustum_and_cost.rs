@@ -1,9 +1,10 @@
-//! The bricks of a sub-frustum suffice to render its region, and the pixel cost is the ray
-//! length inside non-empty bricks.
+//! The bricks of a sub-frustum suffice to render its region; the pixel cost is the ray length
+//! inside non-empty bricks; rendering in passes over groups of bricks, and culling bricks whose
+//! screen footprint holds no open ray, give the one-pass image bit for bit.
 
 use sortfirst_render::cost::{cell_costs, ray_cost};
-use sortfirst_render::frustum::frustum_bricks;
-use sortfirst_render::{render_region, Classifier, Rect, RenderParams, Visibility};
+use sortfirst_render::frustum::{brick_footprint, depth_chunks, frustum_bricks, sort_front_to_back};
+use sortfirst_render::{render_pass, render_region, Classifier, Rect, RegionRays, RenderParams, Shading, Visibility};
 use sortfirst_scene::{Camera, Ray, TransferFunction};
 use sortfirst_volume::{Brick, BrickGrid, BrickSource, BrickedVolume, Volume};
 use std::collections::HashSet;
@@ -102,8 +103,8 @@ fn cost_is_the_ray_length_inside_non_empty_bricks() {
     let c = ray_cost(&bv, &vis, ray);
     assert!((c - 38.0).abs() < 1e-3, "cost {c}, chord 38");
     // With nothing visible the cost is zero everywhere.
-    let none =
-        Visibility { brick_nonempty: vec![false; bv.bricks().len()], macro_nonempty: vis.macro_nonempty.clone() };
+    let mut none = vis.clone();
+    none.brick_nonempty.fill(false);
     let (lo, hi) = vol.world_bounds();
     let frame = Camera::looking_at_box(lo, hi, [1.0, 0.2, 0.1], [0.0, 0.0, 1.0], 30.0).frame(16, 16);
     assert!(cell_costs(&bv, &none, &frame, 4, Rect::full(4, 4)).iter().all(|&c| c == 0.0));
@@ -112,7 +113,6 @@ fn cost_is_the_ray_length_inside_non_empty_bricks() {
 
 #[test]
 fn front_to_back_order_matches_every_rays_crossing_order() {
-    use sortfirst_render::frustum::sort_front_to_back;
     let vol = ball([40, 36, 30]);
     let bv = BrickedVolume::from_volume(&vol, 6).unwrap();
     let (lo, hi) = vol.world_bounds();
@@ -160,6 +160,192 @@ fn front_to_back_order_matches_every_rays_crossing_order() {
                     }
                     last = Some(b);
                 }
+            }
+        }
+    }
+}
+
+/// Cameras that exercise the orders: outside the volume, inside it (several octants), parallel.
+fn cameras(vol: &Volume) -> Vec<Camera> {
+    let (lo, hi) = vol.world_bounds();
+    let centre = glam::Vec3::from(lo).lerp(glam::Vec3::from(hi), 0.5);
+    vec![
+        Camera::looking_at_box(lo, hi, [0.7, -1.0, 0.4], [0.0, 0.0, 1.0], 30.0),
+        Camera {
+            position: (centre + glam::Vec3::new(3.0, -2.0, 1.0)).into(),
+            focal_point: [0.0, 0.0, 0.0],
+            view_up: [0.0, 0.0, 1.0],
+            view_angle: 100.0,
+            parallel_projection: false,
+            parallel_scale: 1.0,
+        },
+        Camera {
+            parallel_projection: true,
+            parallel_scale: 30.0,
+            ..Camera::looking_at_box(lo, hi, [-0.3, 0.8, -0.5], [0.0, 0.0, 1.0], 30.0)
+        },
+    ]
+}
+
+/// Renders `rect` in passes over `groups` (each pass holds one group), then repeats passes over
+/// the bricks the open rays wait for until none is open; returns the pixels and the passes run
+/// after the groups.
+fn render_in_passes(
+    bv: &BrickedVolume,
+    vis: &Visibility,
+    cls: &Classifier,
+    frame: &sortfirst_scene::camera::CameraFrame,
+    rect: Rect,
+    params: &RenderParams,
+    groups: &[Vec<usize>],
+) -> (Vec<[f32; 4]>, usize) {
+    let mut rays = RegionRays::new(rect, 7);
+    for g in groups {
+        let sub = Subset { full: bv, resident: g.iter().copied().collect() };
+        render_pass(&mut rays, &sub, vis, cls, frame, params);
+    }
+    let mut extra = 0;
+    while rays.open() > 0 {
+        let sub = Subset { full: bv, resident: rays.awaited_bricks().into_iter().collect() };
+        render_pass(&mut rays, &sub, vis, cls, frame, params);
+        extra += 1;
+        assert!(extra < 10_000, "passes do not converge");
+    }
+    (rays.into_pixels().expect("every ray finished"), extra)
+}
+
+#[test]
+fn passes_over_any_grouping_of_bricks_give_the_one_pass_image_bit_for_bit() {
+    let vol = ball([40, 36, 30]);
+    let bv = BrickedVolume::from_volume(&vol, 6).unwrap();
+    let cls = Classifier::new(&tf(), vol.value_range(), vol.value_scale(), bv.mapping(), 0.5, 1.0);
+    let vis = Visibility::classify(&bv, &cls);
+    let shaded = RenderParams { shading: Some(Shading::default()), ..RenderParams::default() };
+    let no_ert = RenderParams { ert_threshold: 1.0, ..RenderParams::default() };
+    for (ci, cam) in cameras(&vol).into_iter().enumerate() {
+        let frame = cam.frame(36, 28);
+        for (pi, params) in [RenderParams::default(), shaded, no_ert].iter().enumerate() {
+            for rect in [Rect::full(36, 28), Rect::new(5, 3, 20, 17)] {
+                let (want, _) = render_region(&bv, &vis, &cls, &frame, rect, params);
+                let mut order = frustum_bricks(&bv, &vis, &frame, rect);
+                sort_front_to_back(&bv, &frame, &mut order);
+                // Front-to-back groups: every ray is finished after the last group.
+                for n_groups in [1, 3, 7, order.len()] {
+                    let size = order.len().div_ceil(n_groups).max(1);
+                    let groups: Vec<Vec<usize>> = order.chunks(size).map(|c| c.to_vec()).collect();
+                    let (got, extra) = render_in_passes(&bv, &vis, &cls, &frame, rect, params, &groups);
+                    assert_eq!(extra, 0, "camera {ci}: a front-to-back order needs no extra pass");
+                    assert!(got == want, "camera {ci} params {pi} rect {rect:?}: {n_groups} front-to-back groups");
+                }
+                // A scrambled order: more passes, the same image.
+                let mut scrambled = order.clone();
+                scrambled.reverse();
+                scrambled.rotate_left(order.len() / 3);
+                let groups: Vec<Vec<usize>> = scrambled.chunks(5).map(|c| c.to_vec()).collect();
+                let (got, _) = render_in_passes(&bv, &vis, &cls, &frame, rect, params, &groups);
+                assert!(got == want, "camera {ci} params {pi} rect {rect:?}: scrambled groups");
+            }
+        }
+    }
+}
+
+#[test]
+fn depth_chunks_cut_the_order_into_whole_slabs() {
+    let vol = ball([40, 36, 30]);
+    let bv = BrickedVolume::from_volume(&vol, 6).unwrap();
+    for cam in cameras(&vol) {
+        let frame = cam.frame(24, 20);
+        let mut order: Vec<usize> = (0..bv.bricks().len()).collect();
+        sort_front_to_back(&bv, &frame, &mut order);
+        for n in [1, 2, 3, 6, 100] {
+            let chunks = depth_chunks(&bv, &frame, &order, n);
+            assert!(!chunks.is_empty() && chunks.len() <= n);
+            assert_eq!(chunks.concat(), order, "chunks are consecutive runs of the order");
+        }
+        // One chunk per slab when asked for many: no slab is split, so a chunk's bricks share
+        // their step along the major axis.
+        let major = (0..3).max_by(|&a, &b| frame.forward[a].abs().total_cmp(&frame.forward[b].abs())).unwrap();
+        if !cam.parallel_projection && cam.view_angle > 60.0 {
+            continue; // eye inside: slabs are per octant
+        }
+        for chunk in depth_chunks(&bv, &frame, &order, 1000) {
+            let first = bv.grid().coords(chunk[0])[major];
+            assert!(chunk.iter().all(|&b| bv.grid().coords(b)[major] == first));
+        }
+    }
+}
+
+#[test]
+fn a_bricks_footprint_holds_every_pixel_whose_ray_meets_it() {
+    let vol = ball([40, 36, 30]);
+    let bv = BrickedVolume::from_volume(&vol, 6).unwrap();
+    let (w, h) = (30, 22);
+    for cam in cameras(&vol) {
+        let frame = cam.frame(w, h);
+        for b in 0..bv.bricks().len() {
+            let (lo, hi) = bv.grid().owned(bv.grid().coords(b));
+            let to_world = |v: [usize; 3], e: f32| {
+                glam::Vec3::from(bv.origin())
+                    + (glam::Vec3::new(v[0] as f32, v[1] as f32, v[2] as f32) + e) * glam::Vec3::from(bv.spacing())
+            };
+            let (lo, hi) = (to_world(lo, -1.0), to_world(hi, 1.0));
+            let fp = brick_footprint(&bv, &frame, b);
+            for py in 0..h {
+                for px in 0..w {
+                    let ray = frame.ray(px, py);
+                    let (o, d) = (ray.origin, ray.dir);
+                    let t0 = ((lo - o) / d).min((hi - o) / d).max_element().max(0.0);
+                    let t1 = ((lo - o) / d).max((hi - o) / d).min_element();
+                    if t0 < t1 {
+                        let fp = fp.unwrap_or_else(|| panic!("brick {b} has no footprint, ray ({px},{py}) meets it"));
+                        assert!(
+                            px >= fp.x0 && px < fp.x0 + fp.width && py >= fp.y0 && py < fp.y0 + fp.height,
+                            "brick {b}: ray ({px},{py}) meets it outside its footprint {fp:?}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn culling_bricks_behind_finished_rays_never_changes_the_image() {
+    let vol = ball([48, 48, 40]);
+    let bv = BrickedVolume::from_volume(&vol, 8).unwrap();
+    // Opaque enough that rays terminate early, so later chunks lose bricks.
+    let opaque = TransferFunction::from_json_str(
+        r#"{"RGBPoints":[0,1,1,1, 255,1,0,0],"Points":[0,0,0.5,0, 20,0,0.5,0, 30,1,0.5,0, 255,1,0.5,0]}"#,
+        None,
+        Path::new("t"),
+    )
+    .unwrap();
+    for (ti, tf) in [tf(), opaque].iter().enumerate() {
+        let cls = Classifier::new(tf, vol.value_range(), vol.value_scale(), bv.mapping(), 0.5, 1.0);
+        let vis = Visibility::classify(&bv, &cls);
+        let params = RenderParams::default();
+        for cam in cameras(&vol) {
+            let frame = cam.frame(40, 30);
+            let rect = Rect::new(4, 2, 30, 25);
+            let (want, _) = render_region(&bv, &vis, &cls, &frame, rect, &params);
+            let mut order = frustum_bricks(&bv, &vis, &frame, rect);
+            sort_front_to_back(&bv, &frame, &mut order);
+            let mut rays = RegionRays::new(rect, 16);
+            let mut culled = 0;
+            for chunk in depth_chunks(&bv, &frame, &order, 6) {
+                let open = rays.open_pixels();
+                let keep: HashSet<usize> = chunk
+                    .iter()
+                    .copied()
+                    .filter(|&b| brick_footprint(&bv, &frame, b).is_some_and(|fp| open.count(fp) > 0))
+                    .collect();
+                culled += chunk.len() - keep.len();
+                render_pass(&mut rays, &Subset { full: &bv, resident: keep }, &vis, &cls, &frame, &params);
+            }
+            assert_eq!(rays.open(), 0, "culled bricks were needed");
+            assert!(rays.into_pixels().unwrap() == want, "tf {ti}: culling changed the image");
+            if ti == 1 && !cam.parallel_projection && cam.view_angle < 60.0 {
+                assert!(culled > 0, "the opaque ball hides bricks behind its front");
             }
         }
     }

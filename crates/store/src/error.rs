@@ -101,7 +101,8 @@ impl StoreError {
     }
 
     /// Maps a volume-crate error about `path`: memory-limit errors become [`StoreError::TooLarge`].
-    pub(crate) fn volume(path: impl Into<PathBuf>, what: &str, source: VolumeError) -> Self {
+    /// A volume-level error about the store at `path` (its `what`).
+    pub fn volume(path: impl Into<PathBuf>, what: &str, source: VolumeError) -> Self {
         match source {
             VolumeError::TooLarge { .. } => {
                 Self::TooLarge { path: path.into(), what: what.to_string(), source: Box::new(source) }

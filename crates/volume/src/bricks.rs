@@ -221,6 +221,27 @@ impl Brick {
         with_voxels!(volume.data(), |v| Self::from_slice(v, volume.dims(), grid, mapping, c))
     }
 
+    /// The brick at grid coordinates `c` from its stored samples (the region
+    /// [`BrickGrid::stored`] gives, `x` fastest), as a brick store holds them: bins, value range
+    /// and macrocell ranges are computed from the samples, exactly as [`Brick::from_volume`]
+    /// computes them, so a brick read back renders as the brick cut from the volume.
+    pub fn from_stored(
+        data: VoxelData,
+        grid: &BrickGrid,
+        mapping: &BinMapping,
+        c: [usize; 3],
+    ) -> Result<Brick, VolumeError> {
+        let (_, ext) = grid.stored(c);
+        let expected = ext.iter().product::<usize>();
+        if data.len() != expected {
+            return Err(VolumeError::Invalid(format!(
+                "brick {c:?} has {} stored samples, its stored extent {ext:?} holds {expected}",
+                data.len()
+            )));
+        }
+        Ok(with_voxels!(data, |v| Self::from_data(v, grid, mapping, c)))
+    }
+
     fn from_slice<T: Scalar>(
         src: &[T],
         dims: [usize; 3],
@@ -228,7 +249,6 @@ impl Brick {
         mapping: &BinMapping,
         c: [usize; 3],
     ) -> Brick {
-        let (owned_lo, owned_hi) = grid.owned(c);
         let (stored_lo, stored_dims) = grid.stored(c);
         let [sx, sy, sz] = stored_dims;
         let mut data = Vec::with_capacity(sx * sy * sz);
@@ -238,6 +258,12 @@ impl Brick {
                 data.extend_from_slice(&src[start..start + sx]);
             }
         }
+        Self::from_data(data, grid, mapping, c)
+    }
+
+    fn from_data<T: Scalar>(data: Vec<T>, grid: &BrickGrid, mapping: &BinMapping, c: [usize; 3]) -> Brick {
+        let (owned_lo, owned_hi) = grid.owned(c);
+        let (stored_lo, stored_dims) = grid.stored(c);
         let cells = CellRanges::new(&data, stored_dims);
         let bins = cells.bins(mapping);
         let range = cells
@@ -477,6 +503,24 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_brick_from_its_stored_samples_equals_the_brick_cut_from_the_volume() {
+        let vol = ramp([40, 23, 9]);
+        let bv = BrickedVolume::from_volume(&vol, 8).unwrap();
+        for b in bv.bricks() {
+            let again = Brick::from_stored(b.data.clone(), bv.grid(), bv.mapping(), b.coords).unwrap();
+            assert_eq!(
+                (again.owned_lo, again.owned_hi, again.stored_lo, again.stored_dims),
+                (b.owned_lo, b.owned_hi, b.stored_lo, b.stored_dims)
+            );
+            assert_eq!((again.bins, again.range, again.macro_counts), (b.bins, b.range, b.macro_counts));
+            assert_eq!(again.macro_ranges, b.macro_ranges);
+        }
+        let short = VoxelData::U16(vec![0; 5]);
+        let err = Brick::from_stored(short, bv.grid(), bv.mapping(), [0, 0, 0]).unwrap_err().to_string();
+        assert!(err.contains("brick [0, 0, 0] has 5 stored samples"), "{err}");
     }
 
     #[test]

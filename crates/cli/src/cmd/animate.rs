@@ -3,14 +3,14 @@
 
 use crate::cluster_run::{self, ClusterArgs};
 use crate::output::{write_png_rgba8, write_text};
-use crate::pipeline::{self, LookArgs};
+use crate::pipeline::{self, world_bounds, LookArgs};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use sortfirst_cluster::FrameReport;
 use sortfirst_scene::camera_path::CameraPath;
 use sortfirst_scene::Camera;
-use sortfirst_volume::{formats, VolumeHeader};
+use sortfirst_volume::VolumeHeader;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -86,24 +86,18 @@ pub fn exploration((lo, hi): ([f32; 3], [f32; 3]), n: usize) -> Vec<Camera> {
     CameraPath::exploration(centre, radius, n).frames(n)
 }
 
-/// The world box of a volume with this header.
-fn world_bounds(h: &VolumeHeader) -> ([f32; 3], [f32; 3]) {
-    (h.origin, std::array::from_fn(|a| h.origin[a] + (h.dims[a] as f32 - 1.0) * h.spacing[a]))
-}
-
 pub fn run(args: AnimateArgs) -> Result<()> {
     if args.skip == 0 {
         bail!("--skip must be at least 1");
     }
     let size = pipeline::parse_size(&args.size)?;
     let tf = args.look.transfer_function()?;
-    let vol = formats::read_volume(&args.volume).with_context(|| format!("reading {}", args.volume.display()))?;
+    let prep = pipeline::open(&args.volume, &tf, &args.look.prepare_options())?;
     let cams: Vec<Camera> =
-        cameras(&vol.header(), args.path.as_deref(), args.orbit, args.explore, args.camera.as_deref())?
+        cameras(&prep.header, args.path.as_deref(), args.orbit, args.explore, args.camera.as_deref())?
             .into_iter()
             .step_by(args.skip)
             .collect();
-    let prep = pipeline::prepare(&vol, &tf, &args.look.prepare_options())?;
     let params = args.look.render_params();
     let n = args.cluster.units.unwrap_or(1);
     let display = cluster_run::is_display_rank();
@@ -142,14 +136,15 @@ pub fn run(args: AnimateArgs) -> Result<()> {
     Ok(())
 }
 
-const CSV_HEADER: &str = "frame,unit,x0,y0,width,height,balance_ms,balance_comm_ms,balance_stage1_bytes,balance_stage2_bytes,bricks_needed,bricks_loaded,bytes_loaded,load_ms,render_ms,samples,gather_bytes,gather_ms,frame_wall_ms,frame_modelled_ms\n";
+const CSV_HEADER: &str = "frame,unit,x0,y0,width,height,balance_ms,balance_comm_ms,balance_stage1_bytes,balance_stage2_bytes,bricks_needed,bricks_loaded,bytes_loaded,load_ms,render_ms,samples,gather_bytes,gather_ms,frame_wall_ms,frame_modelled_ms,bricks_culled,loads_skipped,cache_hits,cache_misses,cache_precached,cache_evictions,cache_load_ms,cache_hidden_ms,cache_high_water_bytes,cache_streamed\n";
 
 fn csv_rows(csv: &mut String, r: &FrameReport, cluster: &ClusterArgs) {
     let modelled = cluster.network.model().map(|m| r.modelled_ms(m)).unwrap_or(r.wall_ms);
     for u in &r.units {
+        let c = u.cache.clone().unwrap_or_default();
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{:.4},{:.4},{},{},{},{},{},{:.4},{:.4},{},{},{:.4},{:.4},{:.4}",
+            "{},{},{},{},{},{},{:.4},{:.4},{},{},{},{},{},{:.4},{:.4},{},{},{:.4},{:.4},{:.4},{},{},{},{},{},{},{:.4},{:.4},{},{}",
             r.frame,
             u.rank,
             u.region[0],
@@ -169,7 +164,17 @@ fn csv_rows(csv: &mut String, r: &FrameReport, cluster: &ClusterArgs) {
             u.gather_bytes,
             u.gather_ms,
             r.wall_ms,
-            modelled
+            modelled,
+            u.bricks_culled,
+            u.loads_skipped,
+            c.hits,
+            c.misses,
+            c.precached,
+            c.evictions,
+            c.load_ms,
+            c.hidden_ms,
+            c.high_water_bytes,
+            c.streamed
         );
     }
 }

@@ -81,7 +81,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
                 ms(gen_time),
                 ms(prep.brick_time + prep.classify_time),
                 prep.visibility.n_nonempty(),
-                prep.bricked.bricks().len(),
+                prep.bricked().bricks().len(),
                 samples as f64 / 1e6
             );
             cluster_run::print_unit_table(&out.report, &args.cluster.network);

@@ -62,7 +62,7 @@ pub fn run(args: InfoArgs) -> Result<()> {
         human_bytes(bricked.size_bytes())
     );
     if let Some(tf) = tf {
-        let cls = pipeline::classifier_for(&vol, &bricked, &tf, &opts)?;
+        let cls = pipeline::classifier_for(&vol.header(), vol.value_range(), bricked.mapping(), &tf, &opts)?;
         let vis = sortfirst_render::Visibility::classify(&bricked, &cls);
         let bytes: u64 = bricked
             .bricks()

@@ -1,14 +1,14 @@
 //! `sortfirst render VOLUME --tf TF --camera CAMERA.json --size WxH -o OUT.png`: one image,
-//! with the load, bricking and render times and the sampling rate.
+//! with the load, bricking and render times and the sampling rate. VOLUME is a volume file or
+//! a brick store (`sortfirst convert`), which renders on units with a memory budget.
 
 use crate::cluster_run::{self, ClusterArgs};
 use crate::output::{write_png, write_png_rgba8, write_text};
 use crate::pipeline::{self, ms, LookArgs};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use serde::Serialize;
 use sortfirst_render::{render, RenderParams};
-use sortfirst_volume::formats;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -58,28 +58,25 @@ struct FrameStats {
 pub fn run(args: RenderArgs) -> Result<()> {
     let (w, h) = pipeline::parse_size(&args.size)?;
     let tf = args.look.transfer_function()?;
-    let t = Instant::now();
-    let vol = formats::read_volume(&args.volume).with_context(|| format!("reading {}", args.volume.display()))?;
-    let load_time = t.elapsed();
-    let camera = pipeline::camera(args.camera.as_deref(), vol.world_bounds())?;
-    let prep = pipeline::prepare(&vol, &tf, &args.look.prepare_options())?;
+    let prep = pipeline::open(&args.volume, &tf, &args.look.prepare_options())?;
+    let camera = pipeline::camera(args.camera.as_deref(), prep.world_bounds())?;
     let params = args.look.render_params();
-    if let Some(n) = args.cluster.units {
-        return render_on_units(&args, &prep, params, (w, h), &camera, n);
+    if prep.is_store() || args.cluster.needs_units() {
+        return render_on_units(&args, &prep, params, (w, h), &camera, args.cluster.units.unwrap_or(1));
     }
     let t = Instant::now();
-    let (image, rs) = render(&prep.bricked, &prep.visibility, &prep.classifier, &camera.frame(w, h), &params);
+    let (image, rs) = render(prep.bricked(), &prep.visibility, &prep.classifier, &camera.frame(w, h), &params);
     let render_time = t.elapsed();
     write_png(&args.output, &image)?;
     let stats = FrameStats {
         volume: args.volume.display().to_string(),
-        dims: vol.dims(),
+        dims: prep.header.dims,
         image: [w, h],
         threads: rayon::current_num_threads(),
         brick_size: args.look.brick_size,
-        bricks: prep.bricked.bricks().len(),
+        bricks: prep.bricked().bricks().len(),
         bricks_nonempty: prep.visibility.n_nonempty(),
-        load_ms: ms(load_time),
+        load_ms: ms(prep.load_time),
         brick_ms: ms(prep.brick_time),
         classify_ms: ms(prep.classify_time),
         render_ms: ms(render_time),

@@ -64,14 +64,14 @@ fn run(
     balancer: Balancer,
 ) -> Result<Vec<FrameReport>> {
     let scene = Scene {
-        volume: &prep.bricked,
+        volume: &prep.source,
         visibility: &prep.visibility,
         classifier: &prep.classifier,
         params: RenderParams::default(),
         width: size.0,
         height: size.1,
     };
-    let opts = FrameOptions { balancer, cost_factor: DEFAULT_COST_FACTOR };
+    let opts = FrameOptions { balancer, cost_factor: DEFAULT_COST_FACTOR, ..FrameOptions::default() };
     Ok(run_units(Backend::Sequential, n, |comm| {
         let mut state = UnitState::new(comm.size(), size.0, size.1);
         let mut out = Vec::new();

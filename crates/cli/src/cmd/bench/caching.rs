@@ -16,10 +16,10 @@ use crate::output::write_text;
 use crate::pipeline::{self, PrepareOptions, Prepared};
 use anyhow::{Context, Result};
 use clap::Args;
-use glam::Vec3;
 use sortfirst_balance::{cost_partition_full, mesh_shape, CostGrid, GridDims, DEFAULT_COST_FACTOR};
-use sortfirst_cache::{percent_frames_above, simulate, BrickLayout, Budget, Cone, FrameRequest, FrameStats, Policy};
-use sortfirst_render::cost::{cell_costs, ray_at};
+use sortfirst_cache::{percent_frames_above, simulate, Budget, FrameRequest, FrameStats, Policy};
+use sortfirst_cluster::view_bound;
+use sortfirst_render::cost::cell_costs;
 use sortfirst_render::frustum::{frustum_bricks, sort_front_to_back};
 use sortfirst_render::Rect;
 use sortfirst_scene::camera::CameraFrame;
@@ -56,45 +56,23 @@ pub struct BenchCachingArgs {
     pub output: Option<PathBuf>,
 }
 
-/// Brick centres and radii in world space.
-fn layout(prep: &Prepared) -> BrickLayout {
-    let grid = prep.bricked.grid();
-    let s = Vec3::from(prep.bricked.spacing());
-    let o = Vec3::from(prep.bricked.origin());
-    let (centres, radii) = (0..grid.n_bricks())
-        .map(|b| {
-            let (lo, hi) = grid.owned(grid.coords(b));
-            let lo = o + Vec3::new(lo[0] as f32, lo[1] as f32, lo[2] as f32) * s;
-            let hi = o + Vec3::new(hi[0] as f32, hi[1] as f32, hi[2] as f32) * s;
-            ((lo + hi) * 0.5, (hi - lo).length() * 0.5)
-        })
-        .unzip();
-    BrickLayout::with_radii(centres, radii)
-}
-
-/// The cone around the rays of `rect`.
-fn cone(frame: &CameraFrame, rect: Rect) -> Cone {
-    let (x0, y0) = (rect.x0 as f32, rect.y0 as f32);
-    let (x1, y1) = ((rect.x0 + rect.width) as f32, (rect.y0 + rect.height) as f32);
-    Cone::from_frustum(frame.position, [(x0, y0), (x1, y0), (x0, y1), (x1, y1)].map(|(x, y)| ray_at(frame, x, y).dir))
-}
-
 /// Per unit, the requests of every frame (the cost-balanced partition of each frame).
 fn requests(prep: &Prepared, frames: &[CameraFrame], n: usize) -> Result<Vec<Vec<FrameRequest>>> {
     let candidates: Vec<usize> =
-        (0..prep.bricked.bricks().len()).filter(|&b| prep.visibility.brick_nonempty[b]).collect();
+        (0..prep.bricked().bricks().len()).filter(|&b| prep.visibility.brick_nonempty[b]).collect();
     let mut per_unit = vec![Vec::new(); n];
     for frame in frames {
         let (w, h) = (frame.width, frame.height);
         let dims = GridDims::new(w, h, DEFAULT_COST_FACTOR)?;
         let costs =
-            cell_costs(&prep.bricked, &prep.visibility, frame, DEFAULT_COST_FACTOR, Rect::full(dims.gw(), dims.gh()));
+            cell_costs(&prep.source, &prep.visibility, frame, DEFAULT_COST_FACTOR, Rect::full(dims.gw(), dims.gh()));
         let partition = cost_partition_full(&CostGrid::new(dims, costs)?, &mesh_shape(n, w, h));
         for (u, rect) in partition.regions().into_iter().enumerate() {
-            let mut bricks = frustum_bricks(&prep.bricked, &prep.visibility, frame, rect);
-            sort_front_to_back(&prep.bricked, frame, &mut bricks);
-            per_unit[u]
-                .push(FrameRequest::new(bricks).with_bound(cone(frame, rect)).with_candidates(candidates.clone()));
+            let mut bricks = frustum_bricks(&prep.source, &prep.visibility, frame, rect);
+            sort_front_to_back(&prep.source, frame, &mut bricks);
+            per_unit[u].push(
+                FrameRequest::new(bricks).with_bound(view_bound(frame, rect)).with_candidates(candidates.clone()),
+            );
         }
     }
     Ok(per_unit)
@@ -117,10 +95,10 @@ pub fn run(args: BenchCachingArgs) -> Result<()> {
     let tf = TransferFunction::builtin("grey-ramp").context("built-in grey-ramp")?;
     let prep =
         pipeline::prepare(&head, &tf, &PrepareOptions { brick_size: args.brick_size, ..PrepareOptions::default() })?;
-    let sizes: Vec<usize> = prep.bricked.bricks().iter().map(|b| b.size_bytes()).collect();
+    let sizes: Vec<usize> = prep.bricked().bricks().iter().map(|b| b.size_bytes()).collect();
     let nonempty: usize = sizes.iter().zip(&prep.visibility.brick_nonempty).filter(|(_, &ne)| ne).map(|(s, _)| s).sum();
     let budget = Budget::bytes((nonempty as f64 * args.budget_fraction) as usize);
-    let layout = layout(&prep);
+    let layout = prep.source.layout();
     let frames: Vec<CameraFrame> =
         exploration(head.world_bounds(), args.frames).iter().map(|c| c.frame(w, h)).collect();
     eprintln!(
@@ -192,7 +170,7 @@ fn report(
         "Machine: {} (the replay counts bricks; it does not depend on the machine).  ",
         machine::describe()
     );
-    let dims = prep.bricked.grid().dims();
+    let dims = prep.bricked().grid().dims();
     let _ = writeln!(
         s,
         "Command: `sortfirst bench caching --units {} --size {w}x{h} --frames {} --brick-size {} --budget-fraction {}` — the MRI head upsampled to {}x{}x{}, grey-ramp TF: {} of {} bricks non-empty ({}); budget {} per unit; cost-balanced partitions of each frame of the exploration path; the first frame (every cache empty) is left out.\n",
@@ -202,7 +180,7 @@ fn report(
         args.budget_fraction,
         dims[0], dims[1], dims[2],
         prep.visibility.n_nonempty(),
-        prep.bricked.bricks().len(),
+        prep.bricked().bricks().len(),
         human_bytes(nonempty as u64),
         human_bytes(budget.get() as u64)
     );

@@ -124,7 +124,7 @@ pub fn run(args: BenchRenderArgs) -> Result<()> {
         let cam = bench_camera(vol);
         for (tname, tf) in &tfs {
             let prep = pipeline::prepare(vol, tf, &PrepareOptions::default())?;
-            let all = Visibility::all(&prep.bricked);
+            let all = Visibility::all(prep.bricked().bricks().len());
             // The reference marcher, once, with early ray termination like the fast path.
             let rs = args.reference_size.min(args.size);
             let t = Instant::now();
@@ -149,7 +149,7 @@ pub fn run(args: BenchRenderArgs) -> Result<()> {
                     let mut samples = 0;
                     for _ in 0..args.repeats {
                         let t = Instant::now();
-                        let (_, s) = render(&prep.bricked, vis, &prep.classifier, &frame, &params);
+                        let (_, s) = render(prep.bricked(), vis, &prep.classifier, &frame, &params);
                         times.push(ms(t.elapsed()));
                         samples = s.samples;
                     }
@@ -190,7 +190,7 @@ pub fn run(args: BenchRenderArgs) -> Result<()> {
         let times: Vec<f64> = (0..args.repeats)
             .map(|_| {
                 let t = Instant::now();
-                render(&prep.bricked, &prep.visibility, &prep.classifier, &frame, &RenderParams::default());
+                render(prep.bricked(), &prep.visibility, &prep.classifier, &frame, &RenderParams::default());
                 ms(t.elapsed())
             })
             .collect();
@@ -198,9 +198,9 @@ pub fn run(args: BenchRenderArgs) -> Result<()> {
         eprintln!(
             "brick size {bs:>3}: {m:.1} ms ({} of {} bricks non-empty)",
             prep.visibility.n_nonempty(),
-            prep.bricked.bricks().len()
+            prep.bricked().bricks().len()
         );
-        brick_rows.push((bs, m, prep.visibility.n_nonempty(), prep.bricked.bricks().len()));
+        brick_rows.push((bs, m, prep.visibility.n_nonempty(), prep.bricked().bricks().len()));
     }
     let load = (load_before, machine::load_average());
     let report = report(&args, &rows, &brick_rows, &head_path, &load);

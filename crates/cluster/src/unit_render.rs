@@ -1,0 +1,166 @@
+//! Stage 2 of a frame on one unit: its sub-frustum's bricks, front to back, rendered into its
+//! screen rectangle. Three ways, one image:
+//!
+//! - everything in memory, no culling: one pass over the bricks, borrowed from the volume;
+//! - with a cache (a memory budget, or a brick store): the cache serves the bricks in groups
+//!   that fit the budget (one group unless the working set exceeds it), each group one pass,
+//!   rays carrying their state between passes ([`sortfirst_render::passes`]);
+//! - with occlusion culling (§5.1): the front-to-back order is cut into chunks of slabs along
+//!   the axis most aligned with the view; before each chunk, every brick whose screen footprint
+//!   holds no open ray (all terminated or out of the volume) is dropped, neither loaded nor
+//!   rendered. A dropped brick can change no pixel, so culling never changes the image.
+
+use crate::error::ClusterError;
+use crate::frame::{Scene, UnitState};
+use crate::resident::Resident;
+use crate::source::view_bound;
+use sortfirst_cache::{FrameRequest, FrameStats};
+use sortfirst_render::frustum::{brick_footprint, depth_chunks};
+use sortfirst_render::image::Rgba;
+use sortfirst_render::{render_pass, render_region, Rect, RegionRays, RenderStats};
+use sortfirst_scene::camera::CameraFrame;
+use sortfirst_volume::BrickSource;
+use std::time::Instant;
+
+/// What stage 2 did on one unit.
+pub(crate) struct UnitRender {
+    pub pixels: Vec<Rgba>,
+    pub stats: RenderStats,
+    /// Seconds in the ray caster, and blocked waiting for bricks.
+    pub render_s: f64,
+    pub load_s: f64,
+    /// Bricks of the sub-frustum dropped as occluded, and of those the ones not resident (loads
+    /// skipped).
+    pub culled: usize,
+    pub skipped_loads: usize,
+    /// Chunks tested for occlusion, and passes of the ray caster.
+    pub chunks: usize,
+    pub passes: usize,
+    /// The cache's account of the frame (all chunks), if the unit has a cache.
+    pub cache: Option<FrameStats>,
+}
+
+/// Renders `region` from the bricks of `order` (its sub-frustum's non-empty bricks, front to
+/// back). `occlusion_chunks`: test for occlusion before each of that many chunks.
+pub(crate) fn render_unit(
+    scene: &Scene,
+    frame: &CameraFrame,
+    region: Rect,
+    order: &[usize],
+    state: &mut UnitState,
+    occlusion_chunks: Option<usize>,
+) -> Result<UnitRender, ClusterError> {
+    let source = scene.volume;
+    if state.cache.is_none() && occlusion_chunks.is_none() {
+        if source.in_memory().is_none() {
+            return Err(ClusterError::Config(format!(
+                "{} is read brick by brick through a cache: give the units a memory budget (--unit-memory)",
+                source.describe()
+            )));
+        }
+        let t = Instant::now();
+        let held = Resident::of_memory(source, order);
+        let (pixels, stats) = render_region(&held, scene.visibility, scene.classifier, frame, region, &scene.params);
+        let render_s = t.elapsed().as_secs_f64();
+        return Ok(UnitRender {
+            pixels,
+            stats,
+            render_s,
+            load_s: 0.0,
+            culled: 0,
+            skipped_loads: 0,
+            chunks: 1,
+            passes: 1,
+            cache: None,
+        });
+    }
+
+    let chunks = match occlusion_chunks {
+        Some(n) => depth_chunks(source, frame, order, n),
+        None => vec![order],
+    };
+    let mut out = UnitRender {
+        pixels: Vec::new(),
+        stats: RenderStats::default(),
+        render_s: 0.0,
+        load_s: 0.0,
+        culled: 0,
+        skipped_loads: 0,
+        chunks: chunks.len(),
+        passes: 0,
+        cache: None,
+    };
+    let mut rays = RegionRays::new(region, scene.params.tile_size);
+    let bound = view_bound(frame, region);
+    // Every brick the transfer function leaves non-empty may be precached.
+    let candidates: Vec<usize> =
+        (0..source.grid().n_bricks()).filter(|&b| scene.visibility.brick_nonempty[b]).collect();
+    let n_chunks = chunks.len();
+    for (i, chunk) in chunks.into_iter().enumerate() {
+        let (keep, culled): (Vec<usize>, Vec<usize>) = if occlusion_chunks.is_some() && i > 0 {
+            let open = rays.open_pixels();
+            chunk.iter().partition(|&&b| {
+                open.total() > 0 && brick_footprint(source, frame, b).is_some_and(|fp| open.count(fp) > 0)
+            })
+        } else {
+            (chunk.to_vec(), Vec::new())
+        };
+        out.culled += culled.len();
+        if let Some(cache) = &state.cache {
+            out.skipped_loads += culled.iter().filter(|&&b| !cache.is_resident(b)).count();
+        }
+        let last = i + 1 == n_chunks;
+        if keep.is_empty() && !(last && state.cache.is_some()) {
+            continue;
+        }
+        let request = FrameRequest::new(keep).with_bound(bound).with_candidates(candidates.clone());
+        serve(scene, frame, &mut rays, state, if last { request } else { request.without_precache() }, &mut out)?;
+    }
+    // A front-to-back order leaves no ray waiting after its last chunk; any other order (or a
+    // brick the frustum test missed) is served here, so that the image stays exact regardless.
+    while rays.open() > 0 {
+        let awaited = rays.awaited_bricks();
+        serve(scene, frame, &mut rays, state, FrameRequest::new(awaited).without_precache(), &mut out)?;
+    }
+    out.pixels = rays.into_pixels().expect("no open ray is left");
+    Ok(out)
+}
+
+/// One request's bricks, pass by pass: from the cache group by group, or borrowed from the
+/// volume in memory in one pass.
+fn serve(
+    scene: &Scene,
+    frame: &CameraFrame,
+    rays: &mut RegionRays,
+    state: &mut UnitState,
+    request: FrameRequest,
+    out: &mut UnitRender,
+) -> Result<(), ClusterError> {
+    let mut pass = |held: &Resident, out: &mut UnitRender| {
+        let t = Instant::now();
+        let s = render_pass(rays, held, scene.visibility, scene.classifier, frame, &scene.params);
+        out.render_s += t.elapsed().as_secs_f64();
+        out.stats.add(&s);
+        out.passes += 1;
+    };
+    let Some(cache) = state.cache.as_mut() else {
+        pass(&Resident::of_memory(scene.volume, &request.bricks), out);
+        return Ok(());
+    };
+    let t = Instant::now();
+    let mut served = cache.begin_frame(&request)?;
+    let mut waited = t.elapsed().as_secs_f64();
+    loop {
+        let t = Instant::now();
+        let Some(group) = served.next_group()? else { break };
+        waited += t.elapsed().as_secs_f64();
+        pass(&Resident::new(scene.volume, group.iter().map(|s| (s.brick, &*s.value))), out);
+    }
+    let stats = served.finish();
+    out.load_s += waited;
+    match &mut out.cache {
+        Some(c) => c.merge(&stats),
+        None => out.cache = Some(stats),
+    }
+    Ok(())
+}

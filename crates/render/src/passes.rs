@@ -1,0 +1,163 @@
+//! Rendering a screen rectangle in passes, each with the bricks resident at the time, every ray
+//! carrying its state (colour, opacity, sample index, brick DDA) from one pass to the next.
+//!
+//! A unit whose bricks do not all fit in its memory budget renders them group by group (paper
+//! §4.2: its cache streams), and a unit that culls occluded bricks renders them chunk by chunk
+//! (§5.1: between chunks it tests which bricks are still visible). In a pass a ray marches
+//! through the bricks held until it finishes or reaches a non-empty brick the pass does not
+//! hold, where it waits for a later pass. Because a waiting ray resumes with its own brick DDA,
+//! it performs exactly the operations, in exactly the order, of a ray marched in one go: the
+//! image of any sequence of passes that eventually holds every brick a ray reaches equals the
+//! one-pass image bit for bit. Passes in a front-to-back brick order
+//! ([`crate::frustum::sort_front_to_back`]) need each brick once; any order is still exact, it
+//! may only need more passes.
+
+use crate::classify::Classifier;
+use crate::image::{Rect, Rgba};
+use crate::raycast::{tiles, Marcher, RenderParams, RenderStats, Slot};
+use crate::visibility::Visibility;
+use rayon::prelude::*;
+use sortfirst_scene::camera::CameraFrame;
+use sortfirst_volume::BrickSource;
+
+/// The rays of one screen rectangle between passes.
+pub struct RegionRays {
+    rect: Rect,
+    /// Tiles (relative to `rect`) and their rays, row by row within each tile.
+    tiles: Vec<(Rect, Vec<Slot>)>,
+}
+
+impl RegionRays {
+    /// The rays of `rect` (screen pixels), none started, in tiles of `tile_size` for threads.
+    pub fn new(rect: Rect, tile_size: usize) -> Self {
+        let tiles = tiles(rect, tile_size).into_iter().map(|t| (t, vec![Slot::Fresh; t.area()])).collect();
+        Self { rect, tiles }
+    }
+
+    pub fn rect(&self) -> Rect {
+        self.rect
+    }
+
+    /// Rays not yet finished.
+    pub fn open(&self) -> usize {
+        self.slots().filter(|s| !matches!(s, Slot::Done(_))).count()
+    }
+
+    /// The distinct bricks that waiting rays stopped in front of, ascending.
+    pub fn awaited_bricks(&self) -> Vec<usize> {
+        let mut b: Vec<usize> = self
+            .slots()
+            .filter_map(|s| match s {
+                Slot::Waiting(w) => Some(w.brick()),
+                _ => None,
+            })
+            .collect();
+        b.sort_unstable();
+        b.dedup();
+        b
+    }
+
+    /// Which pixels still have an open ray, to test screen footprints against.
+    pub fn open_pixels(&self) -> OpenPixels {
+        let (w, h) = (self.rect.width, self.rect.height);
+        let mut open = vec![0u32; w * h];
+        for (t, slots) in &self.tiles {
+            for (i, s) in slots.iter().enumerate() {
+                let (x, y) = (t.x0 + i % t.width, t.y0 + i / t.width);
+                open[y * w + x] = u32::from(!matches!(s, Slot::Done(_)));
+            }
+        }
+        OpenPixels::new(self.rect, open)
+    }
+
+    /// The finished image of the rectangle (row-major premultiplied colour over the
+    /// background), or `None` while a ray is open.
+    pub fn into_pixels(self) -> Option<Vec<Rgba>> {
+        let w = self.rect.width;
+        let mut out = vec![[0.0f32; 4]; self.rect.area()];
+        for (t, slots) in self.tiles {
+            for (i, s) in slots.into_iter().enumerate() {
+                let Slot::Done(c) = s else { return None };
+                out[(t.y0 + i / t.width) * w + t.x0 + i % t.width] = c;
+            }
+        }
+        Some(out)
+    }
+
+    fn slots(&self) -> impl Iterator<Item = &Slot> {
+        self.tiles.iter().flat_map(|(_, s)| s)
+    }
+}
+
+/// One pass over the open rays of `rays` with the bricks `volume` holds; the others wait.
+pub fn render_pass<S: BrickSource + ?Sized>(
+    rays: &mut RegionRays,
+    volume: &S,
+    vis: &Visibility,
+    cls: &Classifier,
+    frame: &CameraFrame,
+    params: &RenderParams,
+) -> RenderStats {
+    let marcher = Marcher::new(volume, vis, cls, params);
+    let rect = rays.rect;
+    rays.tiles
+        .par_iter_mut()
+        .map(|(t, slots)| {
+            let mut stats = RenderStats::default();
+            for (i, slot) in slots.iter_mut().enumerate() {
+                if matches!(slot, Slot::Done(_)) {
+                    continue;
+                }
+                let ray = frame.ray(rect.x0 + t.x0 + i % t.width, rect.y0 + t.y0 + i / t.width);
+                let s = std::mem::replace(slot, Slot::Fresh);
+                *slot = marcher.march(ray.origin, ray.dir, params.background, s, &mut stats);
+            }
+            stats
+        })
+        .reduce(RenderStats::default, |mut a, b| {
+            a.add(&b);
+            a
+        })
+}
+
+/// The open pixels of a rectangle as a summed-area table: whether any pixel of a screen
+/// rectangle is open is one lookup, so every brick's footprint can be tested between chunks.
+pub struct OpenPixels {
+    rect: Rect,
+    /// `(width + 1) × (height + 1)`: open pixels above and left of each corner.
+    sat: Vec<u32>,
+}
+
+impl OpenPixels {
+    fn new(rect: Rect, open: Vec<u32>) -> Self {
+        let (w, h) = (rect.width, rect.height);
+        let mut sat = vec![0u32; (w + 1) * (h + 1)];
+        for y in 0..h {
+            let mut row = 0;
+            for x in 0..w {
+                row += open[y * w + x];
+                sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
+            }
+        }
+        Self { rect, sat }
+    }
+
+    /// Open pixels in `r` (screen pixels; the part outside the rectangle counts none).
+    pub fn count(&self, r: Rect) -> u32 {
+        let x0 = r.x0.max(self.rect.x0);
+        let y0 = r.y0.max(self.rect.y0);
+        let x1 = (r.x0 + r.width).min(self.rect.x0 + self.rect.width);
+        let y1 = (r.y0 + r.height).min(self.rect.y0 + self.rect.height);
+        if x0 >= x1 || y0 >= y1 {
+            return 0;
+        }
+        let w = self.rect.width + 1;
+        let (x0, x1, y0, y1) = (x0 - self.rect.x0, x1 - self.rect.x0, y0 - self.rect.y0, y1 - self.rect.y0);
+        self.sat[y1 * w + x1] + self.sat[y0 * w + x0] - self.sat[y0 * w + x1] - self.sat[y1 * w + x0]
+    }
+
+    /// All pixels of the rectangle.
+    pub fn total(&self) -> u32 {
+        self.count(self.rect)
+    }
+}
