@@ -4,6 +4,7 @@ mod cluster_run;
 mod cmd;
 mod output;
 mod pipeline;
+mod shadow_run;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

@@ -99,7 +99,7 @@ impl LookArgs {
     }
 }
 
-fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
+pub fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
     let v: Vec<f32> = s
         .split(',')
         .map(|p| p.trim().parse::<f32>().map_err(|_| format!("`{p}` is not a number")))

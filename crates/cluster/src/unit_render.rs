@@ -99,9 +99,7 @@ pub(crate) fn render_unit(
     for (i, chunk) in chunks.into_iter().enumerate() {
         let (keep, culled): (Vec<usize>, Vec<usize>) = if occlusion_chunks.is_some() && i > 0 {
             let open = rays.open_pixels();
-            chunk.iter().partition(|&&b| {
-                open.total() > 0 && brick_footprint(source, frame, b).is_some_and(|fp| open.count(fp) > 0)
-            })
+            chunk.iter().partition(|&&b| open.total() > 0 && open.count(brick_footprint(source, frame, b)) > 0)
         } else {
             (chunk.to_vec(), Vec::new())
         };

@@ -150,45 +150,58 @@ pub fn depth_chunks<'o, S: BrickSource + ?Sized>(
     (0..n).map(|c| &order[starts[c * n_slabs / n]..starts[(c + 1) * n_slabs / n]]).filter(|c| !c.is_empty()).collect()
 }
 
-/// The screen pixels whose rays can meet the box `lo..hi` (world space), as a rectangle:
-/// the bounding rectangle of the projected corners widened by a pixel, or the whole screen if
-/// the box reaches behind the eye. `None` if it is off the screen.
-pub fn screen_footprint(frame: &CameraFrame, lo: Vec3, hi: Vec3) -> Option<Rect> {
-    let (w, h) = (frame.width as f32, frame.height as f32);
-    let half_w = w / h * frame.half_height;
-    let (mut x0, mut x1, mut y0, mut y1) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
-    for i in 0..8 {
-        let p = Vec3::new(
-            if i & 1 == 0 { lo.x } else { hi.x },
-            if i & 2 == 0 { lo.y } else { hi.y },
-            if i & 4 == 0 { lo.z } else { hi.z },
-        );
-        let v = p - frame.position;
-        let (mut sx, mut sy) = (v.dot(frame.right), v.dot(frame.up));
-        if !frame.parallel {
-            let z = v.dot(frame.forward);
-            if z <= 1e-6 * v.length().max(1.0) {
-                return Some(Rect::full(frame.width, frame.height));
-            }
-            sx /= z;
-            sy /= z;
+/// The screen pixels whose rays can meet the world box `lo..hi`, as a rectangle: the
+/// bounding rectangle of the projections of its 8 corners, widened by a pixel for rounding and
+/// clamped to the screen. For perspective, a box reaching to or behind the eye's plane takes the
+/// whole screen, and one wholly behind it none.
+pub fn screen_footprint(frame: &CameraFrame, lo: Vec3, hi: Vec3) -> Rect {
+    let full = Rect::full(frame.width, frame.height);
+    let corners: [Vec3; 8] = std::array::from_fn(|i| {
+        let pick = |bit: usize, a: usize| if i & bit != 0 { hi[a] } else { lo[a] };
+        Vec3::new(pick(1, 0), pick(2, 1), pick(4, 2)) - frame.position
+    });
+    if !frame.parallel {
+        let depth = corners.map(|c| c.dot(frame.forward));
+        if depth.iter().all(|&d| d < 0.0) {
+            return Rect::default();
         }
-        // Pixel coordinates of the projection (pixel centres at integers), as in `CameraFrame::ray`.
-        let px = (sx / half_w + 1.0) * 0.5 * w - 0.5;
-        let py = (1.0 - sy / frame.half_height) * 0.5 * h - 0.5;
-        x0 = x0.min(px);
-        x1 = x1.max(px);
-        y0 = y0.min(py);
-        y1 = y1.max(py);
+        if depth.iter().any(|&d| d <= 0.0) {
+            return full;
+        }
     }
-    let clamp = |v: f32, n: usize| (v.max(0.0) as usize).min(n);
-    let (ax, bx) = (clamp(x0.floor() - 1.0, frame.width), clamp(x1.ceil() + 2.0, frame.width));
-    let (ay, by) = (clamp(y0.floor() - 1.0, frame.height), clamp(y1.ceil() + 2.0, frame.height));
-    (ax < bx && ay < by).then(|| Rect::new(ax, ay, bx - ax, by - ay))
+    // Image-plane coordinates, then continuous pixel coordinates (pixel `p` has its centre at
+    // `p + 0.5`), as in `CameraFrame::ray`.
+    let (w, h) = (frame.width as f32, frame.height as f32);
+    // Pixels per image-plane unit, the same across and down (square pixels).
+    let k = 0.5 * h / frame.half_height;
+    let mut u = [0.0f32; 8];
+    let mut v = [0.0f32; 8];
+    for (i, c) in corners.iter().enumerate() {
+        let scale = if frame.parallel { 1.0 } else { 1.0 / c.dot(frame.forward) };
+        u[i] = 0.5 * w + c.dot(frame.right) * scale * k;
+        v[i] = 0.5 * h - c.dot(frame.up) * scale * k;
+    }
+    if u.iter().chain(&v).any(|x| !x.is_finite()) {
+        return full;
+    }
+    // Pixels with centres in [min, max], and one more each side; the casts saturate.
+    let span = |p: &[f32; 8], len: usize| {
+        let min = p.iter().copied().fold(f32::INFINITY, f32::min);
+        let max = p.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let first = ((min.floor() - 1.0).max(0.0) as usize).min(len);
+        let end = ((max.ceil() + 1.0).max(0.0) as usize).min(len);
+        (first, end.max(first))
+    };
+    let (x0, x1) = span(&u, frame.width);
+    let (y0, y1) = span(&v, frame.height);
+    if x1 == x0 || y1 == y0 {
+        return Rect::default();
+    }
+    Rect::new(x0, y0, x1 - x0, y1 - y0)
 }
 
 /// [`screen_footprint`] of brick `b`'s owned box widened by one voxel (what its samples span).
-pub fn brick_footprint<S: BrickSource + ?Sized>(source: &S, frame: &CameraFrame, b: usize) -> Option<Rect> {
+pub fn brick_footprint<S: BrickSource + ?Sized>(source: &S, frame: &CameraFrame, b: usize) -> Rect {
     let (lo, hi) = brick_box(source, b);
     screen_footprint(frame, lo, hi)
 }
@@ -202,4 +215,73 @@ fn brick_box<S: BrickSource + ?Sized>(source: &S, b: usize) -> (Vec3, Vec3) {
     let lo = origin + (Vec3::new(lo[0] as f32, lo[1] as f32, lo[2] as f32) - 1.0) * spacing;
     let hi = origin + (Vec3::new(hi[0] as f32, hi[1] as f32, hi[2] as f32) + 1.0) * spacing;
     (lo, hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sortfirst_scene::Camera;
+
+    fn frame(position: [f32; 3], parallel: bool) -> CameraFrame {
+        let cam = Camera {
+            position,
+            focal_point: [0.0; 3],
+            view_up: [0.0, 0.0, 1.0],
+            view_angle: 40.0,
+            parallel_projection: parallel,
+            parallel_scale: 20.0,
+        };
+        cam.frame(80, 60)
+    }
+
+    /// Every pixel whose ray meets the box lies in the rectangle, and the rectangle is not
+    /// much larger than the pixels that do.
+    #[test]
+    fn rect_holds_every_pixel_whose_ray_meets_the_box() {
+        let boxes = [
+            [Vec3::new(-5.0, -5.0, -5.0), Vec3::new(5.0, 5.0, 5.0)],
+            [Vec3::new(2.0, -9.0, 1.0), Vec3::new(6.0, -1.0, 3.0)],
+            [Vec3::new(-30.0, 20.0, -4.0), Vec3::new(-20.0, 30.0, 4.0)],
+        ];
+        for parallel in [false, true] {
+            for pos in [[60.0, 10.0, 20.0], [-25.0, 40.0, 5.0], [3.0, -70.0, -30.0]] {
+                let f = frame(pos, parallel);
+                for b in boxes {
+                    let r = screen_footprint(&f, b[0], b[1]);
+                    let mut hit = None::<Rect>;
+                    for py in 0..f.height {
+                        for px in 0..f.width {
+                            let ray = f.ray(px, py);
+                            let o = ray.origin;
+                            let inv = ray.dir.recip();
+                            let (ta, tb) = ((b[0] - o) * inv, (b[1] - o) * inv);
+                            let t0 = ta.min(tb).max_element().max(0.0);
+                            let t1 = ta.max(tb).min_element();
+                            if t0 < t1 {
+                                assert!(r.contains(px, py), "pixel ({px}, {py}) meets {b:?} but is outside {r:?}");
+                                let h = hit.get_or_insert(Rect::new(px, py, 1, 1));
+                                let (x1, y1) = ((h.x0 + h.width).max(px + 1), (h.y0 + h.height).max(py + 1));
+                                (h.x0, h.y0) = (h.x0.min(px), h.y0.min(py));
+                                (h.width, h.height) = (x1 - h.x0, y1 - h.y0);
+                            }
+                        }
+                    }
+                    if let Some(h) = hit {
+                        assert!(r.width <= h.width + 4 && r.height <= h.height + 4, "{r:?} much larger than {h:?}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn boxes_at_or_behind_the_eye() {
+        let f = frame([10.0, 0.0, 0.0], false);
+        // Around the eye: everything.
+        assert_eq!(screen_footprint(&f, Vec3::splat(-20.0), Vec3::splat(20.0)), Rect::full(80, 60));
+        // Wholly behind it: nothing.
+        assert!(screen_footprint(&f, Vec3::new(12.0, -1.0, -1.0), Vec3::new(14.0, 1.0, 1.0)).is_empty());
+        // Off screen to the side: nothing.
+        assert!(screen_footprint(&f, Vec3::new(-1.0, 200.0, -1.0), Vec3::new(1.0, 202.0, 1.0)).is_empty());
+    }
 }

@@ -297,9 +297,8 @@ fn a_bricks_footprint_holds_every_pixel_whose_ray_meets_it() {
                     let t0 = ((lo - o) / d).min((hi - o) / d).max_element().max(0.0);
                     let t1 = ((lo - o) / d).max((hi - o) / d).min_element();
                     if t0 < t1 {
-                        let fp = fp.unwrap_or_else(|| panic!("brick {b} has no footprint, ray ({px},{py}) meets it"));
                         assert!(
-                            px >= fp.x0 && px < fp.x0 + fp.width && py >= fp.y0 && py < fp.y0 + fp.height,
+                            fp.contains(px, py),
                             "brick {b}: ray ({px},{py}) meets it outside its footprint {fp:?}"
                         );
                     }
@@ -334,11 +333,8 @@ fn culling_bricks_behind_finished_rays_never_changes_the_image() {
             let mut culled = 0;
             for chunk in depth_chunks(&bv, &frame, &order, 6) {
                 let open = rays.open_pixels();
-                let keep: HashSet<usize> = chunk
-                    .iter()
-                    .copied()
-                    .filter(|&b| brick_footprint(&bv, &frame, b).is_some_and(|fp| open.count(fp) > 0))
-                    .collect();
+                let keep: HashSet<usize> =
+                    chunk.iter().copied().filter(|&b| open.count(brick_footprint(&bv, &frame, b)) > 0).collect();
                 culled += chunk.len() - keep.len();
                 render_pass(&mut rays, &Subset { full: &bv, resident: keep }, &vis, &cls, &frame, &params);
             }

@@ -2,8 +2,9 @@
 //! an animation on sort-first units, one PNG per frame and one CSV row per unit per frame.
 
 use crate::cluster_run::{self, ClusterArgs};
-use crate::output::{write_png_rgba8, write_text};
+use crate::output::{write_png, write_png_rgba8, write_text};
 use crate::pipeline::{self, world_bounds, LookArgs};
+use crate::shadow_run::{self, ShadowArgs};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -45,6 +46,8 @@ pub struct AnimateArgs {
     pub stats: Option<PathBuf>,
     #[command(flatten)]
     pub cluster: ClusterArgs,
+    #[command(flatten)]
+    pub shadow: ShadowArgs,
 }
 
 pub fn parse_orbit(s: &str) -> Result<(f32, usize), String> {
@@ -107,6 +110,20 @@ pub fn run(args: AnimateArgs) -> Result<()> {
             .expect("static template")
             .progress_chars("=> "),
     );
+    if args.shadow.shadows {
+        let mut done = 0;
+        shadow_run::run_shadowed(&prep, size, &cams, &args.shadow, &args.cluster, n, |f| {
+            write_png(&args.output.join(format!("frame_{:05}.png", f.index)), &f.image)?;
+            done += 1;
+            bar.inc(1);
+            Ok(())
+        })?;
+        bar.finish_and_clear();
+        if display {
+            println!("{done} shadowed frames on {n} unit(s) into {}", args.output.display());
+        }
+        return Ok(());
+    }
     let mut csv = String::from(CSV_HEADER);
     let mut walls = Vec::new();
     cluster_run::run_frames(&prep, params, size, &cams, &args.cluster, n, |out| {

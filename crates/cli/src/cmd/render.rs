@@ -5,10 +5,12 @@
 use crate::cluster_run::{self, ClusterArgs};
 use crate::output::{write_png, write_png_rgba8, write_text};
 use crate::pipeline::{self, ms, LookArgs};
+use crate::shadow_run::{self, ShadowArgs};
 use anyhow::Result;
 use clap::Args;
 use serde::Serialize;
 use sortfirst_render::{render, RenderParams};
+use sortfirst_scene::Camera;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -29,6 +31,8 @@ pub struct RenderArgs {
     pub stats: Option<PathBuf>,
     #[command(flatten)]
     pub cluster: ClusterArgs,
+    #[command(flatten)]
+    pub shadow: ShadowArgs,
 }
 
 /// The statistics of one rendered frame (`--stats`).
@@ -61,6 +65,9 @@ pub fn run(args: RenderArgs) -> Result<()> {
     let prep = pipeline::open(&args.volume, &tf, &args.look.prepare_options())?;
     let camera = pipeline::camera(args.camera.as_deref(), prep.world_bounds())?;
     let params = args.look.render_params();
+    if args.shadow.shadows {
+        return render_shadowed(&args, &prep, (w, h), &camera);
+    }
     if prep.is_store() || args.cluster.needs_units() {
         return render_on_units(&args, &prep, params, (w, h), &camera, args.cluster.units.unwrap_or(1));
     }
@@ -107,13 +114,28 @@ pub fn run(args: RenderArgs) -> Result<()> {
     Ok(())
 }
 
+/// `render --shadows [--units N]`: half-angle slicing, with the per-unit table.
+fn render_shadowed(args: &RenderArgs, prep: &pipeline::Prepared, size: (usize, usize), camera: &Camera) -> Result<()> {
+    let n = args.cluster.units.unwrap_or(1);
+    shadow_run::run_shadowed(prep, size, std::slice::from_ref(camera), &args.shadow, &args.cluster, n, |f| {
+        write_png(&args.output, &f.image)?;
+        println!("shadowed by half-angle slicing on {n} unit(s), {} backend:", args.cluster.cluster);
+        shadow_run::print_shadow_table(&f);
+        println!("wrote {}", args.output.display());
+        if let Some(p) = &args.stats {
+            write_text(p, &serde_json::to_string_pretty(&f.units)?)?;
+        }
+        Ok(())
+    })
+}
+
 /// `render --units N`: the frame on a cluster of sort-first units, with the per-unit table.
 fn render_on_units(
     args: &RenderArgs,
     prep: &pipeline::Prepared,
     params: RenderParams,
     size: (usize, usize),
-    camera: &sortfirst_scene::Camera,
+    camera: &Camera,
     n: usize,
 ) -> Result<()> {
     cluster_run::run_frames(prep, params, size, std::slice::from_ref(camera), &args.cluster, n, |out| {

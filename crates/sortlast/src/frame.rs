@@ -1,0 +1,264 @@
+//! One sort-last frame on one unit: every unit calls [`render_frame_sort_last`] with the same
+//! scene, camera and options, in the same order of frames, each with its own [`SortLastState`].
+//!
+//! 1. **render**: the unit ray-casts its static region's bricks into its screen bounding box, a
+//!    premultiplied partial image over black;
+//! 2. **composite**: direct send or binary swap ([`crate::composite`]) leaves each unit with the
+//!    composite of one part of the screen;
+//! 3. **gather**: the parts, background applied and in 8 bits, go to rank 0, which pastes them
+//!    over the background; then every unit's record ([`SortLastUnitStats`]) follows.
+
+use crate::composite::{binary_swap, direct_send, Layout, Partial};
+use crate::error::{SortLastError, UnknownMethod};
+use crate::kd::{brick_work, KdTree, Viewpoint};
+use crate::stats::{SortLastReport, SortLastUnitStats};
+use crate::unit::{content_box, restrict};
+use crate::wire;
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+use sortfirst_comm::Communicator;
+use sortfirst_render::frustum::screen_footprint;
+use sortfirst_render::{render_region, Classifier, Rect, RenderParams, RenderStats, Visibility};
+use sortfirst_scene::camera::CameraFrame;
+use sortfirst_scene::Camera;
+use sortfirst_volume::{BrickSource, BrickedVolume};
+use std::fmt;
+use std::str::FromStr;
+use std::time::Instant;
+
+/// What every unit renders: the same volume, classification and settings.
+#[derive(Clone, Copy)]
+pub struct SortLastScene<'a> {
+    pub volume: &'a BrickedVolume,
+    pub visibility: &'a Visibility,
+    pub classifier: &'a Classifier,
+    /// `background` is applied once, after compositing; the units render over black.
+    pub params: RenderParams,
+    pub width: usize,
+    pub height: usize,
+}
+
+/// How the partial images are composited.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum CompositeMethod {
+    #[default]
+    DirectSend,
+    BinarySwap,
+}
+
+impl fmt::Display for CompositeMethod {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            CompositeMethod::DirectSend => "direct-send",
+            CompositeMethod::BinarySwap => "binary-swap",
+        })
+    }
+}
+
+impl FromStr for CompositeMethod {
+    type Err = UnknownMethod;
+
+    /// `direct-send` (also `direct`) or `binary-swap` (`swap`); case-insensitive.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "direct-send" | "direct" => Ok(CompositeMethod::DirectSend),
+            "binary-swap" | "swap" => Ok(CompositeMethod::BinarySwap),
+            _ => Err(UnknownMethod(s.to_string())),
+        }
+    }
+}
+
+/// How frames are composited.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SortLastOptions {
+    pub method: CompositeMethod,
+    /// Run-length encode empty pixels on every transfer.
+    pub rle: bool,
+}
+
+/// What a unit keeps from frame to frame: the static distribution (the same on every unit) and
+/// its own share of it. Build it again when the transfer function changes (the work moves).
+pub struct SortLastState {
+    tree: KdTree,
+    rank: usize,
+    /// The scene's visibility with every brick outside this unit's region empty.
+    visibility: Visibility,
+    /// Every unit's world box of non-empty bricks, by rank.
+    content: Vec<Option<[Vec3; 2]>>,
+    bricks_held: usize,
+    bytes_held: u64,
+}
+
+impl SortLastState {
+    /// The distribution of `scene` among `n_units` units, for unit `rank`.
+    pub fn new(scene: &SortLastScene, n_units: usize, rank: usize) -> Result<Self, SortLastError> {
+        let volume = scene.volume;
+        let grid = volume.grid();
+        let vis = scene.visibility;
+        if n_units == 0 || rank >= n_units {
+            return Err(SortLastError::Config(format!("unit {rank} of {n_units}: no such unit")));
+        }
+        if scene.width == 0 || scene.height == 0 {
+            return Err(SortLastError::Config(format!("a {}x{} image has no pixels", scene.width, scene.height)));
+        }
+        if vis.brick_nonempty.len() != grid.n_bricks() {
+            return Err(SortLastError::Config(format!(
+                "the visibility covers {} bricks, the volume has {}",
+                vis.brick_nonempty.len(),
+                grid.n_bricks()
+            )));
+        }
+        let tree = KdTree::new(grid, &brick_work(grid, vis), n_units);
+        let content = tree.regions().iter().map(|r| content_box(volume, vis, r)).collect();
+        let region = tree.region(rank);
+        let held: Vec<usize> = region.bricks(grid).filter(|&b| vis.brick_nonempty[b]).collect();
+        let bytes_held = held.iter().map(|&b| volume.bricks()[b].size_bytes() as u64).sum();
+        Ok(Self {
+            visibility: restrict(volume, vis, &region),
+            tree,
+            rank,
+            content,
+            bricks_held: held.len(),
+            bytes_held,
+        })
+    }
+
+    pub fn tree(&self) -> &KdTree {
+        &self.tree
+    }
+
+    pub fn rank(&self) -> usize {
+        self.rank
+    }
+
+    /// The scene's visibility restricted to this unit's region (what it renders with).
+    pub fn visibility(&self) -> &Visibility {
+        &self.visibility
+    }
+
+    /// Every unit's screen bounding box for `frame`, by rank (empty for a unit with nothing
+    /// to render).
+    pub fn screen_rects(&self, frame: &CameraFrame) -> Vec<Rect> {
+        self.content.iter().map(|c| c.map_or(Rect::default(), |[lo, hi]| screen_footprint(frame, lo, hi))).collect()
+    }
+}
+
+/// The display unit's result of a frame: the image (RGBA8, row-major, background applied) and
+/// every unit's record.
+pub struct SortLastOutput {
+    pub image: Vec<u8>,
+    pub report: SortLastReport,
+}
+
+fn rect_array(r: Rect) -> [usize; 4] {
+    [r.x0, r.y0, r.width, r.height]
+}
+
+/// Renders one sort-last frame on this unit; returns `Some` on rank 0, `None` elsewhere.
+pub fn render_frame_sort_last(
+    comm: &dyn Communicator,
+    scene: &SortLastScene,
+    state: &SortLastState,
+    camera: &Camera,
+    opts: &SortLastOptions,
+) -> Result<Option<SortLastOutput>, SortLastError> {
+    let rank = comm.rank();
+    if comm.size() != state.tree.n_units() || rank != state.rank {
+        return Err(SortLastError::Config(format!(
+            "the state is unit {} of {}, the communicator's unit {rank} of {}",
+            state.rank,
+            state.tree.n_units(),
+            comm.size()
+        )));
+    }
+    let t_frame = Instant::now();
+    let (width, height) = (scene.width, scene.height);
+    let volume = scene.volume;
+    let frame = camera.frame(width, height);
+    let layout = Layout {
+        width,
+        height,
+        bboxes: state.screen_rects(&frame),
+        order: state.tree.order(Viewpoint::of(&frame, volume.origin(), volume.spacing())),
+    };
+    comm.take_stats();
+
+    // Stage 1: this unit's bricks, over black.
+    let t = Instant::now();
+    let bbox = layout.bboxes[rank];
+    let params = RenderParams { background: [0.0; 3], ..scene.params };
+    let (pixels, rstats) = if bbox.is_empty() {
+        (Vec::new(), RenderStats::default())
+    } else {
+        render_region(volume, &state.visibility, scene.classifier, &frame, bbox, &params)
+    };
+    let render_s = t.elapsed().as_secs_f64();
+
+    // Stage 2: compositing.
+    let t = Instant::now();
+    let partial = Partial { rect: bbox, pixels };
+    let done = match opts.method {
+        CompositeMethod::DirectSend => direct_send(comm, &layout, partial, opts.rle)?,
+        CompositeMethod::BinarySwap => binary_swap(comm, &layout, partial, opts.rle)?,
+    };
+    let composite_wall = t.elapsed().as_secs_f64();
+    let composite_comm = comm.take_stats();
+
+    // Stage 3: the composited parts at rank 0.
+    let background = scene.params.background;
+    let payload = wire::encode_final(done.piece.rect, &done.piece.pixels, background, opts.rle);
+    let gathered = comm.gather(&payload, 0)?;
+    let gather_comm = comm.take_stats();
+    let image = match gathered {
+        Some(parts) => {
+            let mut image = wire::background_pixel(background).repeat(width * height);
+            for (from, p) in parts.iter().enumerate() {
+                wire::paste_final(&mut image, width, height, p, background)
+                    .map_err(|why| SortLastError::Malformed { from, what: "final piece", why })?;
+            }
+            Some(image)
+        }
+        None => None,
+    };
+    let wall_ms = t_frame.elapsed().as_secs_f64() * 1e3;
+
+    let me = SortLastUnitStats {
+        rank,
+        region: state.tree.region(rank),
+        work: state.tree.work(rank),
+        bricks_held: state.bricks_held,
+        bytes_held: state.bytes_held,
+        bbox: rect_array(bbox),
+        bbox_pixels: bbox.area(),
+        render_ms: render_s * 1e3,
+        samples: rstats.samples,
+        composite_ms: (composite_wall - composite_comm.comm_time_s).max(0.0) * 1e3,
+        composite_comm_ms: composite_comm.comm_time_s * 1e3,
+        composite_messages_sent: composite_comm.messages_sent,
+        composite_bytes_sent: composite_comm.bytes_sent,
+        composite_messages_received: composite_comm.messages_received,
+        composite_bytes_received: composite_comm.bytes_received,
+        composite_rounds: done.rounds,
+        final_rect: rect_array(done.piece.rect),
+        gather_bytes: payload.len(),
+        gather_ms: gather_comm.comm_time_s * 1e3,
+    };
+    // Reporting, outside the timed stages.
+    let records = comm.gather(&serde_json::to_vec(&me).expect("stats serialise"), 0)?;
+    comm.take_stats();
+    let (Some(image), Some(records)) = (image, records) else {
+        return Ok(None);
+    };
+    let units = records
+        .iter()
+        .enumerate()
+        .map(|(from, r)| {
+            serde_json::from_slice(r).map_err(|e| SortLastError::Malformed {
+                from,
+                what: "statistics record",
+                why: e.to_string(),
+            })
+        })
+        .collect::<Result<Vec<SortLastUnitStats>, _>>()?;
+    Ok(Some(SortLastOutput { image, report: SortLastReport { method: opts.method, rle: opts.rle, units, wall_ms } }))
+}
