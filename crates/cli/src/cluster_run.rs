@@ -13,6 +13,7 @@ use sortfirst_cluster::{render_frame, run_units, Backend, FrameOptions, FrameOut
 use sortfirst_comm::NetworkChoice;
 use sortfirst_render::RenderParams;
 use sortfirst_scene::Camera;
+use sortfirst_sortlast::CompositeMethod;
 use sortfirst_volume::memory::human_bytes;
 use sortfirst_volume::BrickSource;
 use std::sync::Mutex;
@@ -61,6 +62,16 @@ pub struct ClusterArgs {
     /// Occlusion culling: chunks of slabs (front to back) tested, one test before each.
     #[arg(long, default_value_t = 6)]
     pub chunks: usize,
+    /// sort-first (split the screen; the paper's system) or sort-last (a static k-d split of
+    /// the bricks, partial images composited in visibility order: the baseline).
+    #[arg(long, default_value = "sort-first", value_parser = ["sort-first", "sort-last"])]
+    pub distribution: String,
+    /// Sort-last compositing: direct-send or binary-swap (any number of units).
+    #[arg(long, default_value = "direct-send")]
+    pub composite: CompositeMethod,
+    /// Sort-last: run-length encode empty pixels on every transfer (as IceT does).
+    #[arg(long)]
+    pub rle: bool,
 }
 
 fn parse_memory(s: &str) -> Result<u64, String> {
@@ -73,7 +84,11 @@ fn parse_memory(s: &str) -> Result<u64, String> {
 impl ClusterArgs {
     /// Whether the flags ask for anything only units do (so a plain render runs on one unit).
     pub fn needs_units(&self) -> bool {
-        self.units.is_some() || self.unit_memory.is_some() || self.occlusion_culling == "on"
+        self.units.is_some() || self.unit_memory.is_some() || self.occlusion_culling == "on" || self.sort_last()
+    }
+
+    pub fn sort_last(&self) -> bool {
+        self.distribution == "sort-last"
     }
 
     pub fn frame_options(&self) -> Result<FrameOptions> {

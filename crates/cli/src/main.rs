@@ -5,6 +5,7 @@ mod cmd;
 mod output;
 mod pipeline;
 mod shadow_run;
+mod sortlast_run;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

@@ -49,12 +49,12 @@ pub fn parse_light(s: &str) -> Result<LightKind, String> {
         .split(',')
         .map(|x| x.trim().parse::<f32>())
         .collect::<Result<_, _>>()
-        .map_err(|_| format!("`{s}`: the three coordinates must be numbers"))?;
-    let [x, y, z] = v[..] else { return Err(format!("`{s}`: expected three coordinates")) };
+        .map_err(|_| format!("`{s}`: the coordinates must be numbers: dir:X,Y,Z or point:X,Y,Z"))?;
+    let [x, y, z] = v[..] else { return Err(format!("`{s}`: expected three coordinates: dir:X,Y,Z or point:X,Y,Z")) };
     match kind {
         "dir" | "direction" => Ok(LightKind::Directional { dir: [x, y, z] }),
         "point" | "pos" | "position" => Ok(LightKind::Point { position: [x, y, z] }),
-        _ => Err(format!("`{kind}`: expected dir or point")),
+        _ => Err(format!("`{kind}`: expected dir:X,Y,Z or point:X,Y,Z")),
     }
 }
 

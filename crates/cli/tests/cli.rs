@@ -3,6 +3,7 @@
 
 mod common;
 use common::*;
+use std::path::Path;
 
 #[test]
 fn render_on_units_equals_the_plain_render() {
@@ -77,6 +78,59 @@ fn a_brick_store_renders_within_a_unit_budget_as_the_volume_in_memory() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("smaller than one brick"), "{err}");
+}
+
+/// The largest per-channel difference of two equal-sized images.
+fn max_diff(a: &[u8], b: &[u8]) -> u8 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| x.abs_diff(*y)).max().unwrap_or(0)
+}
+
+#[test]
+fn sort_last_and_shadowed_units_match_their_single_process_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = small_volume(dir.path());
+    let png = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let base = ["render", &vol, "--tf", "cloud", "--size", "72x60", "--ert", "1"];
+    let run = |out: &str, extra: &[&str]| {
+        let mut args = base.to_vec();
+        args.extend_from_slice(&["-o", out]);
+        args.extend_from_slice(extra);
+        run_ok(&args)
+    };
+    run(&png("one.png"), &[]);
+    let want = png_pixels(Path::new(&png("one.png"))).2;
+    for extra in [
+        &["--distribution", "sort-last", "--units", "3"][..],
+        &[
+            "--distribution",
+            "sort-last",
+            "--units",
+            "5",
+            "--composite",
+            "binary-swap",
+            "--rle",
+            "--cluster",
+            "sequential",
+        ],
+    ] {
+        let stdout = run(&png("sl.png"), extra);
+        assert!(stdout.contains("sort-last (") && stdout.contains("modelled on gigabit"), "{stdout}");
+        // Compositing adds the units' partial rays in another order of floating-point sums.
+        assert!(max_diff(&png_pixels(Path::new(&png("sl.png"))).2, &want) <= 1, "{extra:?}");
+    }
+    run(&png("sh1.png"), &["--shadows", "--light", "dir:0.3,-1,-0.4"]);
+    let stdout = run(&png("sh3.png"), &["--shadows", "--light", "dir:0.3,-1,-0.4", "--units", "3"]);
+    assert!(stdout.contains("slices"), "{stdout}");
+    let (one, three) = (png_pixels(Path::new(&png("sh1.png"))).2, png_pixels(Path::new(&png("sh3.png"))).2);
+    assert!(max_diff(&one, &three) <= 1, "3 shadowed units differ from 1");
+    assert!(max_diff(&one, &want) > 1, "shadows change the image");
+    let bad = sortfirst()
+        .args(["render", &vol, "--tf", "cloud", "--shadows", "--light", "up:1,2", "-o", "x.png"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("dir:X,Y,Z"), "{err}");
 }
 
 #[test]

@@ -5,6 +5,7 @@ use crate::cluster_run::{self, ClusterArgs};
 use crate::output::{write_png, write_png_rgba8, write_text};
 use crate::pipeline::{self, world_bounds, LookArgs};
 use crate::shadow_run::{self, ShadowArgs};
+use crate::sortlast_run;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -121,6 +122,27 @@ pub fn run(args: AnimateArgs) -> Result<()> {
         bar.finish_and_clear();
         if display {
             println!("{done} shadowed frames on {n} unit(s) into {}", args.output.display());
+        }
+        return Ok(());
+    }
+    if args.cluster.sort_last() {
+        let mut walls = Vec::new();
+        sortlast_run::run_sort_last(&prep, params, size, &cams, &args.cluster, n, |i, out| {
+            write_png_rgba8(&args.output.join(format!("frame_{i:05}.png")), size.0, size.1, &out.image)?;
+            walls.push(out.report.wall_ms);
+            bar.inc(1);
+            Ok(())
+        })?;
+        bar.finish_and_clear();
+        if display {
+            println!(
+                "{} sort-last frames on {n} units ({}, {}) into {}: median frame {:.1} ms at the display unit",
+                walls.len(),
+                args.cluster.cluster,
+                args.cluster.composite,
+                args.output.display(),
+                super::bench::median(walls)
+            );
         }
         return Ok(());
     }

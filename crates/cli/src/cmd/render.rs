@@ -6,6 +6,7 @@ use crate::cluster_run::{self, ClusterArgs};
 use crate::output::{write_png, write_png_rgba8, write_text};
 use crate::pipeline::{self, ms, LookArgs};
 use crate::shadow_run::{self, ShadowArgs};
+use crate::sortlast_run;
 use anyhow::Result;
 use clap::Args;
 use serde::Serialize;
@@ -138,6 +139,26 @@ fn render_on_units(
     camera: &Camera,
     n: usize,
 ) -> Result<()> {
+    if args.cluster.sort_last() {
+        return sortlast_run::run_sort_last(
+            prep,
+            params,
+            size,
+            std::slice::from_ref(camera),
+            &args.cluster,
+            n,
+            |_, out| {
+                write_png_rgba8(&args.output, size.0, size.1, &out.image)?;
+                println!("{n} units, {} backend, sort-last:", args.cluster.cluster);
+                sortlast_run::print_sort_last_table(&out, &args.cluster.network);
+                println!("wrote {}", args.output.display());
+                if let Some(p) = &args.stats {
+                    write_text(p, &serde_json::to_string_pretty(&out.report)?)?;
+                }
+                Ok(())
+            },
+        );
+    }
     cluster_run::run_frames(prep, params, size, std::slice::from_ref(camera), &args.cluster, n, |out| {
         write_png_rgba8(&args.output, size.0, size.1, &out.image)?;
         println!("{n} units, {} backend, {} balancing:", args.cluster.cluster, args.cluster.balance);
