@@ -13,6 +13,9 @@
 //! - [`Frame::next_group`]: the next *group*: the longest run of requested bricks, in request
 //!   order, that the budget can hold at once, all resident. Taking a group releases the one
 //!   before. When the frame's bricks fit in the budget (the usual case) there is one group.
+//! - [`Frame::next_batch`]: releases the bricks served before and returns the next brick once
+//!   resident and every following one already resident: rendering overlaps the loads still
+//!   running (a renderer that carries its rays between passes).
 //! - [`Frame::next_ready`]: the next single brick in request order, as soon as it is resident;
 //!   it stays in use until [`Frame::release`]. For a renderer that draws brick by brick, as
 //!   the paper's slice-based renderer does.
@@ -665,6 +668,20 @@ impl<V: Send + Sync + 'static, L: Loader<V>> BrickCache<V, L> {
         Ok(Some(group))
     }
 
+    fn next_batch(&mut self) -> Result<Option<Vec<ServedBrick<V>>>, CacheError<L::Error>> {
+        self.check_frame()?;
+        self.release_served();
+        let Some(first) = self.next_ready()? else { return Ok(None) };
+        let mut batch = vec![first];
+        self.collect_ready()?;
+        self.issue()?;
+        while self.frame.cursor < self.frame.issued && self.is_resident(self.frame.order[self.frame.cursor]) {
+            batch.push(self.serve());
+        }
+        self.frame.stats.groups += 1;
+        Ok(Some(batch))
+    }
+
     fn release(&mut self, brick: usize) -> bool {
         let served = brick < self.len() && self.pos[brick] != NONE && self.pos[brick] < self.frame.cursor;
         let was = served && self.pinned[brick];
@@ -718,6 +735,15 @@ impl<V: Send + Sync + 'static, L: Loader<V>> Frame<'_, V, L> {
     /// their loads). `None` when all are served.
     pub fn next_group(&mut self) -> Result<Option<Vec<ServedBrick<V>>>, CacheError<L::Error>> {
         self.cache.next_group()
+    }
+
+    /// Releases every brick served so far and returns the next *batch*: the next requested
+    /// brick once resident (blocking on its load only), then every brick after it, in request
+    /// order, that is resident already, without waiting for more. For a renderer that carries
+    /// its rays from pass to pass: it renders what has arrived while the loader threads bring
+    /// the rest, so loading overlaps rendering within a frame. `None` when all are served.
+    pub fn next_batch(&mut self) -> Result<Option<Vec<ServedBrick<V>>>, CacheError<L::Error>> {
+        self.cache.next_batch()
     }
 
     /// Ends the use of a served brick: it may now be evicted. False if it was not in use.

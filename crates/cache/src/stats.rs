@@ -46,13 +46,14 @@ pub struct FrameStats {
     /// The frame's requested bricks together are larger than the budget, so they were served
     /// in several groups, earlier groups released to make room for later ones.
     pub streamed: bool,
-    /// Groups handed out by `next_group` (0 if the caller took bricks by `next_ready`).
+    /// Groups handed out by `next_group` or batches by `next_batch` (0 if the caller took
+    /// bricks by `next_ready`).
     pub groups: usize,
 }
 
 impl FrameStats {
-    /// Load time the caller did not wait for: hidden behind rendering by the background
-    /// threads (zero with `threads = 0`).
+    /// Load time the caller did not wait for: overlapped with its rendering, or with other
+    /// loads on the other loader threads (zero with `threads = 0`).
     pub fn hidden(&self) -> Duration {
         self.load_time.saturating_sub(self.waited)
     }

@@ -136,6 +136,30 @@ fn a_request_without_precache_loads_only_its_bricks() {
 }
 
 #[test]
+fn batches_serve_every_brick_once_in_order_within_the_budget() {
+    for threads in [0, 2] {
+        for budget in [25, 1000] {
+            let mut c = cache(vec![10; 12], vec![Vec3::ZERO; 12], budget, Policy::Lru, threads);
+            let req = FrameRequest::new((0..12).rev().collect());
+            let mut frame = c.begin_frame(&req).unwrap();
+            let mut served = Vec::new();
+            while let Some(batch) = frame.next_batch().unwrap() {
+                assert!(!batch.is_empty() && batch.len() <= budget / 10, "a batch fits the budget");
+                assert!(batch.iter().all(|s| s.value.brick == s.brick));
+                served.extend(batch.iter().map(|s| s.brick));
+            }
+            let s = frame.finish();
+            assert_eq!(served, (0..12).rev().collect::<Vec<_>>(), "threads {threads} budget {budget}");
+            assert!(s.high_water_bytes <= budget && s.groups >= 1);
+            assert_eq!(s.streamed, budget < 120);
+            if threads == 0 && budget == 1000 {
+                assert_eq!(s.groups, 1, "synchronous loads are all resident at once");
+            }
+        }
+    }
+}
+
+#[test]
 fn a_working_set_over_the_budget_streams_in_groups() {
     for threads in [0, 2] {
         let mut c = cache(vec![10; 10], vec![Vec3::ZERO; 10], 35, Policy::Lru, threads);

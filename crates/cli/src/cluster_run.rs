@@ -42,7 +42,8 @@ pub struct ClusterArgs {
     pub show_partition: bool,
     /// Each unit's memory budget for bricks (e.g. 850MiB, 2GiB): its resident bricks never
     /// exceed it, and a frame whose bricks do not fit streams them through it. Default: none
-    /// for a volume in memory; for a brick store, the memory limit shared among the units.
+    /// for a volume in memory; for a brick store, the memory limit shared among the units. (A
+    /// store also keeps up to 128 MiB of decoded chunks per process, outside the budgets.)
     #[arg(long, value_parser = parse_memory)]
     pub unit_memory: Option<u64>,
     /// lru (load bricks as they enter the frustum, evict the least recently used) or proximity
@@ -240,19 +241,19 @@ fn print_cache_lines(report: &FrameReport) {
         let mut line = String::new();
         if let Some(c) = &u.cache {
             line += &format!(
-                "cache {} hits, {} misses, {} precached, {} evicted; loads {:.1} ms, {:.1} ms hidden behind rendering; \
-                 high water {} of {}",
+                "cache {} hits, {} misses, {} precached, {} evicted; loads {:.1} ms on the loader threads, the unit \
+                 waited {:.1} ms; high water {} of {}",
                 c.hits,
                 c.misses,
                 c.precached,
                 c.evictions,
                 c.load_ms,
-                c.hidden_ms,
+                c.wait_ms,
                 human_bytes(c.high_water_bytes as u64),
                 human_bytes(c.budget_bytes as u64)
             );
             if c.streamed {
-                line += &format!("; STREAMED in {} groups (the frame's bricks exceed the budget)", c.groups);
+                line += &format!("; STREAMED (the frame's bricks exceed the budget) in {} passes", c.groups);
             }
         }
         if u.chunks > 1 {

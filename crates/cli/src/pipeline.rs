@@ -219,10 +219,10 @@ pub fn prepare(volume: &Volume, tf: &TransferFunction, opts: &PrepareOptions) ->
 /// metadata (no brick is read). Its brick size is the one it was converted with.
 pub fn prepare_store(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared> {
     let t = Instant::now();
-    // No chunk cache of the store's own: every brick is one chunk, and the units' caches
-    // (inside their budgets) keep what is worth keeping.
-    let store =
-        BrickStore::open_with_cache(path, 0).with_context(|| format!("opening the brick store {}", path.display()))?;
+    // The store's decoded-chunk cache (shared by the units of a process, outside their
+    // budgets): a brick's ghost layer comes from its neighbours' chunks, so loading neighbours
+    // one after another decodes each chunk once rather than up to 27 times.
+    let store = BrickStore::open(path).with_context(|| format!("opening the brick store {}", path.display()))?;
     let header = store.header();
     let source = VolumeSource::store(Arc::new(store));
     let classifier = classifier_for(&header, source_range(&source, path)?, &source.mapping(), tf, opts)?;

@@ -57,6 +57,44 @@ fn four_mpi_ranks_equal_the_plain_render() {
 }
 
 #[test]
+fn three_mpi_ranks_run_sort_last_shadows_and_a_store_within_a_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = small_volume(dir.path());
+    let store = dir.path().join("v.zarr");
+    run_ok(&["convert", &vol, "-o", store.to_str().unwrap(), "--brick-size", "8"]);
+    let png = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let base = |input: &str, out: &str| -> Vec<String> {
+        ["render", input, "--tf", "cloud", "--size", "72x60", "--ert", "1", "--brick-size", "8", "-o", out]
+            .map(String::from)
+            .to_vec()
+    };
+    run_ok(&base(&vol, &png("one.png")).iter().map(String::as_str).collect::<Vec<_>>());
+    let want = png_pixels(std::path::Path::new(&png("one.png"))).2;
+    let mut shadow_one = base(&vol, &png("shadow-one.png"));
+    shadow_one.extend(["--shadows", "--light", "dir:0.3,-1,-0.4"].map(String::from));
+    run_ok(&shadow_one.iter().map(String::as_str).collect::<Vec<_>>());
+    let shadow_want = png_pixels(std::path::Path::new(&png("shadow-one.png"))).2;
+    let runs: [(&str, &[&str], &[u8], u8); 4] = [
+        (&vol, &["--distribution", "sort-last"], &want, 1),
+        (&vol, &["--distribution", "sort-last", "--composite", "binary-swap", "--rle"], &want, 1),
+        (store.to_str().unwrap(), &["--unit-memory", "24KiB", "--occlusion-culling", "on"], &want, 0),
+        (&vol, &["--shadows", "--light", "dir:0.3,-1,-0.4"], &shadow_want, 1),
+    ];
+    for (i, (input, extra, expected, tol)) in runs.into_iter().enumerate() {
+        let out_png = png(&format!("mpi{i}.png"));
+        let mut args = base(input, &out_png);
+        args.extend(["--units", "3", "--cluster", "mpi"].map(String::from));
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let out = mpirun(3, &args);
+        assert_ok(&out, &args);
+        let got = png_pixels(std::path::Path::new(&out_png)).2;
+        let diff = got.iter().zip(expected).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
+        assert!(diff <= tol, "{extra:?}: differs by {diff}/255 from the single-process image");
+    }
+}
+
+#[test]
 fn a_wrong_rank_count_fails_on_every_rank_with_its_reason() {
     let dir = tempfile::tempdir().unwrap();
     let vol = small_volume(dir.path());

@@ -52,14 +52,16 @@ pub struct CacheRecord {
     /// Bricks loaded ahead (proximity) and evicted.
     pub precached: usize,
     pub evictions: usize,
-    /// Time the loads took (on the loader threads), and the part the unit did not wait for
-    /// (hidden behind rendering).
+    /// Time the loads took (summed over the loader threads), the time the unit waited for
+    /// bricks, and the difference (load time overlapped with rendering or with other loads).
     pub load_ms: f64,
+    pub wait_ms: f64,
     pub hidden_ms: f64,
     pub resident_bytes: usize,
     /// The most bytes resident or being loaded at any instant (never above the budget).
     pub high_water_bytes: usize,
-    /// The working set exceeded the budget: bricks were streamed through it in `groups`.
+    /// The working set exceeded the budget: bricks were streamed through it. `groups`: the
+    /// batches (render passes) the bricks came in.
     pub streamed: bool,
     pub groups: usize,
 }
@@ -73,6 +75,7 @@ impl CacheRecord {
             precached: s.precached,
             evictions: s.evictions,
             load_ms: s.load_time.as_secs_f64() * 1e3,
+            wait_ms: s.waited.as_secs_f64() * 1e3,
             hidden_ms: s.hidden().as_secs_f64() * 1e3,
             resident_bytes: s.resident_bytes,
             high_water_bytes: s.high_water_bytes,

@@ -2,9 +2,11 @@
 //! screen rectangle. Three ways, one image:
 //!
 //! - everything in memory, no culling: one pass over the bricks, borrowed from the volume;
-//! - with a cache (a memory budget, or a brick store): the cache serves the bricks in groups
-//!   that fit the budget (one group unless the working set exceeds it), each group one pass,
-//!   rays carrying their state between passes ([`sortfirst_render::passes`]);
+//! - with a cache (a memory budget, or a brick store): the cache serves the bricks in batches,
+//!   in front-to-back order: each pass renders the bricks that have arrived while the loader
+//!   threads bring the next ones, and releases them afterwards, so loading overlaps rendering
+//!   and a working set larger than the budget streams through it; rays carry their state
+//!   between passes ([`sortfirst_render::passes`]);
 //! - with occlusion culling (§5.1): the front-to-back order is cut into chunks of slabs along
 //!   the axis most aligned with the view; before each chunk, every brick whose screen footprint
 //!   holds no open ray (all terminated or out of the volume) is dropped, neither loaded nor
@@ -150,7 +152,7 @@ fn serve(
     let mut waited = t.elapsed().as_secs_f64();
     loop {
         let t = Instant::now();
-        let Some(group) = served.next_group()? else { break };
+        let Some(group) = served.next_batch()? else { break };
         waited += t.elapsed().as_secs_f64();
         pass(&Resident::new(scene.volume, group.iter().map(|s| (s.brick, &*s.value))), out);
     }

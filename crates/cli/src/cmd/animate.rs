@@ -175,7 +175,7 @@ pub fn run(args: AnimateArgs) -> Result<()> {
     Ok(())
 }
 
-const CSV_HEADER: &str = "frame,unit,x0,y0,width,height,balance_ms,balance_comm_ms,balance_stage1_bytes,balance_stage2_bytes,bricks_needed,bricks_loaded,bytes_loaded,load_ms,render_ms,samples,gather_bytes,gather_ms,frame_wall_ms,frame_modelled_ms,bricks_culled,loads_skipped,cache_hits,cache_misses,cache_precached,cache_evictions,cache_load_ms,cache_hidden_ms,cache_high_water_bytes,cache_streamed\n";
+const CSV_HEADER: &str = "frame,unit,x0,y0,width,height,balance_ms,balance_comm_ms,balance_stage1_bytes,balance_stage2_bytes,bricks_needed,bricks_loaded,bytes_loaded,load_ms,render_ms,samples,gather_bytes,gather_ms,frame_wall_ms,frame_modelled_ms,bricks_culled,loads_skipped,cache_hits,cache_misses,cache_precached,cache_evictions,cache_load_ms,cache_wait_ms,cache_high_water_bytes,cache_streamed\n";
 
 fn csv_rows(csv: &mut String, r: &FrameReport, cluster: &ClusterArgs) {
     let modelled = cluster.network.model().map(|m| r.modelled_ms(m)).unwrap_or(r.wall_ms);
@@ -211,7 +211,7 @@ fn csv_rows(csv: &mut String, r: &FrameReport, cluster: &ClusterArgs) {
             c.precached,
             c.evictions,
             c.load_ms,
-            c.hidden_ms,
+            c.wait_ms,
             c.high_water_bytes,
             c.streamed
         );
