@@ -110,7 +110,7 @@ pub fn render_pass<S: BrickSource + ?Sized>(
                 }
                 let ray = frame.ray(rect.x0 + t.x0 + i % t.width, rect.y0 + t.y0 + i / t.width);
                 let s = std::mem::replace(slot, Slot::Fresh);
-                *slot = marcher.march(ray.origin, ray.dir, params.background, s, &mut stats);
+                *slot = marcher.march::<true>(ray.origin, ray.dir, params.background, s, &mut stats);
             }
             stats
         })

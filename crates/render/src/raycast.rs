@@ -113,14 +113,9 @@ pub fn render_region<S: BrickSource + ?Sized>(
             for y in t.y0..t.y0 + t.height {
                 for x in t.x0..t.x0 + t.width {
                     let ray = frame.ray(rect.x0 + x, rect.y0 + y);
-                    match marcher.march(ray.origin, ray.dir, params.background, Slot::Fresh, &mut stats) {
+                    match marcher.march::<false>(ray.origin, ray.dir, params.background, Slot::Fresh, &mut stats) {
                         Slot::Done(c) => px.push(c),
-                        Slot::Fresh | Slot::Waiting(_) => panic!(
-                            "a ray of pixel ({}, {}) reached a non-empty brick the source does not hold: the \
-                             caller must supply every brick of its frustum, or render in passes (`RegionRays`)",
-                            rect.x0 + x,
-                            rect.y0 + y
-                        ),
+                        Slot::Fresh | Slot::Waiting(_) => unreachable!("a one-pass ray always finishes"),
                     }
                 }
             }
@@ -440,7 +435,17 @@ impl<'a> Marcher<'a> {
     /// Marches one ray (world origin, unit world direction) from where `slot` left it, through
     /// the bricks held, front to back: `Done` with its colour over `bg`, or `Waiting` at the
     /// first non-empty brick on its way that the source does not hold.
-    pub(crate) fn march(&self, origin: Vec3, dir: Vec3, bg: [f32; 3], slot: Slot, stats: &mut RenderStats) -> Slot {
+    ///
+    /// `RESUMABLE = false` (one pass over every brick a ray can reach) treats a brick not held
+    /// as a caller's error, so that the one-pass loop carries no state for stopping.
+    pub(crate) fn march<const RESUMABLE: bool>(
+        &self,
+        origin: Vec3,
+        dir: Vec3,
+        bg: [f32; 3],
+        slot: Slot,
+        stats: &mut RenderStats,
+    ) -> Slot {
         if let Slot::Waiting(w) = &slot {
             if self.view_of[w.dda.index()] == MISSING {
                 return slot;
@@ -476,6 +481,11 @@ impl<'a> Marcher<'a> {
             let b = dda.index();
             let slot = self.view_of[b];
             if slot == MISSING {
+                assert!(
+                    RESUMABLE,
+                    "brick {b} is non-empty and on a ray but not held: the caller must supply every brick of its \
+                     frustum, or render in passes (`RegionRays`)"
+                );
                 stats.brick_segments += marched;
                 stats.culled_segments += culled;
                 return Slot::Waiting(Waiting { state, dda, t, t1 });
