@@ -115,25 +115,8 @@ fn cost_is_the_ray_length_inside_non_empty_bricks() {
 fn front_to_back_order_matches_every_rays_crossing_order() {
     let vol = ball([40, 36, 30]);
     let bv = BrickedVolume::from_volume(&vol, 6).unwrap();
-    let (lo, hi) = vol.world_bounds();
-    let centre = glam::Vec3::from(lo).lerp(glam::Vec3::from(hi), 0.5);
     // Eyes outside the grid, inside it, and a parallel view.
-    let cams = [
-        Camera::looking_at_box(lo, hi, [0.7, -1.0, 0.4], [0.0, 0.0, 1.0], 30.0),
-        Camera {
-            position: (centre + glam::Vec3::new(3.0, -2.0, 1.0)).into(),
-            focal_point: [0.0, 0.0, 0.0],
-            view_up: [0.0, 0.0, 1.0],
-            view_angle: 120.0,
-            parallel_projection: false,
-            parallel_scale: 1.0,
-        },
-        Camera {
-            parallel_projection: true,
-            parallel_scale: 30.0,
-            ..Camera::looking_at_box(lo, hi, [-0.3, 0.8, -0.5], [0.0, 0.0, 1.0], 30.0)
-        },
-    ];
+    let cams = cameras(&vol);
     for cam in cams {
         let frame = cam.frame(24, 20);
         let mut order: Vec<usize> = (0..bv.bricks().len()).collect();
