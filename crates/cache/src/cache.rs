@@ -668,15 +668,23 @@ impl<V: Send + Sync + 'static, L: Loader<V>> BrickCache<V, L> {
         Ok(Some(group))
     }
 
-    fn next_batch(&mut self) -> Result<Option<Vec<ServedBrick<V>>>, CacheError<L::Error>> {
+    fn next_batch(&mut self, min: usize) -> Result<Option<Vec<ServedBrick<V>>>, CacheError<L::Error>> {
         self.check_frame()?;
         self.release_served();
         let Some(first) = self.next_ready()? else { return Ok(None) };
         let mut batch = vec![first];
-        self.collect_ready()?;
-        self.issue()?;
-        while self.frame.cursor < self.frame.issued && self.is_resident(self.frame.order[self.frame.cursor]) {
-            batch.push(self.serve());
+        loop {
+            self.collect_ready()?;
+            self.issue()?;
+            while self.frame.cursor < self.frame.issued && self.is_resident(self.frame.order[self.frame.cursor]) {
+                batch.push(self.serve());
+            }
+            // Wait for more only while the next brick is on its way (issued, loading).
+            let f = &self.frame;
+            if batch.len() >= min || f.cursor == f.issued || !self.is_loading(f.order[f.cursor]) {
+                break;
+            }
+            self.wait_one()?;
         }
         self.frame.stats.groups += 1;
         Ok(Some(batch))
@@ -738,12 +746,13 @@ impl<V: Send + Sync + 'static, L: Loader<V>> Frame<'_, V, L> {
     }
 
     /// Releases every brick served so far and returns the next *batch*: the next requested
-    /// brick once resident (blocking on its load only), then every brick after it, in request
-    /// order, that is resident already, without waiting for more. For a renderer that carries
+    /// bricks in request order, as many as are resident, waiting for loads in progress until
+    /// the batch has `min` bricks (or the budget holds no more). For a renderer that carries
     /// its rays from pass to pass: it renders what has arrived while the loader threads bring
-    /// the rest, so loading overlaps rendering within a frame. `None` when all are served.
-    pub fn next_batch(&mut self) -> Result<Option<Vec<ServedBrick<V>>>, CacheError<L::Error>> {
-        self.cache.next_batch()
+    /// the rest, so loading overlaps rendering within a frame; `min` bounds the number of
+    /// passes. `None` when all are served.
+    pub fn next_batch(&mut self, min: usize) -> Result<Option<Vec<ServedBrick<V>>>, CacheError<L::Error>> {
+        self.cache.next_batch(min)
     }
 
     /// Ends the use of a served brick: it may now be evicted. False if it was not in use.

@@ -143,7 +143,7 @@ fn batches_serve_every_brick_once_in_order_within_the_budget() {
             let req = FrameRequest::new((0..12).rev().collect());
             let mut frame = c.begin_frame(&req).unwrap();
             let mut served = Vec::new();
-            while let Some(batch) = frame.next_batch().unwrap() {
+            while let Some(batch) = frame.next_batch(3).unwrap() {
                 assert!(!batch.is_empty() && batch.len() <= budget / 10, "a batch fits the budget");
                 assert!(batch.iter().all(|s| s.value.brick == s.brick));
                 served.extend(batch.iter().map(|s| s.brick));
@@ -152,6 +152,9 @@ fn batches_serve_every_brick_once_in_order_within_the_budget() {
             assert_eq!(served, (0..12).rev().collect::<Vec<_>>(), "threads {threads} budget {budget}");
             assert!(s.high_water_bytes <= budget && s.groups >= 1);
             assert_eq!(s.streamed, budget < 120);
+            if budget == 1000 {
+                assert!(s.groups <= 4, "batches of at least 3 of the 12 bricks: {} batches", s.groups);
+            }
             if threads == 0 && budget == 1000 {
                 assert_eq!(s.groups, 1, "synchronous loads are all resident at once");
             }

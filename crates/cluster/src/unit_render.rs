@@ -24,6 +24,10 @@ use sortfirst_scene::camera::CameraFrame;
 use sortfirst_volume::BrickSource;
 use std::time::Instant;
 
+/// Passes per cache request aimed at (more when the budget holds fewer bricks at once): each
+/// lets the renderer start on bricks that have arrived while later ones load.
+const MAX_PASSES: usize = 16;
+
 /// What stage 2 did on one unit.
 pub(crate) struct UnitRender {
     pub pixels: Vec<Rgba>,
@@ -147,12 +151,14 @@ fn serve(
         pass(&Resident::of_memory(scene.volume, &request.bricks), out);
         return Ok(());
     };
+    // Passes cost a sweep over the open rays each: at most about this many per request.
+    let min_batch = request.bricks.len().div_ceil(MAX_PASSES).max(1);
     let t = Instant::now();
     let mut served = cache.begin_frame(&request)?;
     let mut waited = t.elapsed().as_secs_f64();
     loop {
         let t = Instant::now();
-        let Some(group) = served.next_batch()? else { break };
+        let Some(group) = served.next_batch(min_batch)? else { break };
         waited += t.elapsed().as_secs_f64();
         pass(&Resident::new(scene.volume, group.iter().map(|s| (s.brick, &*s.value))), out);
     }
