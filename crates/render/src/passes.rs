@@ -105,8 +105,11 @@ pub fn render_pass<S: BrickSource + ?Sized>(
         .map(|(t, slots)| {
             let mut stats = RenderStats::default();
             for (i, slot) in slots.iter_mut().enumerate() {
-                if matches!(slot, Slot::Done(_)) {
-                    continue;
+                match slot {
+                    Slot::Done(_) => continue,
+                    // Still waiting: not even its ray is needed.
+                    Slot::Waiting(w) if !marcher.holds(w.brick()) => continue,
+                    _ => {}
                 }
                 let ray = frame.ray(rect.x0 + t.x0 + i % t.width, rect.y0 + t.y0 + i / t.width);
                 let s = std::mem::replace(slot, Slot::Fresh);

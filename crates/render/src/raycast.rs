@@ -432,6 +432,11 @@ impl<'a> Marcher<'a> {
         }
     }
 
+    /// Whether a ray waiting in front of `brick` can go on in this pass.
+    pub(crate) fn holds(&self, brick: usize) -> bool {
+        self.view_of[brick] != MISSING
+    }
+
     /// Marches one ray (world origin, unit world direction) from where `slot` left it, through
     /// the bricks held, front to back: `Done` with its colour over `bg`, or `Waiting` at the
     /// first non-empty brick on its way that the source does not hold.
@@ -446,11 +451,6 @@ impl<'a> Marcher<'a> {
         slot: Slot,
         stats: &mut RenderStats,
     ) -> Slot {
-        if let Slot::Waiting(w) = &slot {
-            if self.view_of[w.dda.index()] == MISSING {
-                return slot;
-            }
-        }
         // Voxel space: position (p - origin) / spacing; t stays world distance.
         let o = (origin - self.origin) * self.inv_spacing;
         let d = dir * self.inv_spacing;
