@@ -491,7 +491,18 @@ impl<V: Send + Sync + 'static, L: Loader<V>> BrickCache<V, L> {
         }
         sort_for_eviction(self.policy, &mut first);
         last.sort_by(|a, b| self.pos[b.brick].cmp(&self.pos[a.brick]));
-        for item in first.into_iter().chain(last) {
+        // A frame that streams evicts a sixteenth of the budget at a time among the bricks it
+        // no longer needs: every eviction scans all bricks, and a streamed frame would
+        // otherwise scan once per brick it loads.
+        let streaming = matches!(room, Room::Demand) && self.frame.stats.streamed;
+        let target = if streaming { bytes.max(self.budget() / 16) } else { bytes };
+        for item in first {
+            if self.ledger.free() >= target {
+                break;
+            }
+            self.evict(item.brick);
+        }
+        for item in last {
             if self.ledger.free() >= bytes {
                 break;
             }
