@@ -38,7 +38,7 @@ use sortfirst_balance::{cost_partition_full, mesh_shape, CostGrid, GridDims, Par
 use sortfirst_comm::Communicator;
 use sortfirst_render::cost::{cell_costs, ray_at};
 use sortfirst_render::dda::{intersect_box, Dda};
-use sortfirst_render::frustum::frustum_bricks;
+use sortfirst_render::frustum::{brick_footprint, frustum_bricks};
 use sortfirst_render::{Classifier, Image, Rect, Visibility};
 use sortfirst_scene::camera::CameraFrame;
 use sortfirst_volume::BrickSource;
@@ -196,11 +196,26 @@ pub fn render_shadowed_unit<S: BrickSource + ?Sized>(
     let fragments = if region.is_empty() {
         vec![Fragment::EMPTY; frame.width * frame.height]
     } else {
-        stats.pieces = frustum_bricks(source, vis, lf, region).len();
+        let pieces = frustum_bricks(source, vis, lf, region);
+        stats.pieces = pieces.len();
         let apron = widen(region, lf.width, lf.height);
         let slicer = Slicer::new(source, vis, cls, &geom, light, params.shadows, apron)?;
         stats.bricks_read = slicer.bricks;
-        let eye = RayRows::eye(&geom, frame, cls.sample_distance(), Some(&margin_bounds(region, lf)));
+        // Every sample the unit takes lies in one of its pieces: eye rays outside their screen
+        // footprints take none, so the unit does not set them up.
+        let pixels =
+            pieces.iter().map(|&b| brick_footprint(source, frame, b)).filter(|r| !r.is_empty()).reduce(|a, b| {
+                let (x0, y0) = (a.x0.min(b.x0), a.y0.min(b.y0));
+                let (x1, y1) = ((a.x0 + a.width).max(b.x0 + b.width), (a.y0 + a.height).max(b.y0 + b.height));
+                Rect::new(x0, y0, x1 - x0, y1 - y0)
+            });
+        let eye = RayRows::eye(
+            &geom,
+            frame,
+            cls.sample_distance(),
+            Some(&margin_bounds(region, lf)),
+            pixels.unwrap_or_default(),
+        );
         let (fragments, slicing) = slicer.run(&eye, Some(region));
         stats.slicing = slicing;
         fragments

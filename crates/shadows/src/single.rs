@@ -86,7 +86,7 @@ pub fn render_shadowed<S: BrickSource + ?Sized>(
     let res = params.light_resolution;
     let light_rect = Rect::full(res, res);
     let slicer = Slicer::new(source, vis, cls, &geom, light, params.shadows, light_rect)?;
-    let eye = RayRows::eye(&geom, frame, cls.sample_distance(), None);
+    let eye = RayRows::eye(&geom, frame, cls.sample_distance(), None, Rect::full(frame.width, frame.height));
     let (fragments, stats) = slicer.run(&eye, None);
     let pixels = fragments.iter().map(|f| f.rgba).collect();
     Ok((Image { width: frame.width, height: frame.height, pixels }, stats))
@@ -109,13 +109,23 @@ impl RayRows {
         Self { width, rows, slices }
     }
 
-    /// The eye rays of `frame`, each clipped to the part that projects inside `clip` on the
-    /// light's image plane (a unit's light sub-frustum, with a margin) when given.
-    pub(crate) fn eye(geom: &SliceGeometry, frame: &CameraFrame, dt: f32, clip: Option<&PixelBounds>) -> Self {
+    /// The eye rays of the pixels `pixels` of `frame` (the others take no sample), each
+    /// clipped to the part that projects inside `clip` on the light's image plane (a unit's
+    /// light sub-frustum, with a margin) when given.
+    pub(crate) fn eye(
+        geom: &SliceGeometry,
+        frame: &CameraFrame,
+        dt: f32,
+        clip: Option<&PixelBounds>,
+        pixels: Rect,
+    ) -> Self {
         let rows = (0..frame.height)
             .into_par_iter()
             .map(|y| {
-                (0..frame.width)
+                if !(pixels.y0..pixels.y0 + pixels.height).contains(&y) {
+                    return Vec::new();
+                }
+                (pixels.x0..pixels.x0 + pixels.width)
                     .filter_map(|x| {
                         let r = frame.ray(x, y);
                         let ray = geom.ray(r.origin, r.dir, dt)?;
@@ -200,7 +210,15 @@ impl<'a, S: BrickSource + ?Sized> Slicer<'a, S> {
         let mut fragments = vec![Fragment::EMPTY; eye.width * eye.rows.len()];
         let eye_samples = AtomicU64::new(0);
         let light_samples = AtomicU64::new(0);
-        for k in 0..geom.n_slices as u32 {
+        // Only the slices some eye ray or light texel samples (a unit's share is a part).
+        let (first, end) = eye.slices.iter().chain(&self.light_rows.slices).fold((u32::MAX, 0), |(a, b), &(k0, k1)| {
+            if k0 < k1 {
+                (a.min(k0), b.max(k1))
+            } else {
+                (a, b)
+            }
+        });
+        for k in first..end.min(geom.n_slices as u32) {
             let lb = &light_buf;
             fragments
                 .par_chunks_mut(eye.width.max(1))
