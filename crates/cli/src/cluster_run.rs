@@ -75,7 +75,8 @@ pub struct ClusterArgs {
     pub rle: bool,
 }
 
-fn parse_memory(s: &str) -> Result<u64, String> {
+/// A `--unit-memory` value: a positive size such as 850MiB or 2GiB.
+pub fn parse_memory(s: &str) -> Result<u64, String> {
     match sortfirst_volume::memory::parse_bytes(s) {
         Some(b) if b > 0 => Ok(b),
         _ => Err(format!("`{s}`: expected a size such as 850MiB or 2GiB")),

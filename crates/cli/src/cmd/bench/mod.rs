@@ -3,9 +3,12 @@
 
 pub mod balance;
 pub mod caching;
+pub mod culling;
 pub mod machine;
 pub mod plot;
 pub mod render;
+pub mod scaling;
+pub mod shadows;
 
 use anyhow::Result;
 use clap::Subcommand;
@@ -20,6 +23,15 @@ pub enum BenchCommand {
     Balance(balance::BenchBalanceArgs),
     /// LRU against proximity caching (Table 1): frames whose cache misses exceed a threshold.
     Caching(caching::BenchCachingArgs),
+    /// Sort-first against sort-last for 1 to 32 units (Figs. 9, 10, 11, 15): per-stage times
+    /// and frame times projected for gigabit, SDR and DDR InfiniBand.
+    Scaling(scaling::BenchScalingArgs),
+    /// Occlusion culling (§6.3): speedup against the number of chunks tested, and the overhead
+    /// where nothing is occluded.
+    Culling(culling::BenchCullingArgs),
+    /// Shadowed rendering on the hybrid partition (Fig. 12), with and without the per-piece
+    /// cost term.
+    Shadows(shadows::BenchShadowsArgs),
 }
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
@@ -27,6 +39,9 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Render(a) => render::run(a),
         BenchCommand::Balance(a) => balance::run_bench(a),
         BenchCommand::Caching(a) => caching::run(a),
+        BenchCommand::Scaling(a) => scaling::run(a),
+        BenchCommand::Culling(a) => culling::run(a),
+        BenchCommand::Shadows(a) => shadows::run(a),
     }
 }
 

@@ -70,7 +70,7 @@ pub fn upsampled_head(explicit: Option<&Path>, longest: usize) -> Result<Volume>
 
 /// The benchmark's two transfer functions for u8 data 0..255: `high` is the grey ramp of the
 /// VTK comparison (opacity 0 at 40 to 0.8 at 255); `low` is ten times more transparent.
-fn bench_tfs() -> Result<[(&'static str, TransferFunction); 2]> {
+pub fn bench_tfs() -> Result<[(&'static str, TransferFunction); 2]> {
     let high = TransferFunction::builtin("grey-ramp").context("built-in grey-ramp")?;
     let text = r#"{"Name":"low","RGBPoints":[0,0,0,0, 255,1,1,1],"Points":[0,0,0.5,0, 40,0,0.5,0, 255,0.08,0.5,0]}"#;
     let low = TransferFunction::from_json_str(text, None, Path::new("bench low-opacity preset"))?;
