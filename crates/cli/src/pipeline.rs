@@ -191,6 +191,19 @@ pub fn open(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) -> Result
     Ok(Prepared { load_time, ..prepare(&vol, tf, opts)? })
 }
 
+/// [`open`], but a brick store is read whole into memory (after checking it fits the memory
+/// limit): for renderers that hold the whole volume, sort-last and the shadowed one.
+pub fn open_in_memory(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared> {
+    if !is_store(path) {
+        return open(path, tf, opts);
+    }
+    let t = Instant::now();
+    let store = BrickStore::open(path).with_context(|| format!("opening the brick store {}", path.display()))?;
+    let vol = store.read_volume().with_context(|| format!("reading the brick store {} whole", path.display()))?;
+    let load_time = t.elapsed();
+    Ok(Prepared { load_time, ..prepare(&vol, tf, opts)? })
+}
+
 /// Bricks `volume` and classifies the bricks for `tf`.
 pub fn prepare(volume: &Volume, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared> {
     let t = Instant::now();

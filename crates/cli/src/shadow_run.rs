@@ -3,7 +3,7 @@
 
 use crate::cluster_run::ClusterArgs;
 use crate::pipeline::Prepared;
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::Args;
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
@@ -116,7 +116,8 @@ impl From<&UnitStats> for UnitRecord {
 }
 
 /// Renders `cameras` with shadows on `n` units of `--cluster` (the hybrid partition; one unit is
-/// the plain single-unit renderer); `sink` receives each frame at the display unit.
+/// the plain single-unit renderer); `sink` receives each frame at the display unit. `prep`
+/// holds the volume in memory ([`crate::pipeline::open_in_memory`]).
 pub fn run_shadowed(
     prep: &Prepared,
     (width, height): (usize, usize),
@@ -126,11 +127,6 @@ pub fn run_shadowed(
     n: usize,
     sink: impl FnMut(ShadowFrame) -> Result<()> + Send,
 ) -> Result<()> {
-    if prep.is_store() {
-        bail!(
-            "--shadows renders volumes in memory; a brick store is not supported yet (read the source volume instead)"
-        );
-    }
     let hybrid = HybridParams { piece_weight: args.piece_weight, ..HybridParams::default() };
     let params = args.params();
     let sink = Mutex::new(sink);

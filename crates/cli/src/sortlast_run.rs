@@ -3,7 +3,7 @@
 
 use crate::cluster_run::ClusterArgs;
 use crate::pipeline::Prepared;
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use sortfirst_cluster::{run_units, ClusterError};
 use sortfirst_comm::NetworkChoice;
 use sortfirst_render::RenderParams;
@@ -14,7 +14,7 @@ use sortfirst_sortlast::{
 use std::sync::Mutex;
 
 /// Renders `cameras` sort-last on `n` units; `sink` receives each frame (with its index) at the
-/// display unit.
+/// display unit. `prep` holds the volume in memory ([`crate::pipeline::open_in_memory`]).
 pub fn run_sort_last(
     prep: &Prepared,
     params: RenderParams,
@@ -24,9 +24,6 @@ pub fn run_sort_last(
     n: usize,
     sink: impl FnMut(usize, SortLastOutput) -> Result<()> + Send,
 ) -> Result<()> {
-    if prep.is_store() {
-        bail!("--distribution sort-last renders volumes in memory; a brick store is not supported (read the source volume instead)");
-    }
     let scene = SortLastScene {
         volume: prep.bricked(),
         visibility: &prep.visibility,

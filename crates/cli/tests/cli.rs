@@ -119,7 +119,21 @@ fn sort_last_and_shadowed_units_match_their_single_process_images() {
         // Compositing adds the units' partial rays in another order of floating-point sums.
         assert!(max_diff(&png_pixels(Path::new(&png("sl.png"))).2, &want) <= 1, "{extra:?}");
     }
+    // The same from a brick store, which these renderers read whole.
+    let store = dir.path().join("v.zarr");
+    run_ok(&["convert", &vol, "-o", store.to_str().unwrap()]);
+    let from_store = |out: &str, extra: &[&str]| {
+        let mut args =
+            vec!["render", store.to_str().unwrap(), "--tf", "cloud", "--size", "72x60", "--ert", "1", "-o", out];
+        args.extend_from_slice(extra);
+        run_ok(&args)
+    };
+    from_store(&png("sl-store.png"), &["--distribution", "sort-last", "--units", "3"]);
+    run(&png("sl3.png"), &["--distribution", "sort-last", "--units", "3"]);
+    assert_eq!(png_pixels(Path::new(&png("sl-store.png"))).2, png_pixels(Path::new(&png("sl3.png"))).2);
+    from_store(&png("sh-store.png"), &["--shadows", "--light", "dir:0.3,-1,-0.4"]);
     run(&png("sh1.png"), &["--shadows", "--light", "dir:0.3,-1,-0.4"]);
+    assert_eq!(png_pixels(Path::new(&png("sh-store.png"))).2, png_pixels(Path::new(&png("sh1.png"))).2);
     let stdout = run(&png("sh3.png"), &["--shadows", "--light", "dir:0.3,-1,-0.4", "--units", "3"]);
     assert!(stdout.contains("slices"), "{stdout}");
     let (one, three) = (png_pixels(Path::new(&png("sh1.png"))).2, png_pixels(Path::new(&png("sh3.png"))).2);

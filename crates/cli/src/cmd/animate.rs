@@ -96,7 +96,11 @@ pub fn run(args: AnimateArgs) -> Result<()> {
     }
     let size = pipeline::parse_size(&args.size)?;
     let tf = args.look.transfer_function()?;
-    let prep = pipeline::open(&args.volume, &tf, &args.look.prepare_options())?;
+    // Sort-last and the shadowed renderer hold the whole volume; sort-first units read a
+    // store brick by brick.
+    let whole = args.shadow.shadows || args.cluster.sort_last();
+    let open = if whole { pipeline::open_in_memory } else { pipeline::open };
+    let prep = open(&args.volume, &tf, &args.look.prepare_options())?;
     let cams: Vec<Camera> =
         cameras(&prep.header, args.path.as_deref(), args.orbit, args.explore, args.camera.as_deref())?
             .into_iter()

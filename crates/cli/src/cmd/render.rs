@@ -63,7 +63,11 @@ struct FrameStats {
 pub fn run(args: RenderArgs) -> Result<()> {
     let (w, h) = pipeline::parse_size(&args.size)?;
     let tf = args.look.transfer_function()?;
-    let prep = pipeline::open(&args.volume, &tf, &args.look.prepare_options())?;
+    // Sort-last and the shadowed renderer hold the whole volume; sort-first units read a
+    // store brick by brick.
+    let whole = args.shadow.shadows || args.cluster.sort_last();
+    let open = if whole { pipeline::open_in_memory } else { pipeline::open };
+    let prep = open(&args.volume, &tf, &args.look.prepare_options())?;
     let camera = pipeline::camera(args.camera.as_deref(), prep.world_bounds())?;
     let params = args.look.render_params();
     if args.shadow.shadows {
