@@ -126,7 +126,7 @@ pub fn render_frame(
 
     // Stage 3: the sub-images at rank 0.
     comm.take_stats();
-    let payload = encode(region, pixels);
+    let payload = encode(region, pixels, scene.params.background);
     let gathered = comm.gather(&payload, 0)?;
     let gather_comm = comm.take_stats();
     let mut image = None;

@@ -1,41 +1,83 @@
-//! Stage 3 of a frame: each unit's sub-image, as 8-bit RGBA, gathered at the display unit and
-//! pasted into the final image; and the partition drawn over an image (`--show-partition`).
+//! Stage 3 of a frame: each unit's sub-image, as 8-bit RGBA with runs of empty pixels encoded
+//! by their length, gathered at the display unit and pasted into the final image; and the
+//! partition drawn over an image (`--show-partition`).
 
 use crate::error::ClusterError;
 use sortfirst_balance::Partition;
 use sortfirst_render::image::Rgba;
 use sortfirst_render::Rect;
 
-/// A unit's sub-image on the wire: its rectangle (4 × u32) and its pixels (RGBA8, row-major).
-pub fn encode(rect: Rect, pixels: &[Rgba]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(16 + pixels.len() * 4);
+/// A unit's sub-image on the wire: its rectangle (4 × u32), the RGBA8 value of an empty pixel
+/// (the background with alpha 0), then runs: a u32 count of empty pixels, a u32 count of
+/// literal pixels and those pixels (RGBA8), until the rectangle (row-major) is covered. Empty
+/// space, often most of a unit's region, costs 8 bytes a run instead of 4 a pixel.
+pub fn encode(rect: Rect, pixels: &[Rgba], background: [f32; 3]) -> Vec<u8> {
+    let to8 = |c: f32| (c.clamp(0.0, 1.0) * 255.0).round() as u8;
+    let empty = [to8(background[0]), to8(background[1]), to8(background[2]), 0];
+    let mut out = Vec::with_capacity(28 + pixels.len());
     for v in [rect.x0, rect.y0, rect.width, rect.height] {
         out.extend_from_slice(&(v as u32).to_le_bytes());
     }
-    for p in pixels {
-        out.extend(p.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8));
+    out.extend_from_slice(&empty);
+    let px: Vec<[u8; 4]> = pixels.iter().map(|p| p.map(to8)).collect();
+    let mut i = 0;
+    while i < px.len() {
+        let skip = px[i..].iter().take_while(|&&p| p == empty).count();
+        let count = px[i + skip..].iter().take_while(|&&p| p != empty).count();
+        out.extend_from_slice(&(skip as u32).to_le_bytes());
+        out.extend_from_slice(&(count as u32).to_le_bytes());
+        for p in &px[i + skip..i + skip + count] {
+            out.extend_from_slice(p);
+        }
+        i += skip + count;
     }
     out
 }
 
-/// Pastes a sub-image into the `width` × `height` RGBA8 image `image`.
+/// Pastes a sub-image ([`encode`]) into the `width` × `height` RGBA8 image `image`.
 pub fn paste(image: &mut [u8], width: usize, height: usize, payload: &[u8]) -> Result<(), ClusterError> {
     let bad = |why: &str| ClusterError::Config(format!("malformed sub-image: {why}"));
-    if payload.len() < 16 {
+    if payload.len() < 20 {
         return Err(bad("shorter than its header"));
     }
-    let field = |i: usize| u32::from_le_bytes(payload[4 * i..4 * i + 4].try_into().expect("4 bytes")) as usize;
+    let word = |at: usize| -> Option<usize> {
+        payload.get(at..at + 4).map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize)
+    };
+    let field = |i: usize| word(4 * i).expect("checked length");
     let rect = Rect::new(field(0), field(1), field(2), field(3));
-    if rect.x0 + rect.width > width || rect.y0 + rect.height > height {
+    if rect.x0.checked_add(rect.width).is_none_or(|x| x > width)
+        || rect.y0.checked_add(rect.height).is_none_or(|y| y > height)
+    {
         return Err(bad("rectangle outside the screen"));
     }
-    if payload.len() != 16 + rect.area() * 4 {
-        return Err(bad("pixel count disagrees with its rectangle"));
+    let empty: [u8; 4] = payload[16..20].try_into().expect("4 bytes");
+    let (mut at, mut i, n) = (20, 0usize, rect.area());
+    let mut put = |i: usize, p: &[u8]| {
+        let (x, y) = (rect.x0 + i % rect.width, rect.y0 + i / rect.width);
+        let dst = (y * width + x) * 4;
+        image[dst..dst + 4].copy_from_slice(p);
+    };
+    while i < n {
+        let (Some(skip), Some(count)) = (word(at), word(at + 4)) else {
+            return Err(bad("cut off inside a run"));
+        };
+        at += 8;
+        if skip + count == 0 || i + skip + count > n {
+            return Err(bad("runs disagree with its rectangle"));
+        }
+        for k in i..i + skip {
+            put(k, &empty);
+        }
+        i += skip;
+        let Some(lit) = payload.get(at..at + 4 * count) else { return Err(bad("cut off inside its pixels")) };
+        for (k, p) in lit.chunks_exact(4).enumerate() {
+            put(i + k, p);
+        }
+        i += count;
+        at += 4 * count;
     }
-    let px = &payload[16..];
-    for row in 0..rect.height {
-        let dst = ((rect.y0 + row) * width + rect.x0) * 4;
-        image[dst..dst + rect.width * 4].copy_from_slice(&px[row * rect.width * 4..(row + 1) * rect.width * 4]);
+    if at != payload.len() {
+        return Err(bad("bytes after its last run"));
     }
     Ok(())
 }
@@ -61,5 +103,48 @@ pub fn draw_partition(image: &mut [u8], width: usize, partition: &Partition) {
             put(r.x0, y);
             put(r.x0 + r.width - 1, y);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sub_images_round_trip_and_empty_runs_shrink_them() {
+        let bg = [0.2, 0.4, 0.6];
+        let rect = Rect::new(3, 2, 7, 5);
+        let empty = [bg[0], bg[1], bg[2], 0.0];
+        let pixels: Vec<Rgba> = (0..rect.area())
+            .map(|i| if i % 9 < 5 { empty } else { [0.1 * (i % 7) as f32, 0.5, 1.0, 0.25 + 0.01 * i as f32] })
+            .collect();
+        let (w, h) = (12, 9);
+        for px in [pixels.clone(), vec![empty; rect.area()], vec![[1.0, 0.0, 0.0, 1.0]; rect.area()]] {
+            let payload = encode(rect, &px, bg);
+            let mut got = vec![7u8; w * h * 4];
+            paste(&mut got, w, h, &payload).unwrap();
+            for y in 0..h {
+                for x in 0..w {
+                    let p = &got[(y * w + x) * 4..(y * w + x) * 4 + 4];
+                    if rect.contains(x, y) {
+                        let want = px[(y - rect.y0) * rect.width + x - rect.x0].map(|c| (c * 255.0).round() as u8);
+                        assert_eq!(p, want, "pixel ({x}, {y})");
+                    } else {
+                        assert_eq!(p, [7; 4], "outside the rectangle");
+                    }
+                }
+            }
+        }
+        assert_eq!(encode(rect, &vec![empty; rect.area()], bg).len(), 28, "an empty sub-image is one run");
+        // Malformed payloads are errors, not panics.
+        let good = encode(rect, &pixels, bg);
+        let mut img = vec![0u8; w * h * 4];
+        for cut in [0, 10, 19, 21, 27, good.len() - 1] {
+            assert!(paste(&mut img, w, h, &good[..cut]).is_err(), "cut at {cut}");
+        }
+        let mut extra = good.clone();
+        extra.push(0);
+        assert!(paste(&mut img, w, h, &extra).is_err());
+        assert!(paste(&mut img, 5, 5, &good).is_err(), "rectangle outside the screen");
     }
 }
