@@ -118,7 +118,7 @@ pub fn run(args: AnimateArgs) -> Result<()> {
     if args.shadow.shadows {
         let mut done = 0;
         shadow_run::run_shadowed(&prep, size, &cams, &args.shadow, &args.cluster, n, |f| {
-            write_png(&args.output.join(format!("frame_{:05}.png", f.index)), &f.image)?;
+            write_png(&frame_path(&args.output, f.index), &f.image)?;
             done += 1;
             bar.inc(1);
             Ok(())
@@ -132,7 +132,7 @@ pub fn run(args: AnimateArgs) -> Result<()> {
     if args.cluster.sort_last() {
         let mut walls = Vec::new();
         sortlast_run::run_sort_last(&prep, params, size, &cams, &args.cluster, n, |i, out| {
-            write_png_rgba8(&args.output.join(format!("frame_{i:05}.png")), size.0, size.1, &out.image)?;
+            write_png_rgba8(&frame_path(&args.output, i), size.0, size.1, &out.image)?;
             walls.push(out.report.wall_ms);
             bar.inc(1);
             Ok(())
@@ -153,8 +153,7 @@ pub fn run(args: AnimateArgs) -> Result<()> {
     let mut csv = String::from(CSV_HEADER);
     let mut walls = Vec::new();
     cluster_run::run_frames(&prep, params, size, &cams, &args.cluster, n, |out| {
-        let path = args.output.join(format!("frame_{:05}.png", out.report.frame));
-        write_png_rgba8(&path, size.0, size.1, &out.image)?;
+        write_png_rgba8(&frame_path(&args.output, out.report.frame), size.0, size.1, &out.image)?;
         csv_rows(&mut csv, &out.report, &args.cluster);
         walls.push(out.report.wall_ms);
         bar.inc(1);
@@ -162,11 +161,11 @@ pub fn run(args: AnimateArgs) -> Result<()> {
     })?;
     bar.finish_and_clear();
     if display {
-        walls.sort_by(f64::total_cmp);
-        let median = walls.get(walls.len() / 2).copied().unwrap_or(0.0);
+        let frames = walls.len();
+        let median = super::bench::median(walls);
         println!(
             "{} frames on {n} units ({}, {} balancing) into {}: median frame {median:.1} ms at the display unit",
-            walls.len(),
+            frames,
             args.cluster.cluster,
             args.cluster.balance,
             args.output.display()
@@ -220,4 +219,9 @@ fn csv_rows(csv: &mut String, r: &FrameReport, cluster: &ClusterArgs) {
             c.streamed
         );
     }
+}
+
+/// Where frame `i` of an animation goes in `dir`.
+fn frame_path(dir: &Path, i: usize) -> PathBuf {
+    dir.join(format!("frame_{i:05}.png"))
 }

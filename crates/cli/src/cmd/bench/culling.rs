@@ -91,32 +91,24 @@ struct Config {
 struct Row {
     tf: &'static str,
     config: Config,
-    /// Ray casting (the critical unit's), its wait for bricks, and the frame's wall time.
-    render_ms: f64,
-    load_ms: f64,
-    wall_ms: f64,
-    /// Per frame, all units together: bricks in the sub-frusta, culled, loads skipped, loaded.
-    needed: f64,
-    culled: f64,
-    skipped: f64,
-    loaded: f64,
-    passes: f64,
-    /// Samples taken per frame, all units (culling never changes them).
-    samples: f64,
+    m: Measures,
 }
 
 impl Row {
     fn stage_ms(&self) -> f64 {
-        self.render_ms + self.load_ms
+        self.m.render_ms + self.m.load_ms
     }
 }
 
-/// What one frame measured (the fields of [`Row`], for one view of one run).
+/// What one frame measured (for one view of one run), or a configuration's summary of them.
 #[derive(Clone, Copy)]
 struct Measures {
+    /// Ray casting (the critical unit's), its wait for bricks, and the frame's wall time.
     render_ms: f64,
     load_ms: f64,
     wall_ms: f64,
+    /// Per frame, all units together: bricks in the sub-frusta, culled, loads skipped, loaded,
+    /// passes, and samples taken (culling never changes them).
     needed: f64,
     culled: f64,
     skipped: f64,
@@ -210,13 +202,13 @@ pub fn run(args: BenchCullingArgs) -> Result<()> {
                 "{tf_name:<4} chunks {:>2} ert {:<3}: render {:>8.1} ms + load {:>6.1} ms, wall {:>8.1} ms; per frame {:.0} culled, {:.0} loads skipped, {:.0} loaded, {:.0} passes",
                 config.chunks,
                 if config.ert { "on" } else { "off" },
-                row.render_ms,
-                row.load_ms,
-                row.wall_ms,
-                row.culled,
-                row.skipped,
-                row.loaded,
-                row.passes,
+                row.m.render_ms,
+                row.m.load_ms,
+                row.m.wall_ms,
+                row.m.culled,
+                row.m.skipped,
+                row.m.loaded,
+                row.m.passes,
             );
             rows.push(row);
         }
@@ -269,9 +261,7 @@ fn summarise(tf: &'static str, config: Config, runs: &[Vec<Measures>]) -> Row {
     let value = |f: fn(&Measures) -> f64| -> f64 {
         (0..views).map(|v| median(runs.iter().filter_map(|r| r.get(v)).map(f).collect())).sum::<f64>() / views as f64
     };
-    Row {
-        tf,
-        config,
+    let m = Measures {
         render_ms: value(|m| m.render_ms),
         load_ms: value(|m| m.load_ms),
         wall_ms: value(|m| m.wall_ms),
@@ -281,7 +271,8 @@ fn summarise(tf: &'static str, config: Config, runs: &[Vec<Measures>]) -> Row {
         loaded: value(|m| m.loaded),
         passes: value(|m| m.passes),
         samples: value(|m| m.samples),
-    }
+    };
+    Row { tf, config, m }
 }
 
 /// The culling-off row of `tf` with the same early ray termination (the baseline).
@@ -349,17 +340,17 @@ fn report(
             r.config.chunks,
             r.config.chunks - 1,
             if r.config.ert { "on" } else { "off" },
-            r.render_ms,
-            r.load_ms,
+            r.m.render_ms,
+            r.m.load_ms,
             ratio(Row::stage_ms),
-            r.wall_ms,
-            ratio(|r| r.wall_ms),
-            r.needed,
-            r.culled,
-            r.skipped,
-            r.loaded,
-            r.passes,
-            r.samples / 1e6
+            r.m.wall_ms,
+            ratio(|r| r.m.wall_ms),
+            r.m.needed,
+            r.m.culled,
+            r.m.skipped,
+            r.m.loaded,
+            r.m.passes,
+            r.m.samples / 1e6
         );
     }
     if let (Some(on), Some(off)) = (baseline(rows, "high", true), baseline(rows, "high", false)) {
@@ -367,7 +358,7 @@ fn report(
             s,
             "\nHigh TF without occlusion culling: early ray termination alone is {:.2}× faster in render + load and {:.2}× in wall time than no visibility culling at all (ERT off).",
             off.stage_ms() / on.stage_ms(),
-            off.wall_ms / on.wall_ms
+            off.m.wall_ms / on.m.wall_ms
         );
     }
     let _ = writeln!(s, "\nSpeed-ups are against culling off (chunks 1) with the same TF and ERT; above 1 is faster. With ERT off no brick can be culled, so the low TF's ERT-off rows are the tests' overhead alone. The paper (GPU, visible male): more than 2× with 6 depth-buffer updates against no visibility culling; with 28 updates under 1 % off the peak and under 2.5 ms of overhead where nothing is occluded; occlusion queries (whole bricks) add about 8 %.");
@@ -389,8 +380,8 @@ fn plot(md: &Path, rows: &[Row]) -> Result<()> {
                     .collect()
             };
             let name = format!("{tf} TF, ERT {}", if ert { "on" } else { "off" });
-            if pick(|r| r.wall_ms).len() > 1 {
-                series.push(Series { name: format!("{name}: wall"), points: pick(|r| r.wall_ms) });
+            if pick(|r| r.m.wall_ms).len() > 1 {
+                series.push(Series { name: format!("{name}: wall"), points: pick(|r| r.m.wall_ms) });
                 series.push(Series { name: format!("{name}: render + load"), points: pick(Row::stage_ms) });
             }
         }
