@@ -23,14 +23,40 @@ use sortfirst_volume::BrickSource;
 /// The rays of one screen rectangle between passes.
 pub struct RegionRays {
     rect: Rect,
-    /// Tiles (relative to `rect`) and their rays, row by row within each tile.
-    tiles: Vec<(Rect, Vec<Slot>)>,
+    /// Tiles (relative to `rect`) for threads.
+    tiles: Vec<Tile>,
+}
+
+/// The rays of one tile, row by row, each with a word saying what it waits for: a pass (and an
+/// occlusion test) reads the words and touches only the rays it can advance, rather than every
+/// ray's whole state (a brick DDA, about a hundred bytes).
+struct Tile {
+    rect: Rect,
+    slots: Vec<Slot>,
+    /// Per slot: [`DONE`], [`FRESH`] or the brick it waits in front of.
+    waits: Vec<usize>,
+    /// Slots not done.
+    open: usize,
+}
+
+const DONE: usize = usize::MAX;
+const FRESH: usize = usize::MAX - 1;
+
+fn wait_of(slot: &Slot) -> usize {
+    match slot {
+        Slot::Fresh => FRESH,
+        Slot::Waiting(w) => w.brick(),
+        Slot::Done(_) => DONE,
+    }
 }
 
 impl RegionRays {
     /// The rays of `rect` (screen pixels), none started, in tiles of `tile_size` for threads.
     pub fn new(rect: Rect, tile_size: usize) -> Self {
-        let tiles = tiles(rect, tile_size).into_iter().map(|t| (t, vec![Slot::Fresh; t.area()])).collect();
+        let tiles = tiles(rect, tile_size)
+            .into_iter()
+            .map(|t| Tile { rect: t, slots: vec![Slot::Fresh; t.area()], waits: vec![FRESH; t.area()], open: t.area() })
+            .collect();
         Self { rect, tiles }
     }
 
@@ -40,18 +66,13 @@ impl RegionRays {
 
     /// Rays not yet finished.
     pub fn open(&self) -> usize {
-        self.slots().filter(|s| !matches!(s, Slot::Done(_))).count()
+        self.tiles.iter().map(|t| t.open).sum()
     }
 
     /// The distinct bricks that waiting rays stopped in front of, ascending.
     pub fn awaited_bricks(&self) -> Vec<usize> {
-        let mut b: Vec<usize> = self
-            .slots()
-            .filter_map(|s| match s {
-                Slot::Waiting(w) => Some(w.brick()),
-                _ => None,
-            })
-            .collect();
+        let mut b: Vec<usize> =
+            self.tiles.iter().flat_map(|t| t.waits.iter().copied().filter(|&w| w < FRESH)).collect();
         b.sort_unstable();
         b.dedup();
         b
@@ -61,10 +82,12 @@ impl RegionRays {
     pub fn open_pixels(&self) -> OpenPixels {
         let (w, h) = (self.rect.width, self.rect.height);
         let mut open = vec![0u32; w * h];
-        for (t, slots) in &self.tiles {
-            for (i, s) in slots.iter().enumerate() {
-                let (x, y) = (t.x0 + i % t.width, t.y0 + i / t.width);
-                open[y * w + x] = u32::from(!matches!(s, Slot::Done(_)));
+        for t in self.tiles.iter().filter(|t| t.open > 0) {
+            for (row, waits) in t.waits.chunks_exact(t.rect.width).enumerate() {
+                let start = (t.rect.y0 + row) * w + t.rect.x0;
+                for (o, &wait) in open[start..start + t.rect.width].iter_mut().zip(waits) {
+                    *o = u32::from(wait != DONE);
+                }
             }
         }
         OpenPixels::new(self.rect, open)
@@ -75,17 +98,13 @@ impl RegionRays {
     pub fn into_pixels(self) -> Option<Vec<Rgba>> {
         let w = self.rect.width;
         let mut out = vec![[0.0f32; 4]; self.rect.area()];
-        for (t, slots) in self.tiles {
+        for Tile { rect: t, slots, .. } in self.tiles {
             for (i, s) in slots.into_iter().enumerate() {
                 let Slot::Done(c) = s else { return None };
                 out[(t.y0 + i / t.width) * w + t.x0 + i % t.width] = c;
             }
         }
         Some(out)
-    }
-
-    fn slots(&self) -> impl Iterator<Item = &Slot> {
-        self.tiles.iter().flat_map(|(_, s)| s)
     }
 }
 
@@ -102,18 +121,20 @@ pub fn render_pass<S: BrickSource + ?Sized>(
     let rect = rays.rect;
     rays.tiles
         .par_iter_mut()
-        .map(|(t, slots)| {
+        .filter(|tile| tile.open > 0)
+        .map(|tile| {
             let mut stats = RenderStats::default();
-            for (i, slot) in slots.iter_mut().enumerate() {
-                match slot {
-                    Slot::Done(_) => continue,
-                    // Still waiting: not even its ray is needed.
-                    Slot::Waiting(w) if !marcher.holds(w.brick()) => continue,
-                    _ => {}
+            let t = tile.rect;
+            for (i, (slot, wait)) in tile.slots.iter_mut().zip(tile.waits.iter_mut()).enumerate() {
+                // Done, or still waiting: not even its ray is needed.
+                if *wait == DONE || (*wait != FRESH && !marcher.holds(*wait)) {
+                    continue;
                 }
                 let ray = frame.ray(rect.x0 + t.x0 + i % t.width, rect.y0 + t.y0 + i / t.width);
                 let s = std::mem::replace(slot, Slot::Fresh);
                 *slot = marcher.march::<true>(ray.origin, ray.dir, params.background, s, &mut stats);
+                *wait = wait_of(slot);
+                tile.open -= usize::from(*wait == DONE);
             }
             stats
         })

@@ -110,44 +110,141 @@ pub fn convert_volume(
 /// layer (`brick_size` z-planes) at a time, so a volume far larger than memory (2048×1024×1878)
 /// never exists whole: memory use is about one slab of f32 values plus one of samples. The
 /// samples equal those of [`generate::generate`] (header: unit spacing, origin 0).
+///
+/// With `mirror`, the store holds the generated volume followed along that axis by its mirror
+/// image, "two copies mirrored back to back" as the paper doubles the visible male to
+/// 2048×2048×1878: the stored dims double along the axis, and stored sample `j ≥ n` along it is
+/// generated sample `2n − 1 − j`. Only the original half is generated.
+#[allow(clippy::too_many_arguments)]
 pub fn convert_generated(
     kind: GeneratorKind,
     dims: [usize; 3],
     scalar_type: ScalarType,
+    mirror: Option<MirrorAxis>,
     out: &Path,
     brick_size: usize,
     codec: Codec,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<StoreSummary, StoreError> {
     check_dims(out, dims)?;
-    let header = generate::header(dims, scalar_type);
-    let plane = dims[0] * dims[1];
-    let slab_bytes = (brick_size.min(dims[2]) * plane * 4) as u64;
-    memory::check_fits(&format!("a slab of {brick_size} generated planes of {dims:?}"), slab_bytes)
+    let stored = mirror.map_or(dims, |m| m.doubled(dims));
+    check_dims(out, stored)?;
+    let header = generate::header(stored, scalar_type);
+    // The stored slab and, when mirrored, the generated one beside it.
+    let slab_bytes = (brick_size.min(stored[2]) * (stored[0] * stored[1] + dims[0] * dims[1]) * 4) as u64;
+    memory::check_fits(&format!("a slab of {brick_size} generated planes of {stored:?}"), slab_bytes)
         .map_err(|e| StoreError::volume(out, "generating slab by slab", e))?;
-    let mut values = Vec::<f32>::new();
+    let source = MirroredSource { kind, dims, mirror };
     match scalar_type {
-        ScalarType::U8 => generated::<u8>(kind, &header, out, brick_size, codec, progress, &mut values),
-        ScalarType::U16 => generated::<u16>(kind, &header, out, brick_size, codec, progress, &mut values),
-        ScalarType::I16 => generated::<i16>(kind, &header, out, brick_size, codec, progress, &mut values),
-        ScalarType::F32 => generated::<f32>(kind, &header, out, brick_size, codec, progress, &mut values),
+        ScalarType::U8 => generated::<u8>(&source, &header, out, brick_size, codec, progress),
+        ScalarType::U16 => generated::<u16>(&source, &header, out, brick_size, codec, progress),
+        ScalarType::I16 => generated::<i16>(&source, &header, out, brick_size, codec, progress),
+        ScalarType::F32 => generated::<f32>(&source, &header, out, brick_size, codec, progress),
+    }
+}
+
+/// The axis along which [`convert_generated`] appends a mirror image of the generated volume.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MirrorAxis {
+    X,
+    Y,
+    Z,
+}
+
+impl MirrorAxis {
+    fn index(self) -> usize {
+        match self {
+            MirrorAxis::X => 0,
+            MirrorAxis::Y => 1,
+            MirrorAxis::Z => 2,
+        }
+    }
+
+    /// `dims` with this axis doubled.
+    pub fn doubled(self, mut dims: [usize; 3]) -> [usize; 3] {
+        dims[self.index()] *= 2;
+        dims
+    }
+}
+
+impl std::str::FromStr for MirrorAxis {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "x" => Ok(MirrorAxis::X),
+            "y" => Ok(MirrorAxis::Y),
+            "z" => Ok(MirrorAxis::Z),
+            _ => Err(format!("mirror axis `{s}`: expected x, y or z")),
+        }
+    }
+}
+
+/// A generator sampled at `dims`, doubled by its mirror image along `mirror`.
+struct MirroredSource {
+    kind: GeneratorKind,
+    dims: [usize; 3],
+    mirror: Option<MirrorAxis>,
+}
+
+impl MirroredSource {
+    /// The generator values of the stored z-planes `z` into `values` (resized), `x` fastest;
+    /// `scratch` holds the generated planes a mirrored slab is copied from.
+    fn fill(&self, z: Range<usize>, values: &mut Vec<f32>, scratch: &mut Vec<f32>) {
+        let [nx, ny, nz] = self.dims;
+        let plane = nx * ny;
+        let Some(axis) = self.mirror else {
+            values.resize(z.len() * plane, 0.0);
+            return generate::fill_slab(self.kind, self.dims, z, values);
+        };
+        if axis == MirrorAxis::Z {
+            values.resize(z.len() * plane, 0.0);
+            let front = z.start.min(nz)..z.end.min(nz);
+            let (head, tail) = values.split_at_mut(front.len() * plane);
+            if !front.is_empty() {
+                generate::fill_slab(self.kind, self.dims, front, head);
+            }
+            let back = z.start.max(nz)..z.end.max(nz);
+            if !back.is_empty() {
+                // Stored plane back.start + k is generated plane 2nz − 1 − back.start − k.
+                let src = 2 * nz - back.end..2 * nz - back.start;
+                scratch.resize(src.len() * plane, 0.0);
+                generate::fill_slab(self.kind, self.dims, src, scratch);
+                for (out, from) in tail.chunks_exact_mut(plane).zip(scratch.chunks_exact(plane).rev()) {
+                    out.copy_from_slice(from);
+                }
+            }
+            return;
+        }
+        scratch.resize(z.len() * plane, 0.0);
+        generate::fill_slab(self.kind, self.dims, z.clone(), scratch);
+        let [sx, sy, _] = axis.doubled(self.dims);
+        values.resize(z.len() * sx * sy, 0.0);
+        values.par_chunks_exact_mut(sx * sy).zip(scratch.par_chunks_exact(plane)).for_each(|(out, from)| {
+            for (j, row) in out.chunks_exact_mut(sx).enumerate() {
+                let from_row = &from[j.min(2 * ny - 1 - j) * nx..][..nx];
+                row[..nx].copy_from_slice(from_row);
+                if axis == MirrorAxis::X {
+                    for (v, f) in row[nx..].iter_mut().zip(from_row.iter().rev()) {
+                        *v = *f;
+                    }
+                }
+            }
+        });
     }
 }
 
 fn generated<T: StoreScalar>(
-    kind: GeneratorKind,
+    source: &MirroredSource,
     header: &VolumeHeader,
     out: &Path,
     brick_size: usize,
     codec: Codec,
     progress: &mut dyn FnMut(usize, usize),
-    values: &mut Vec<f32>,
 ) -> Result<StoreSummary, StoreError> {
-    let dims = header.dims;
-    let plane = dims[0] * dims[1];
+    let (mut values, mut scratch) = (Vec::new(), Vec::new());
     write_store::<T>(header, out, brick_size, codec, progress, |z| {
-        values.resize(z.len() * plane, 0.0);
-        generate::fill_slab(kind, dims, z, values);
+        source.fill(z, &mut values, &mut scratch);
         // As generate::generate quantises (its quantize_into is private to the volume crate).
         let samples = values
             .par_iter()

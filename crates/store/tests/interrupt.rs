@@ -20,11 +20,20 @@ fn a_panic_in_the_middle_leaves_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("vol.zarr");
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        convert_generated(GeneratorKind::Shells, [40, 40, 40], ScalarType::U8, &out, 8, Codec::Zstd, &mut |done, _| {
-            if done >= 16 {
-                panic!("interrupted on purpose");
-            }
-        })
+        convert_generated(
+            GeneratorKind::Shells,
+            [40, 40, 40],
+            ScalarType::U8,
+            None,
+            &out,
+            8,
+            Codec::Zstd,
+            &mut |done, _| {
+                if done >= 16 {
+                    panic!("interrupted on purpose");
+                }
+            },
+        )
     }));
     assert!(result.is_err(), "the convert should have panicked");
     assert!(!out.exists());
@@ -42,6 +51,7 @@ fn child_convert_until_killed() {
         GeneratorKind::Cloud,
         [48, 48, 48],
         ScalarType::U16,
+        None,
         Path::new(&out),
         8,
         Codec::Zstd,

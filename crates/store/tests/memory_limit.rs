@@ -25,13 +25,14 @@ fn too_large_inputs_are_refused_with_a_clear_error() {
 
     // A generated volume streams: only a slab (8 planes of 32x32 f32 = 32 KiB) must fit.
     std::env::set_var(memory::LIMIT_ENV, "1MiB");
-    convert_generated(GeneratorKind::Shells, [32, 32, 32], ScalarType::U16, &out, 8, Codec::Zstd, &mut |_, _| {})
+    convert_generated(GeneratorKind::Shells, [32, 32, 32], ScalarType::U16, None, &out, 8, Codec::Zstd, &mut |_, _| {})
         .unwrap();
     std::env::set_var(memory::LIMIT_ENV, "16KiB");
     let err = convert_generated(
         GeneratorKind::Shells,
         [32, 32, 32],
         ScalarType::U16,
+        None,
         &dir.path().join("g.zarr"),
         8,
         Codec::Zstd,

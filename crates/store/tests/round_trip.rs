@@ -4,9 +4,9 @@
 mod common;
 
 use common::{assert_store_matches, quiet, test_volume};
-use sortfirst_store::{convert, convert_generated, convert_volume, BrickStore, Codec, StoreError};
+use sortfirst_store::{convert, convert_generated, convert_volume, BrickStore, Codec, MirrorAxis, StoreError};
 use sortfirst_volume::generate::{self, GeneratorKind};
-use sortfirst_volume::{formats, ScalarType};
+use sortfirst_volume::{formats, Scalar, ScalarType, Volume};
 
 #[test]
 fn every_codec_type_and_shape_round_trips() {
@@ -58,7 +58,7 @@ fn generated_streaming_equals_converting_the_generated_volume() {
         let a = dir.path().join(format!("{kind}-{t}-gen.zarr"));
         let b = dir.path().join(format!("{kind}-{t}-vol.zarr"));
         let vol = generate::generate(kind, dims, t).unwrap();
-        let sa = convert_generated(kind, dims, t, &a, bs, Codec::Zstd, &mut quiet()).unwrap();
+        let sa = convert_generated(kind, dims, t, None, &a, bs, Codec::Zstd, &mut quiet()).unwrap();
         let sb = convert_volume(&vol, &b, bs, Codec::Zstd, &mut quiet()).unwrap();
         assert_eq!(sa.value_range, sb.value_range, "{what}");
         let (sa_store, sb_store) = (BrickStore::open(&a).unwrap(), BrickStore::open(&b).unwrap());
@@ -68,6 +68,66 @@ fn generated_streaming_equals_converting_the_generated_volume() {
         let meta = |p: &std::path::Path| std::fs::read_to_string(p.join("zarr.json")).unwrap();
         assert_eq!(meta(&a), meta(&b), "{what}: zarr.json");
     }
+}
+
+#[test]
+fn a_mirrored_store_is_the_generated_volume_and_its_mirror_image_back_to_back() {
+    /// The generated volume `half` followed along `axis` by its mirror image, built sample by
+    /// sample from the definition.
+    fn doubled<T: Scalar>(half: &Volume, axis: MirrorAxis) -> Volume {
+        let dims = half.dims();
+        let stored = axis.doubled(dims);
+        let back = |i: usize, n: usize| if i < n { i } else { 2 * n - 1 - i };
+        let mut data = Vec::with_capacity(stored.iter().product());
+        for k in 0..stored[2] {
+            for j in 0..stored[1] {
+                for i in 0..stored[0] {
+                    data.push(T::from_f32(half.get(back(i, dims[0]), back(j, dims[1]), back(k, dims[2]))));
+                }
+            }
+        }
+        Volume::from_vec(stored, [1.0; 3], data).unwrap()
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // Brick 4 does not divide 9 or 10: chunk layers and bricks straddle the mirror plane.
+    let dims = [9, 10, 9];
+    for (axis, t, kind) in [
+        (MirrorAxis::X, ScalarType::U8, GeneratorKind::SheppLogan),
+        (MirrorAxis::Y, ScalarType::U16, GeneratorKind::Cloud),
+        (MirrorAxis::Z, ScalarType::F32, GeneratorKind::MarschnerLobb),
+        (MirrorAxis::Z, ScalarType::I16, GeneratorKind::SheppLogan),
+    ] {
+        let what = format!("{kind} {t} mirrored along {axis:?}");
+        let half = generate::generate(kind, dims, t).unwrap();
+        let expected = match t {
+            ScalarType::U8 => doubled::<u8>(&half, axis),
+            ScalarType::U16 => doubled::<u16>(&half, axis),
+            ScalarType::I16 => doubled::<i16>(&half, axis),
+            ScalarType::F32 => doubled::<f32>(&half, axis),
+        };
+        let out = dir.path().join(format!("{axis:?}-{t}.zarr"));
+        let summary = convert_generated(kind, dims, t, Some(axis), &out, 4, Codec::Zstd, &mut quiet()).unwrap();
+        assert_eq!(summary.header.dims, axis.doubled(dims), "{what}");
+        assert_eq!(summary.value_range, expected.value_range(), "{what}");
+        assert_store_matches(&BrickStore::open(&out).unwrap(), &expected, 4, &what);
+    }
+    // A doubled dimension past the limit is refused before anything is written.
+    let out = dir.path().join("too-long.zarr");
+    let err = convert_generated(
+        GeneratorKind::Shells,
+        [4, 4, sortfirst_volume::volume::MAX_DIM as usize],
+        ScalarType::U8,
+        Some(MirrorAxis::Z),
+        &out,
+        4,
+        Codec::Zstd,
+        &mut quiet(),
+    )
+    .unwrap_err();
+    assert!(matches!(err, StoreError::InvalidArgument { argument: "dims", .. }), "{err}");
+    assert!(!out.exists());
+    assert_eq!("Y".parse::<MirrorAxis>(), Ok(MirrorAxis::Y));
+    assert!("w".parse::<MirrorAxis>().unwrap_err().contains("expected x, y or z"));
 }
 
 #[test]

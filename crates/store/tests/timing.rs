@@ -86,6 +86,7 @@ fn convert_generated_throughput() {
             GeneratorKind::SheppLogan,
             dims,
             ScalarType::U8,
+            None,
             &dir.path().join(format!("g{bs}.zarr")),
             bs,
             Codec::Zstd,

@@ -1,12 +1,13 @@
-//! `sortfirst convert INPUT OUT.zarr [--brick-size N] [--codec zstd|blosc-lz4|none]`: a volume
-//! file (or a generated volume of any size) to the bricked Zarr store, with a progress bar.
+//! `sortfirst convert INPUT -o OUT.zarr [--brick-size N] [--codec zstd|blosc-lz4|none]`: a volume
+//! file (or a generated volume of any size, optionally doubled by its mirror image) to the
+//! bricked Zarr store, with a progress bar.
 
 use crate::cmd::generate::{parse_dims, parse_type};
 use crate::pipeline::DEFAULT_BRICK_SIZE;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use sortfirst_store::Codec;
+use sortfirst_store::{Codec, MirrorAxis};
 use sortfirst_volume::generate::GeneratorKind;
 use sortfirst_volume::memory::human_bytes;
 use sortfirst_volume::ScalarType;
@@ -33,6 +34,11 @@ pub struct ConvertArgs {
     pub dims: Option<[usize; 3]>,
     #[arg(long = "type", default_value = "u8", value_parser = parse_type)]
     pub scalar_type: ScalarType,
+    /// With --generate: append the volume's mirror image along this axis (x, y or z), doubling
+    /// it there, as the paper's 2048x2048x1878 double of the 2048x1024x1878 visible male
+    /// (`--dims 2048,1024,1878 --mirror y`).
+    #[arg(long, requires = "generate")]
+    pub mirror: Option<MirrorAxis>,
 }
 
 pub fn run(args: ConvertArgs) -> Result<()> {
@@ -55,6 +61,7 @@ pub fn run(args: ConvertArgs) -> Result<()> {
             kind,
             dims,
             args.scalar_type,
+            args.mirror,
             &args.output,
             args.brick_size,
             args.codec,
