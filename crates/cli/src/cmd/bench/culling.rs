@@ -158,7 +158,7 @@ pub fn run(args: BenchCullingArgs) -> Result<()> {
     let load_before = machine::load_average();
     let t_all = Instant::now();
     let head = upsampled_head(args.head.as_deref(), args.head_dims)?;
-    let cameras = rotation(head.world_bounds(), args.frames)?;
+    let cameras = rotation(head.world_bounds(), args.frames, None)?;
     let d = head.dims();
     let volume = format!("MRI head {}x{}x{}", d[0], d[1], d[2]);
     // The baseline first, so every speed-up has it.

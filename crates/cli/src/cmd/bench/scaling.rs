@@ -80,6 +80,11 @@ pub struct BenchScalingArgs {
     /// Views of the --big rotation.
     #[arg(long, default_value_t = 2)]
     pub big_frames: usize,
+    /// Degrees between the views of the --big rotation (default: 360 / --big-frames, once
+    /// around). Small steps are an interactive rotation, whose units reuse most of their
+    /// cached bricks from view to view; large ones load most of their bricks anew.
+    #[arg(long)]
+    pub big_degrees: Option<f32>,
     /// Transfer functions of the --big runs.
     #[arg(long, value_delimiter = ',', default_value = "high")]
     pub big_tfs: Vec<String>,
@@ -115,10 +120,16 @@ pub(super) fn pick_tfs(names: &[String], flag: &str) -> Result<Vec<(&'static str
 }
 
 /// `n` views of a rotation around the world box: the default view (front right, z up, 30°,
-/// the volume's bounding sphere filling the image) turned by 360°/n of azimuth each.
-pub(super) fn rotation(bounds: ([f32; 3], [f32; 3]), n: usize) -> Result<Vec<Camera>> {
+/// the volume's bounding sphere filling the image) turned by `step` degrees of azimuth each
+/// (`None`: 360°/n, once around).
+pub(super) fn rotation(bounds: ([f32; 3], [f32; 3]), n: usize, step: Option<f32>) -> Result<Vec<Camera>> {
     let start = pipeline::camera(None, bounds)?;
-    Ok(CameraPath::orbit(&start, 360.0 / n.max(1) as f32, n).frames(n))
+    Ok(CameraPath::orbit(&start, rotation_step(n, step), n).frames(n))
+}
+
+/// Degrees between the views of [`rotation`].
+fn rotation_step(n: usize, step: Option<f32>) -> f32 {
+    step.unwrap_or(360.0 / n.max(1) as f32)
 }
 
 /// The cluster flags exactly as the CLI parses them (`sortfirst render/animate ... FLAGS`), so
@@ -369,6 +380,8 @@ struct Subject {
     preps: Vec<(&'static str, Prepared, SortLastPrep)>,
     units: Vec<usize>,
     cameras: Vec<Camera>,
+    /// Degrees between the views.
+    step_degrees: f32,
     /// Sort-first units' budget (a store needs one).
     unit_memory: Option<u64>,
     /// Why a distribution was left out, for the report.
@@ -409,6 +422,9 @@ fn check_args(args: &BenchScalingArgs) -> Result<()> {
     if args.chunks == 0 {
         bail!("--chunks must be at least 1 (1: occlusion culling off)");
     }
+    if args.big_degrees.is_some_and(|d| !d.is_finite()) {
+        bail!("--big-degrees: give a finite angle");
+    }
     if args.head_dims < 2 {
         bail!("--head-dims {}: give at least 2 samples", args.head_dims);
     }
@@ -435,7 +451,8 @@ pub fn run(args: BenchScalingArgs) -> Result<()> {
             name: format!("MRI head {}x{}x{}", d[0], d[1], d[2]),
             preps: tfs.iter().zip(preps).map(|((n, _), p)| (*n, p, SortLastPrep::Same)).collect(),
             units: args.units.clone(),
-            cameras: rotation(head.world_bounds(), args.frames)?,
+            cameras: rotation(head.world_bounds(), args.frames, None)?,
+            step_degrees: rotation_step(args.frames, None),
             unit_memory: None,
             note: None,
         });
@@ -548,7 +565,8 @@ fn big_subject(path: &Path, args: &BenchScalingArgs) -> Result<Subject> {
         name,
         preps: tfs.iter().zip(sf).zip(sl).map(|(((n, _), f), l)| (*n, f, l)).collect(),
         units: args.big_units.clone(),
-        cameras: rotation(pipeline::world_bounds(&h), args.big_frames)?,
+        cameras: rotation(pipeline::world_bounds(&h), args.big_frames, args.big_degrees)?,
+        step_degrees: rotation_step(args.big_frames, args.big_degrees),
         unit_memory: Some(args.unit_memory),
         note,
     })
@@ -616,6 +634,9 @@ fn report(
             args.big_tfs.join(","),
             human_bytes(args.unit_memory).replace(' ', "")
         );
+        if let Some(d) = args.big_degrees {
+            let _ = write!(cmd, " --big-degrees {d}");
+        }
         if args.big_no_sort_last {
             cmd += " --big-no-sort-last";
         }
@@ -639,7 +660,7 @@ fn report(
             "- {}: {} views {:.0}° apart; {}; sort-first units {}{}.",
             sub.name,
             sub.cameras.len(),
-            360.0 / sub.cameras.len().max(1) as f64,
+            sub.step_degrees,
             sub.preps
                 .iter()
                 .map(|(t, p, _)| format!(
