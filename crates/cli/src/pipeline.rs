@@ -198,27 +198,43 @@ pub fn open_in_memory(path: &Path, tf: &TransferFunction, opts: &PrepareOptions)
         return open(path, tf, opts);
     }
     let t = Instant::now();
-    let store = BrickStore::open(path).with_context(|| format!("opening the brick store {}", path.display()))?;
-    let vol = store.read_volume().with_context(|| format!("reading the brick store {} whole", path.display()))?;
+    let (bricked, header) = read_store_bricked(path)?;
     let load_time = t.elapsed();
-    Ok(Prepared { load_time, ..prepare(&vol, tf, opts)? })
+    Ok(Prepared { load_time, ..prepare_bricked(Arc::new(bricked), header, tf, opts, Duration::ZERO)? })
+}
+
+/// Every brick of the store at `path` in memory, and its header (the store's brick size).
+pub fn read_store_bricked(path: &Path) -> Result<(BrickedVolume, VolumeHeader)> {
+    let store = BrickStore::open(path).with_context(|| format!("opening the brick store {}", path.display()))?;
+    let bricked = store.read_bricked().with_context(|| format!("reading every brick of {}", path.display()))?;
+    Ok((bricked, store.header()))
 }
 
 /// Bricks `volume` and classifies the bricks for `tf`.
 pub fn prepare(volume: &Volume, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared> {
     let t = Instant::now();
     let bricked = BrickedVolume::from_volume(volume, opts.brick_size).context("bricking the volume")?;
-    let brick_time = t.elapsed();
+    prepare_bricked(Arc::new(bricked), volume.header(), tf, opts, t.elapsed())
+}
+
+/// Classifies the bricks of `bricked` (the volume of `header`, bricked in `brick_time`) for `tf`.
+pub fn prepare_bricked(
+    bricked: Arc<BrickedVolume>,
+    header: VolumeHeader,
+    tf: &TransferFunction,
+    opts: &PrepareOptions,
+    brick_time: Duration,
+) -> Result<Prepared> {
     let t = Instant::now();
-    let header = volume.header();
-    let classifier = classifier_for(&header, volume.value_range(), bricked.mapping(), tf, opts)?;
+    let m = bricked.mapping();
+    let classifier = classifier_for(&header, [m.min, m.max], m, tf, opts)?;
     let visibility = if opts.culling {
         Visibility::classify(&bricked, &classifier)
     } else {
         Visibility::all(bricked.bricks().len())
     };
     Ok(Prepared {
-        source: VolumeSource::memory(Arc::new(bricked)),
+        source: VolumeSource::memory(bricked),
         header,
         classifier,
         visibility,

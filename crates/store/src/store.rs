@@ -6,8 +6,9 @@ use crate::cache::{CacheStats, ChunkCache};
 use crate::codec::{zarr_data_type, zarr_type_name, StoreScalar};
 use crate::error::StoreError;
 use crate::metadata::StoreMetadata;
+use rayon::prelude::*;
 use sortfirst_volume::bricks::{BinMapping, ValueRange};
-use sortfirst_volume::{memory, BinMask, BrickGrid, ScalarType, Volume, VolumeHeader, VoxelData};
+use sortfirst_volume::{memory, BinMask, Brick, BrickGrid, BrickedVolume, ScalarType, Volume, VolumeHeader, VoxelData};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use zarrs::array::{Array, ArrayCreateError};
@@ -192,6 +193,32 @@ impl BrickStore {
             ScalarType::F32 => VoxelData::F32(self.read_region([0; 3], dims, None)?),
         };
         Volume::new(header, data).map_err(|e| StoreError::volume(&self.path, "the stored samples", e))
+    }
+
+    /// Reads every brick into memory, after checking the bricks fit the memory limit: the
+    /// volume bricked as [`BrickedVolume::from_volume`] bricks it, without the whole volume
+    /// ever being in memory unbricked (for renderers that hold every brick: sort-last, shadows).
+    pub fn read_bricked(&self) -> Result<BrickedVolume, StoreError> {
+        let header = &self.meta.header;
+        memory::check_fits(
+            &format!(
+                "every brick of the store ({:?} {}, bricks of {})",
+                header.dims, header.scalar_type, self.meta.brick_size
+            ),
+            BrickedVolume::bytes_for(&self.grid, header.scalar_type.size_bytes()),
+        )
+        .map_err(|e| StoreError::volume(&self.path, "the bricks do not fit in memory", e))?;
+        let mapping = self.bin_mapping();
+        let bricks = (0..self.grid.n_bricks())
+            .into_par_iter()
+            .map(|b| {
+                let data = self.read_brick(b)?;
+                Brick::from_stored(data, &self.grid, &mapping, self.grid.coords(b))
+                    .map_err(|e| StoreError::volume(&self.path, &format!("brick {b}"), e))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        BrickedVolume::from_bricks(self.grid, mapping, header.spacing, header.origin, bricks)
+            .map_err(|e| StoreError::volume(&self.path, "the bricks read", e))
     }
 
     /// The samples of the box `first .. first + ext` (volume coordinates, x fastest), copied

@@ -46,5 +46,10 @@ fn too_large_inputs_are_refused_with_a_clear_error() {
     assert!(store.read_brick(0).is_ok());
     let err = store.read_volume().unwrap_err();
     assert!(matches!(err, StoreError::TooLarge { .. }), "{err:?}");
+    let err = store.read_bricked().unwrap_err();
+    assert!(matches!(err, StoreError::TooLarge { .. }), "{err:?}");
+    assert!(err.to_string().contains("the bricks do not fit in memory"), "{err}");
+    let why = std::error::Error::source(&err).map(|e| e.to_string()).unwrap_or_default();
+    assert!(why.contains("every brick of the store") && why.contains("SORTFIRST_MEMORY_LIMIT"), "{why}");
     std::env::remove_var(memory::LIMIT_ENV);
 }

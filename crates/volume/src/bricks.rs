@@ -194,7 +194,7 @@ pub type ValueRange = [f32; 2];
 
 /// One brick: its stored samples (owned range plus ghost layers), its value bins and the value
 /// ranges of its macrocells.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Brick {
     /// Grid coordinates.
     pub coords: [usize; 3],
@@ -419,7 +419,7 @@ impl BrickedVolume {
         let grid = BrickGrid::new(volume.dims(), brick_size, DEFAULT_GHOST)?;
         memory::check_fits(
             &format!("bricks of size {brick_size} for a {:?} volume", volume.dims()),
-            grid.stored_bytes(volume.scalar_type().size_bytes()),
+            Self::bytes_for(&grid, volume.scalar_type().size_bytes()),
         )?;
         let [min, max] = volume.value_range();
         let mapping = BinMapping { min, max };
@@ -428,6 +428,46 @@ impl BrickedVolume {
             .map(|b| Brick::from_volume(volume, &grid, &mapping, grid.coords(b)))
             .collect();
         Ok(Self { grid, mapping, spacing: volume.spacing(), origin: volume.origin(), bricks })
+    }
+
+    /// The bricked volume of `bricks`, brick `i` at grid coordinates `grid.coords(i)` (e.g.
+    /// read from a brick store, so that the samples never exist unbricked).
+    pub fn from_bricks(
+        grid: BrickGrid,
+        mapping: BinMapping,
+        spacing: [f32; 3],
+        origin: [f32; 3],
+        bricks: Vec<Brick>,
+    ) -> Result<Self, VolumeError> {
+        if bricks.len() != grid.n_bricks() {
+            return Err(VolumeError::Invalid(format!(
+                "{} bricks for a grid of {} ({:?})",
+                bricks.len(),
+                grid.n_bricks(),
+                grid.counts()
+            )));
+        }
+        if let Some((i, b)) = bricks.iter().enumerate().find(|(i, b)| b.coords != grid.coords(*i)) {
+            return Err(VolumeError::Invalid(format!(
+                "brick {i} has grid coordinates {:?}, its place in the grid is {:?}",
+                b.coords,
+                grid.coords(i)
+            )));
+        }
+        Ok(Self { grid, mapping, spacing, origin, bricks })
+    }
+
+    /// Bytes of the bricks of `grid` in memory, samples of `bytes_per_sample` and macrocell
+    /// ranges: what [`BrickedVolume::from_volume`] checks against the memory limit.
+    pub fn bytes_for(grid: &BrickGrid, bytes_per_sample: usize) -> u64 {
+        let macro_bytes = (0..grid.n_bricks())
+            .map(|b| {
+                let (_, ext) = grid.stored(grid.coords(b));
+                ext.iter().map(|e| e.div_ceil(MACROCELL) as u64).product::<u64>()
+            })
+            .sum::<u64>()
+            * std::mem::size_of::<ValueRange>() as u64;
+        grid.stored_bytes(bytes_per_sample) + macro_bytes + (grid.n_bricks() * std::mem::size_of::<Brick>()) as u64
     }
 
     pub fn mapping(&self) -> &BinMapping {

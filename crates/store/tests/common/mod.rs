@@ -60,6 +60,16 @@ pub fn assert_store_matches(store: &BrickStore, vol: &Volume, bs: usize, what: &
         assert_eq!(store.brick_range(i), b.range, "{what}: range of brick {i} {:?}", b.coords);
     }
     assert!(store.read_volume().unwrap().data() == vol.data(), "{what}: whole volume differs");
+    // Every brick read at once: the bricked volume itself (macrocell ranges too).
+    let read = store.read_bricked().unwrap();
+    assert_eq!(
+        (read.grid(), read.mapping(), read.spacing(), read.origin()),
+        (bv.grid(), bv.mapping(), bv.spacing(), bv.origin()),
+        "{what}"
+    );
+    for (i, (r, b)) in read.bricks().iter().zip(bv.bricks()).enumerate() {
+        assert!(r == b, "{what}: brick {i} {:?} read with every brick differs", b.coords);
+    }
 }
 
 /// A progress callback that ignores its calls.

@@ -28,15 +28,14 @@ use crate::sortlast_run::run_sort_last;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Parser};
 use sortfirst_balance::DEFAULT_COST_FACTOR;
-use sortfirst_cluster::{FrameReport, VolumeSource};
+use sortfirst_cluster::FrameReport;
 use sortfirst_comm::NetworkModel;
-use sortfirst_render::{RenderParams, Visibility};
+use sortfirst_render::RenderParams;
 use sortfirst_scene::camera_path::CameraPath;
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_sortlast::{CompositeMethod, SortLastReport};
-use sortfirst_store::BrickStore;
 use sortfirst_volume::memory::human_bytes;
-use sortfirst_volume::{BrickSource, BrickedVolume, Volume};
+use sortfirst_volume::{BrickSource, BrickedVolume, VolumeHeader};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -390,27 +389,16 @@ struct Subject {
 
 /// `volume` bricked once and classified for each of `tfs` (what [`pipeline::prepare`] does,
 /// without bricking a large volume again per transfer function).
-fn prepare_each(volume: &Volume, tfs: &[(&'static str, TransferFunction)]) -> Result<Vec<Prepared>> {
+/// The bricks of one volume (its header, bricked in `brick_time`), classified for each TF.
+fn prepare_each(
+    bricked: Arc<BrickedVolume>,
+    header: &VolumeHeader,
+    brick_time: Duration,
+    tfs: &[(&'static str, TransferFunction)],
+) -> Result<Vec<Prepared>> {
     let opts = PrepareOptions::default();
-    let t = Instant::now();
-    let bricked = Arc::new(BrickedVolume::from_volume(volume, opts.brick_size).context("bricking the volume")?);
-    let brick_time = t.elapsed();
-    let header = volume.header();
     tfs.iter()
-        .map(|(_, tf)| {
-            let t = Instant::now();
-            let classifier = pipeline::classifier_for(&header, volume.value_range(), bricked.mapping(), tf, &opts)?;
-            let visibility = Visibility::classify(&bricked, &classifier);
-            Ok(Prepared {
-                source: VolumeSource::memory(bricked.clone()),
-                header: header.clone(),
-                classifier,
-                visibility,
-                load_time: Duration::ZERO,
-                brick_time,
-                classify_time: t.elapsed(),
-            })
-        })
+        .map(|(_, tf)| pipeline::prepare_bricked(bricked.clone(), header.clone(), tf, &opts, brick_time))
         .collect()
 }
 
@@ -446,7 +434,9 @@ pub fn run(args: BenchScalingArgs) -> Result<()> {
     if !args.no_head {
         let head = upsampled_head(args.head.as_deref(), args.head_dims)?;
         let d = head.dims();
-        let preps = prepare_each(&head, &tfs)?;
+        let t = Instant::now();
+        let bricked = BrickedVolume::from_volume(&head, DEFAULT_BRICK_SIZE).context("bricking the head")?;
+        let preps = prepare_each(Arc::new(bricked), &head.header(), t.elapsed(), &tfs)?;
         subjects.push(Subject {
             name: format!("MRI head {}x{}x{}", d[0], d[1], d[2]),
             preps: tfs.iter().zip(preps).map(|((n, _), p)| (*n, p, SortLastPrep::Same)).collect(),
@@ -547,12 +537,9 @@ fn big_subject(path: &Path, args: &BenchScalingArgs) -> Result<Subject> {
         eprintln!("reading {} into memory for sort-last ...", path.display());
         // Sort-last runs only if the volume fits in memory (read, then bricked): otherwise the
         // store's sort-first runs go on alone, and the report says why.
-        let in_memory = BrickStore::open_with_cache(path, 0)
-            .with_context(|| format!("opening {}", path.display()))
-            .and_then(|store| {
-                store.read_volume().with_context(|| format!("reading {} whole for sort-last", path.display()))
-            })
-            .and_then(|volume| prepare_each(&volume, &tfs));
+        let t = Instant::now();
+        let in_memory = pipeline::read_store_bricked(path)
+            .and_then(|(bricked, header)| prepare_each(Arc::new(bricked), &header, t.elapsed(), &tfs));
         match in_memory {
             Ok(preps) => sl = preps.into_iter().map(|p| SortLastPrep::Own(Box::new(p))).collect(),
             Err(e) => {
