@@ -191,8 +191,8 @@ pub fn open(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) -> Result
     Ok(Prepared { load_time, ..prepare(&vol, tf, opts)? })
 }
 
-/// [`open`], but a brick store is read whole into memory (after checking it fits the memory
-/// limit): for renderers that hold the whole volume, sort-last and the shadowed one.
+/// [`open`], but every brick of a brick store is read into memory (after checking the bricks fit the
+/// memory limit; the volume is never whole and unbricked): for renderers that hold every brick, sort-last and the shadowed one.
 pub fn open_in_memory(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared> {
     if !is_store(path) {
         return open(path, tf, opts);

@@ -16,7 +16,7 @@
 //! low- and a high-opacity transfer function; reported per configuration are medians over the
 //! views. The MRI head (upsampled) is in memory for both distributions; with `--big STORE` a
 //! brick store is rendered too, sort-first from the store through per-unit caches within
-//! `--unit-memory`, sort-last from the store read whole into memory.
+//! `--unit-memory`, sort-last from the store read into memory brick by brick.
 
 use super::plot::{line_plot, Series};
 use super::render::{bench_tfs, upsampled_head};
@@ -365,7 +365,7 @@ fn summarise(
 enum SortLastPrep {
     /// The sort-first preparation (a volume in memory).
     Same,
-    /// Its own: the store read whole into memory.
+    /// Its own: every brick of the store read into memory.
     Own(Box<Prepared>),
     /// Left out (`--big-no-sort-last`).
     Skipped,
@@ -521,7 +521,7 @@ pub fn run(args: BenchScalingArgs) -> Result<()> {
     Ok(())
 }
 
-/// The `--big` store: sort-first from the store, sort-last from the store read whole (unless
+/// The `--big` store: sort-first from the store, sort-last from every brick of the store read into memory (unless
 /// `--big-no-sort-last`).
 fn big_subject(path: &Path, args: &BenchScalingArgs) -> Result<Subject> {
     let tfs = pick_tfs(&args.big_tfs, "--big-tfs")?;
@@ -692,7 +692,7 @@ fn report(
     }
     let _ = writeln!(
         s,
-        "\n## Stages (ms, gigabit; Fig. 15)\n\nSort-first: balance (slowest unit + two all-gathers), load and render of the unit with the largest load + render (its wait for bricks, its ray casting), final gather of the RGBA8 sub-images. Sort-last: render of the slowest unit, compositing (slowest unit's compute + its rounds' traffic), final gather of the composited pieces. \"render mean\" is the mean over units (the gap to the slowest is load imbalance); \"MB sent\" is all units' traffic per frame; \"bricks loaded\" counts, for sort-first, the bricks new to a unit's sub-frustum (from memory, without a cache, nothing is copied; from a store: cache misses and precached bricks); \"load avg\" is the machine's 1-minute load average after the configuration's runs (about 2 when this benchmark ran alone on the 2 cores: more means other work slowed it).\n"
+        "\n## Stages (ms, gigabit; Fig. 15)\n\nSort-first: balance (slowest unit + two all-gathers), load and render of the unit with the largest load + render (its wait for bricks, its ray casting), final gather of the RGBA8 sub-images (empty pixels run-length encoded). Sort-last: render of the slowest unit, compositing (slowest unit's compute + its rounds' traffic), final gather of the composited pieces. \"render mean\" is the mean over units (the gap to the slowest is load imbalance); \"MB sent\" is all units' traffic per frame; \"bricks loaded\" counts, for sort-first, the bricks new to a unit's sub-frustum (from memory, without a cache, nothing is copied; from a store: cache misses and precached bricks); \"load avg\" is the machine's 1-minute load average after the configuration's runs (about 2 when this benchmark ran alone on the 2 cores: more means other work slowed it).\n"
     );
     let _ = writeln!(s, "| volume | TF | method | units | balance | load | render | render mean | composite | gather | MB sent | bricks loaded | frames | load avg |");
     let _ = writeln!(s, "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
