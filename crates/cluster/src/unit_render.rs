@@ -1,5 +1,7 @@
 //! Stage 2 of a frame on one unit: its sub-frustum's bricks, front to back, rendered into its
-//! screen rectangle. Three ways, one image:
+//! screen rectangle. Only the rays inside the bricks' screen footprints are cast: the others
+//! cross empty space only, and their pixels are the background a ray through it ends with.
+//! Three ways, one image:
 //!
 //! - everything in memory, no culling: one pass over the bricks, borrowed from the volume;
 //! - with a cache (a memory budget, or a brick store): the cache serves the bricks in batches,
@@ -57,6 +59,9 @@ pub(crate) fn render_unit(
     occlusion_chunks: Option<usize>,
 ) -> Result<UnitRender, ClusterError> {
     let source = scene.volume;
+    // Rays outside every brick's footprint see only empty space: they are not cast.
+    let content = order.iter().fold(Rect::default(), |r, &b| r.bounding(&brick_footprint(source, frame, b)));
+    let content = content.intersect(&region);
     if state.cache.is_none() && occlusion_chunks.is_none() {
         if source.in_memory().is_none() {
             return Err(ClusterError::Config(format!(
@@ -66,10 +71,10 @@ pub(crate) fn render_unit(
         }
         let t = Instant::now();
         let held = Resident::of_memory(source, order);
-        let (pixels, stats) = render_region(&held, scene.visibility, scene.classifier, frame, region, &scene.params);
+        let (pixels, stats) = render_region(&held, scene.visibility, scene.classifier, frame, content, &scene.params);
         let render_s = t.elapsed().as_secs_f64();
         return Ok(UnitRender {
-            pixels,
+            pixels: around(region, content, pixels, scene.params.background),
             stats,
             render_s,
             load_s: 0.0,
@@ -96,7 +101,7 @@ pub(crate) fn render_unit(
         passes: 0,
         cache: None,
     };
-    let mut rays = RegionRays::new(region, scene.params.tile_size);
+    let mut rays = RegionRays::new(content, scene.params.tile_size);
     let bound = view_bound(frame, region);
     // Every brick the transfer function leaves non-empty may be precached.
     let candidates: Vec<usize> =
@@ -126,8 +131,22 @@ pub(crate) fn render_unit(
         let awaited = rays.awaited_bricks();
         serve(scene, frame, &mut rays, state, FrameRequest::new(awaited).without_precache(), &mut out)?;
     }
-    out.pixels = rays.into_pixels().expect("no open ray is left");
+    out.pixels = around(region, content, rays.into_pixels().expect("no open ray is left"), scene.params.background);
     Ok(out)
+}
+
+/// The pixels of `region` from those of `content` (inside it), the rest the background as a ray
+/// through empty space ends: its colour, opacity 0.
+fn around(region: Rect, content: Rect, pixels: Vec<Rgba>, bg: [f32; 3]) -> Vec<Rgba> {
+    if content == region {
+        return pixels;
+    }
+    let mut out = vec![[bg[0], bg[1], bg[2], 0.0]; region.area()];
+    for (row, src) in pixels.chunks_exact(content.width.max(1)).enumerate() {
+        let start = (content.y0 - region.y0 + row) * region.width + content.x0 - region.x0;
+        out[start..start + content.width].copy_from_slice(src);
+    }
+    out
 }
 
 /// One request's bricks, pass by pass: from the cache group by group, or borrowed from the

@@ -40,7 +40,10 @@ fn n_units_equal_one_unit_bit_for_bit() {
     let cls = Classifier::new(&tf(), vol.value_range(), vol.value_scale(), bv.mapping(), 0.5, 1.0);
     let vis = Visibility::classify(&bv, &cls);
     let (w, h) = (61, 47);
-    let params = RenderParams { shading: Some(Shading::default()), ..Default::default() };
+    // A background that is not black: the pixels a unit does not cast (outside its bricks'
+    // footprints) must be exactly what a ray through empty space gives.
+    let params =
+        RenderParams { shading: Some(Shading::default()), background: [0.25, 0.5, 0.75], ..Default::default() };
     let source = VolumeSource::memory(Arc::new(bv.clone()));
     let scene = Scene { volume: &source, visibility: &vis, classifier: &cls, params, width: w, height: h };
     for parallel in [false, true] {

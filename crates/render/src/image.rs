@@ -30,6 +30,31 @@ impl Rect {
     pub fn contains(&self, x: usize, y: usize) -> bool {
         x >= self.x0 && x < self.x0 + self.width && y >= self.y0 && y < self.y0 + self.height
     }
+
+    /// The pixels in both (empty if none).
+    pub fn intersect(&self, o: &Rect) -> Rect {
+        let (x0, y0) = (self.x0.max(o.x0), self.y0.max(o.y0));
+        let x1 = (self.x0 + self.width).min(o.x0 + o.width);
+        let y1 = (self.y0 + self.height).min(o.y0 + o.height);
+        if x1 <= x0 || y1 <= y0 {
+            return Rect::default();
+        }
+        Rect::new(x0, y0, x1 - x0, y1 - y0)
+    }
+
+    /// The smallest rectangle holding both (an empty one adds nothing).
+    pub fn bounding(&self, o: &Rect) -> Rect {
+        if o.is_empty() {
+            return *self;
+        }
+        if self.is_empty() {
+            return *o;
+        }
+        let (x0, y0) = (self.x0.min(o.x0), self.y0.min(o.y0));
+        let x1 = (self.x0 + self.width).max(o.x0 + o.width);
+        let y1 = (self.y0 + self.height).max(o.y0 + o.height);
+        Rect::new(x0, y0, x1 - x0, y1 - y0)
+    }
 }
 
 /// Premultiplied RGBA, front-to-back accumulated (`[r, g, b, a]`).
