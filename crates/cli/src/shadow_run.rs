@@ -28,15 +28,8 @@ pub struct ShadowArgs {
     pub light_color: [f32; 3],
     #[arg(long, default_value_t = 1.0)]
     pub light_intensity: f32,
-    /// Light every sample receives, shadowed or not.
-    #[arg(long, default_value_t = 0.15)]
-    pub ambient: f32,
-    /// World distance between slices (default: the sample distance).
-    #[arg(long)]
-    pub slice_spacing: Option<f32>,
-    /// Texels per side of the light buffer.
-    #[arg(long, default_value_t = 512)]
-    pub light_buffer: usize,
+    #[command(flatten)]
+    pub slicing: SliceArgs,
     /// On units: the cost of each brick piece a light-space cell adds, beside its ray length
     /// (0: the paper's cost, ray length only).
     #[arg(long, default_value_t = 0.0)]
@@ -58,6 +51,28 @@ pub fn parse_light(s: &str) -> Result<LightKind, String> {
     }
 }
 
+/// How half-angle slicing samples and lights the volume: the flags `--shadows` and
+/// `bench shadows` share.
+#[derive(Args, Clone)]
+pub struct SliceArgs {
+    /// Light every sample receives, shadowed or not.
+    #[arg(long, default_value_t = 0.15)]
+    pub ambient: f32,
+    /// World distance between slices (default: the sample distance, half a voxel).
+    #[arg(long)]
+    pub slice_spacing: Option<f32>,
+    /// Texels per side of the light buffer.
+    #[arg(long, default_value_t = 512)]
+    pub light_buffer: usize,
+}
+
+impl SliceArgs {
+    /// The slicer's parameters, shadows on.
+    pub fn params(&self) -> ShadowParams {
+        ShadowParams { slice_spacing: self.slice_spacing, light_resolution: self.light_buffer, shadows: true }
+    }
+}
+
 impl ShadowArgs {
     /// The light of a frame seen by `camera`.
     fn light(&self, camera: &Camera) -> Light {
@@ -66,11 +81,7 @@ impl ShadowArgs {
             let dir: Vec3 = (f.forward - 0.6 * f.up + 0.5 * f.right).normalize();
             LightKind::Directional { dir: dir.into() }
         });
-        Light { kind, color: self.light_color, intensity: self.light_intensity, ambient: self.ambient }
-    }
-
-    fn params(&self) -> ShadowParams {
-        ShadowParams { slice_spacing: self.slice_spacing, light_resolution: self.light_buffer, shadows: true }
+        Light { kind, color: self.light_color, intensity: self.light_intensity, ambient: self.slicing.ambient }
     }
 }
 
@@ -128,7 +139,7 @@ pub fn run_shadowed(
     sink: impl FnMut(ShadowFrame) -> Result<()> + Send,
 ) -> Result<()> {
     let hybrid = HybridParams { piece_weight: args.piece_weight, ..HybridParams::default() };
-    let params = args.params();
+    let params = args.slicing.params();
     let sink = Mutex::new(sink);
     run_units(cluster.cluster, n, |comm| {
         for (index, cam) in cameras.iter().enumerate() {

@@ -130,8 +130,9 @@ pub fn convert_generated(
     let stored = mirror.map_or(dims, |m| m.doubled(dims));
     check_dims(out, stored)?;
     let header = generate::header(stored, scalar_type);
-    // The stored slab and, when mirrored, the generated one beside it.
-    let slab_bytes = (brick_size.min(stored[2]) * (stored[0] * stored[1] + dims[0] * dims[1]) * 4) as u64;
+    // The stored slab and, when mirrored, the generated one it is copied from.
+    let planes = stored[0] * stored[1] + mirror.map_or(0, |_| dims[0] * dims[1]);
+    let slab_bytes = (brick_size.min(stored[2]) * planes * 4) as u64;
     memory::check_fits(&format!("a slab of {brick_size} generated planes of {stored:?}"), slab_bytes)
         .map_err(|e| StoreError::volume(out, "generating slab by slab", e))?;
     let source = MirroredSource { kind, dims, mirror };

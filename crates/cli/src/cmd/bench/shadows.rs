@@ -31,7 +31,7 @@ use super::{machine, median};
 use crate::cmd::bench::render::{find_head, upsampled_head};
 use crate::output::{write_png, write_text};
 use crate::pipeline::{self, PrepareOptions, Prepared, DEFAULT_BRICK_SIZE};
-use crate::shadow_run::parse_light;
+use crate::shadow_run::{parse_light, SliceArgs};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use sortfirst_comm::NetworkModel;
@@ -70,15 +70,8 @@ pub struct BenchShadowsArgs {
     /// from the left of the first frame's camera, slightly from above and behind.
     #[arg(long, value_parser = parse_light, default_value = "dir:-0.81,0.14,-0.59")]
     pub light: LightKind,
-    /// Light every sample receives, shadowed or not.
-    #[arg(long, default_value_t = 0.15)]
-    pub ambient: f32,
-    /// World distance between slices (default: the sample distance, half a voxel).
-    #[arg(long)]
-    pub slice_spacing: Option<f32>,
-    /// Texels per side of the light buffer.
-    #[arg(long, default_value_t = 512)]
-    pub light_buffer: usize,
+    #[command(flatten)]
+    pub slicing: SliceArgs,
     /// Frames: the default camera (the one `render` uses), then turned by --degrees about the
     /// view up per frame; each number reported is the median over the frames.
     #[arg(long, default_value_t = 3)]
@@ -173,8 +166,8 @@ pub fn run(args: BenchShadowsArgs) -> Result<()> {
     if args.piece_check_repeats == 0 {
         bail!("--piece-check-repeats must be at least 1");
     }
-    if !(args.ambient.is_finite() && args.ambient >= 0.0) {
-        bail!("--ambient {}: must be finite and non-negative", args.ambient);
+    if !(args.slicing.ambient.is_finite() && args.slicing.ambient >= 0.0) {
+        bail!("--ambient {}: must be finite and non-negative", args.slicing.ambient);
     }
     let load_before = machine::load_average();
     let started = Instant::now();
@@ -183,8 +176,8 @@ pub fn run(args: BenchShadowsArgs) -> Result<()> {
     let tf = pipeline::transfer_function(&args.tf, None)?;
     let prep = pipeline::prepare(&head, &tf, &PrepareOptions { brick_size: args.brick_size, ..Default::default() })
         .context("preparing the head")?;
-    let light = Light { kind: args.light, color: [1.0; 3], intensity: 1.0, ambient: args.ambient };
-    let params = ShadowParams { slice_spacing: args.slice_spacing, light_resolution: args.light_buffer, shadows: true };
+    let light = Light { kind: args.light, color: [1.0; 3], intensity: 1.0, ambient: args.slicing.ambient };
+    let params = args.slicing.params();
     let cameras = cameras(&prep, args.frames, args.degrees)?;
     let frames: Vec<CameraFrame> = cameras.iter().map(|c| c.frame(size.0, size.1)).collect();
     // Fail early, with the reason, if the light and a view cannot be sliced.
@@ -200,7 +193,7 @@ pub fn run(args: BenchShadowsArgs) -> Result<()> {
         prep.bricked().bricks().len(),
         geom0.n_slices,
         geom0.spacing,
-        args.light_buffer,
+        args.slicing.light_buffer,
         frames.len()
     );
 
@@ -659,9 +652,9 @@ fn report(args: &BenchShadowsArgs, head: &str, prep: &Prepared, geom: &SliceGeom
         args.frames,
         args.degrees,
         light_name(&args.light),
-        args.light_buffer,
+        args.slicing.light_buffer,
         args.head_dims.map(|d| format!(" --head-dims {d}")).unwrap_or_default(),
-        args.slice_spacing.map(|d| format!(" --slice-spacing {d}")).unwrap_or_default(),
+        args.slicing.slice_spacing.map(|d| format!(" --slice-spacing {d}")).unwrap_or_default(),
         args.output.as_deref().map(|p| p.display().to_string()).unwrap_or_else(|| "-".into())
     );
     let _ = writeln!(
@@ -673,8 +666,8 @@ fn report(args: &BenchShadowsArgs, head: &str, prep: &Prepared, geom: &SliceGeom
         prep.bricked().bricks().len(),
         geom.n_slices,
         geom.spacing,
-        args.light_buffer,
-        args.ambient,
+        args.slicing.light_buffer,
+        args.slicing.ambient,
         args.degrees,
         args.frames,
         args.network.name
