@@ -3,13 +3,15 @@
 //! `--unit-memory`, `--cache`, `--precache`, `--loader-threads`; `--occlusion-culling`,
 //! `--chunks`), the run itself, and the per-unit table of the stages.
 
-use crate::pipeline::Prepared;
+use crate::pipeline::{check_frame_memory, Prepared};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use sortfirst_balance::{Balancer, DEFAULT_COST_FACTOR};
 use sortfirst_cache::{Budget, CacheConfig, Policy};
 use sortfirst_cluster::image_gather::draw_partition;
-use sortfirst_cluster::{render_frame, run_units, Backend, FrameOptions, FrameOutput, FrameReport, Scene, UnitState};
+use sortfirst_cluster::{
+    frame_bytes, render_frame, run_units, Backend, FrameOptions, FrameOutput, FrameReport, Scene, UnitState,
+};
 use sortfirst_comm::NetworkChoice;
 use sortfirst_render::RenderParams;
 use sortfirst_scene::Camera;
@@ -84,9 +86,27 @@ pub fn parse_memory(s: &str) -> Result<u64, String> {
 }
 
 impl ClusterArgs {
+    /// The number of units (`--units`, else `default`) checked for a `size` image on the chosen
+    /// backend, with the loader threads each unit starts.
+    pub fn unit_count(&self, default: usize, size: (usize, usize)) -> Result<usize> {
+        let n = self.units.unwrap_or(default);
+        sortfirst_cluster::check_units(self.cluster, n, size.0 * size.1)?;
+        crate::pipeline::check_thread_count("--loader-threads", self.loader_threads)?;
+        Ok(n)
+    }
+
     /// Whether the flags ask for anything only units do (so a plain render runs on one unit).
     pub fn needs_units(&self) -> bool {
         self.units.is_some() || self.unit_memory.is_some() || self.occlusion_culling == "on" || self.sort_last()
+    }
+
+    /// How many of `n` units run in this process (one per rank under MPI).
+    pub fn units_here(&self, n: usize) -> usize {
+        if self.cluster == Backend::Mpi {
+            1
+        } else {
+            n
+        }
     }
 
     pub fn sort_last(&self) -> bool {
@@ -150,6 +170,8 @@ pub fn run_frames(
     if let Some(c) = &cache {
         check_budget(prep, c.budget.get())?;
     }
+    let resumable = cache.is_some() || opts.occlusion_chunks.is_some();
+    check_frame_memory((width, height), n, "sort-first", frame_bytes(width, height, resumable))?;
     let sink = Mutex::new(sink);
     let show = args.show_partition;
     run_units(args.cluster, n, |comm| {

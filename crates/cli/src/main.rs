@@ -49,23 +49,10 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    #[cfg(unix)]
+    remove_temporaries_on_signals();
     let cli = Cli::parse();
-    if let Some(n) = cli.threads {
-        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
-            eprintln!("error: cannot start {n} threads: {e}");
-            return ExitCode::FAILURE;
-        }
-    }
-    let result = match cli.command {
-        Command::Demo(a) => cmd::demo::run(a),
-        Command::Generate(a) => cmd::generate::run(a),
-        Command::Convert(a) => cmd::convert::run(a),
-        Command::Info(a) => cmd::info::run(a),
-        Command::Render(a) => cmd::render::run(a),
-        Command::Animate(a) => cmd::animate::run(a),
-        Command::Path(a) => cmd::path::run(a),
-        Command::Bench(b) => cmd::bench::run(b),
-    };
+    let result = run(cli);
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -76,4 +63,63 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    if let Some(n) = cli.threads {
+        if n == 0 {
+            anyhow::bail!("--threads must be at least 1");
+        }
+        pipeline::check_thread_count("--threads", n)?;
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .map_err(|e| anyhow::anyhow!("cannot start {n} threads: {e}"))?;
+    }
+    match cli.command {
+        Command::Demo(a) => cmd::demo::run(a),
+        Command::Generate(a) => cmd::generate::run(a),
+        Command::Convert(a) => cmd::convert::run(a),
+        Command::Info(a) => cmd::info::run(a),
+        Command::Render(a) => cmd::render::run(a),
+        Command::Animate(a) => cmd::animate::run(a),
+        Command::Path(a) => cmd::path::run(a),
+        Command::Bench(b) => cmd::bench::run(b),
+    }
+}
+
+/// On SIGINT, SIGTERM or SIGHUP: removes every temporary file and directory of the process
+/// (`sortfirst_volume::output`), then ends of that signal as if it were not handled (so the
+/// shell and mpirun see how it ended). The signals are blocked in every thread (threads
+/// started later inherit the mask) and taken by one thread with `sigwait`, so the clean-up
+/// runs as ordinary code, not in a signal handler.
+#[cfg(unix)]
+fn remove_temporaries_on_signals() {
+    // SAFETY: plain libc signal-mask calls on a zeroed, then initialised, sigset_t.
+    let set = unsafe {
+        let mut set: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&mut set);
+        for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
+            libc::sigaddset(&mut set, sig);
+        }
+        libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
+        set
+    };
+    std::thread::spawn(move || {
+        let mut sig: libc::c_int = 0;
+        // SAFETY: waits on the initialised set; then restores the default action of the
+        // signal, unblocks it in this thread only and raises it, which ends the process.
+        unsafe {
+            if libc::sigwait(&set, &mut sig) != 0 {
+                return;
+            }
+            sortfirst_volume::output::remove_temporaries(true);
+            libc::signal(sig, libc::SIG_DFL);
+            let mut one: libc::sigset_t = std::mem::zeroed();
+            libc::sigemptyset(&mut one);
+            libc::sigaddset(&mut one, sig);
+            libc::pthread_sigmask(libc::SIG_UNBLOCK, &one, std::ptr::null_mut());
+            libc::raise(sig);
+        }
+    });
 }

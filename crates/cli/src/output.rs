@@ -1,32 +1,44 @@
-//! Files the tool writes: PNG images and JSON/CSV/Markdown reports, each written to a temporary
-//! name and renamed into place, so an interrupted run never leaves a half-written file.
+//! Files the tool writes: PNG images and JSON/CSV/Markdown reports, through the one output
+//! writer of `sortfirst_volume::output` (a temporary name renamed into place; a FIFO, a device
+//! or `-` written in place; a directory or socket refused), and the check every command makes
+//! of its outputs before it starts working.
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use sortfirst_render::Image;
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use sortfirst_volume::output::{self, OutputFile, Target};
+use std::path::Path;
 
-/// Writes `bytes` through `write` into a temporary sibling of `path`, then renames it.
-pub fn write_atomically(path: &Path, write: impl FnOnce(&mut std::fs::File) -> Result<()>) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create directory {}", dir.display()))?;
-    }
-    let name = path.file_name().with_context(|| format!("{} is not a file path", path.display()))?;
-    let tmp: PathBuf = path.with_file_name(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
-        write(&mut f)?;
-        f.flush()?;
-        Ok(())
-    })();
-    match result {
-        Ok(()) => std::fs::rename(&tmp, path)
-            .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display())),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
+/// What an output path will receive.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// A PNG image: a regular file's name must end `.png`, so the name says what it holds.
+    Png,
+    /// A text report (JSON, CSV, Markdown, SVG).
+    Text,
+}
+
+/// Checks the outputs `(flag, path, kind)` of a command before any work is done: each may be
+/// written by the output rules, a regular image file is named `.png`, and no two name the same
+/// file. An output of `-` takes standard output; the messages then go to standard error.
+pub fn check_outputs(outputs: &[(&str, &Path, Kind)]) -> Result<()> {
+    for &(flag, path, kind) in outputs {
+        let target = Target::of(path).with_context(|| format!("{flag} {}", path.display()))?;
+        if kind == Kind::Png && matches!(target, Target::File(_)) && !has_extension(path, "png") {
+            bail!(
+                "{flag} {}: images are written as PNG; name the file .png (or give - for standard output)",
+                path.display()
+            );
         }
     }
+    output::check_distinct(outputs.iter().map(|&(flag, path, _)| (flag, path)))?;
+    if outputs.iter().any(|&(_, path, _)| Target::of(path).is_ok_and(|t| t == Target::Stdout)) {
+        output::claim_stdout()?;
+    }
+    Ok(())
+}
+
+fn has_extension(path: &Path, ext: &str) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case(ext))
 }
 
 /// Writes an image as an 8-bit RGB PNG (opaque: the background is composited in).
@@ -41,19 +53,21 @@ pub fn write_png_rgba8(path: &Path, width: usize, height: usize, rgba: &[u8]) ->
 }
 
 fn write_png_rgb(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<()> {
-    write_atomically(path, |f| {
-        let mut enc = png::Encoder::new(std::io::BufWriter::new(f), width as u32, height as u32);
+    (|| -> Result<()> {
+        let mut out = OutputFile::create(path)?;
+        let mut enc = png::Encoder::new(std::io::BufWriter::new(&mut out), width as u32, height as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
         let mut w = enc.write_header()?;
         w.write_image_data(rgb)?;
         w.finish()?;
+        out.commit()?;
         Ok(())
-    })
+    })()
     .with_context(|| format!("writing {}", path.display()))
 }
 
 /// Writes text (JSON, Markdown, CSV).
 pub fn write_text(path: &Path, text: &str) -> Result<()> {
-    write_atomically(path, |f| Ok(f.write_all(text.as_bytes())?)).with_context(|| format!("writing {}", path.display()))
+    OutputFile::write_all(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
 }

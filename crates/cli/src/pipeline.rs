@@ -18,6 +18,21 @@ use std::time::{Duration, Instant};
 /// (docs/benchmarks.md), with finer culling and less data shared between units' frusta.
 pub const DEFAULT_BRICK_SIZE: usize = 32;
 
+/// The most threads a thread flag may ask for, as a multiple of the machine's cores: enough to
+/// oversubscribe on purpose, not so many that a typo starts thousands of threads.
+pub const THREADS_PER_CORE: usize = 8;
+
+/// Checks a thread count (`--threads`, `--loader-threads`) against [`THREADS_PER_CORE`] times
+/// the cores of this machine.
+pub fn check_thread_count(flag: &str, n: usize) -> Result<()> {
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let max = THREADS_PER_CORE * cores;
+    if n > max {
+        bail!("{flag} {n}: at most {max} ({THREADS_PER_CORE} per core, {cores} cores here)");
+    }
+    Ok(())
+}
+
 /// A transfer function from a preset file (`--tf FILE [--preset NAME]`) or a built-in name.
 pub fn transfer_function(tf: &str, preset: Option<&str>) -> Result<TransferFunction> {
     let path = Path::new(tf);
@@ -26,6 +41,9 @@ pub fn transfer_function(tf: &str, preset: Option<&str>) -> Result<TransferFunct
             .with_context(|| format!("reading transfer function {tf}"));
     }
     if let Some(t) = TransferFunction::builtin(tf) {
+        if let Some(p) = preset.filter(|p| *p != tf) {
+            bail!("--preset {p}: --preset picks a preset inside a --tf file; `{tf}` is a built-in preset, not a file");
+        }
         return Ok(t);
     }
     bail!(
@@ -64,8 +82,9 @@ pub struct LookArgs {
     /// Blinn–Phong shading from gradients (headlight).
     #[arg(long)]
     pub shade: bool,
-    /// Early ray termination threshold; 1 disables it.
-    #[arg(long, default_value_t = sortfirst_render::DEFAULT_ERT_THRESHOLD)]
+    /// Early ray termination threshold in (0, 1]: a ray stops once its opacity reaches it; 1
+    /// disables it.
+    #[arg(long, default_value_t = sortfirst_render::DEFAULT_ERT_THRESHOLD, value_parser = parse_ert)]
     pub ert: f32,
     /// Skip empty bricks and macrocells (never changes the image).
     #[arg(long, default_value = "on", value_parser = ["on", "off"])]
@@ -96,6 +115,14 @@ impl LookArgs {
             background: self.background,
             ..RenderParams::default()
         }
+    }
+}
+
+/// An `--ert` threshold: a number in (0, 1].
+pub fn parse_ert(s: &str) -> Result<f32, String> {
+    match s.trim().parse::<f32>() {
+        Ok(v) if v > 0.0 && v <= 1.0 => Ok(v),
+        _ => Err(format!("`{s}`: expected an opacity in (0, 1], e.g. 0.99 (1 disables early ray termination)")),
     }
 }
 
@@ -271,9 +298,8 @@ pub fn prepare_store(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) 
 /// The stored value range of a store (the range its bins map).
 fn source_range(source: &VolumeSource, path: &Path) -> Result<[f32; 2]> {
     let m = source.mapping();
-    if !(m.min.is_finite() && m.max.is_finite()) {
-        bail!("{}: the store's value range is not finite", path.display());
-    }
+    sortfirst_volume::volume::check_renderable_range([m.min, m.max])
+        .with_context(|| format!("{}: the store's value range", path.display()))?;
     Ok([m.min, m.max])
 }
 
@@ -300,6 +326,14 @@ pub fn classifier_for(
         bail!("--sample-distance {dt}: over a million samples per ray; use a larger distance");
     }
     Ok(Classifier::new(tf, range, header.value_scale, mapping, dt, unit))
+}
+
+/// Checks that a `(width, height)` frame on `n` units of `mode`, which takes `bytes` beyond the
+/// bricks (each distribution's `frame_bytes`), fits the memory limit, before any unit starts.
+pub fn check_frame_memory((width, height): (usize, usize), n: usize, mode: &str, bytes: u64) -> Result<()> {
+    let what = format!("a {width}x{height} frame on {n} unit(s) ({mode})");
+    sortfirst_volume::memory::check_fits_or(&what, bytes, "render a smaller --size")?;
+    Ok(())
 }
 
 /// Milliseconds of a duration, for reports.

@@ -2,7 +2,7 @@
 //! one unit, or on the hybrid light-space partition of `--units N`.
 
 use crate::cluster_run::ClusterArgs;
-use crate::pipeline::Prepared;
+use crate::pipeline::{check_frame_memory, Prepared};
 use anyhow::{Context, Result};
 use clap::Args;
 use glam::Vec3;
@@ -10,7 +10,9 @@ use serde::{Deserialize, Serialize};
 use sortfirst_cluster::{run_units, ClusterError};
 use sortfirst_render::Image;
 use sortfirst_scene::Camera;
-use sortfirst_shadows::{render_shadowed_unit, HybridParams, Light, LightKind, ShadowError, ShadowParams, UnitStats};
+use sortfirst_shadows::{
+    render_shadowed_unit, shadow_frame_bytes, HybridParams, Light, LightKind, ShadowError, ShadowParams, UnitStats,
+};
 use std::sync::Mutex;
 
 #[derive(Args, Clone)]
@@ -140,6 +142,8 @@ pub fn run_shadowed(
 ) -> Result<()> {
     let hybrid = HybridParams { piece_weight: args.piece_weight, ..HybridParams::default() };
     let params = args.slicing.params();
+    let bytes = shadow_frame_bytes(width, height, cluster.units_here(n), params.light_resolution);
+    check_frame_memory((width, height), n, "shadows", bytes)?;
     let sink = Mutex::new(sink);
     run_units(cluster.cluster, n, |comm| {
         for (index, cam) in cameras.iter().enumerate() {

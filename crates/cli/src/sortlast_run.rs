@@ -2,14 +2,15 @@
 //! the baseline the paper compares sort-first against (§6.4).
 
 use crate::cluster_run::ClusterArgs;
-use crate::pipeline::Prepared;
+use crate::pipeline::{check_frame_memory, Prepared};
 use anyhow::{Context, Result};
 use sortfirst_cluster::{run_units, ClusterError};
 use sortfirst_comm::NetworkChoice;
 use sortfirst_render::RenderParams;
 use sortfirst_scene::Camera;
 use sortfirst_sortlast::{
-    render_frame_sort_last, SortLastError, SortLastOptions, SortLastOutput, SortLastScene, SortLastState,
+    render_frame_sort_last, sort_last_frame_bytes, SortLastError, SortLastOptions, SortLastOutput, SortLastScene,
+    SortLastState,
 };
 use std::sync::Mutex;
 
@@ -33,6 +34,8 @@ pub fn run_sort_last(
         height,
     };
     let opts = SortLastOptions { method: args.composite, rle: args.rle };
+    let bytes = sort_last_frame_bytes(width, height, args.units_here(n));
+    check_frame_memory((width, height), n, "sort-last", bytes)?;
     let sink = Mutex::new(sink);
     run_units(args.cluster, n, |comm| {
         let state = SortLastState::new(&scene, comm.size(), comm.rank()).map_err(sort_last_error)?;

@@ -38,6 +38,31 @@ impl std::fmt::Display for Backend {
     }
 }
 
+/// The most units the in-process backends run (threads, or turns in one process). Each unit is
+/// a thread with its own state; more than this in one process is a typo, not a cluster. Under
+/// MPI the number of ranks decides.
+pub const MAX_IN_PROCESS_UNITS: usize = 1024;
+
+/// Checks that `n` units can share a screen of `pixels` pixels on `backend`: at least one, no
+/// more than the pixels, and in one process at most [`MAX_IN_PROCESS_UNITS`].
+pub fn check_units(backend: Backend, n: usize, pixels: usize) -> Result<(), ClusterError> {
+    if n == 0 {
+        return Err(ClusterError::Config("--units must be at least 1".into()));
+    }
+    if n > pixels {
+        return Err(ClusterError::Config(format!(
+            "--units {n}: more units than the image has pixels ({pixels}); use at most {pixels} or a larger --size"
+        )));
+    }
+    if backend != Backend::Mpi && n > MAX_IN_PROCESS_UNITS {
+        return Err(ClusterError::Config(format!(
+            "--units {n}: the {backend} backend runs at most {MAX_IN_PROCESS_UNITS} units in one process; \
+             run more under mpirun with --cluster mpi"
+        )));
+    }
+    Ok(())
+}
+
 /// Runs `unit` on `n` units of `backend` and returns what rank 0 returned (in-process
 /// backends) or what this rank returned (MPI, where `n` must equal the number of ranks).
 /// A unit that fails makes the whole run fail with an error naming the unit.
@@ -46,9 +71,7 @@ where
     T: Send,
     F: Fn(&dyn Communicator) -> Result<T, ClusterError> + Sync,
 {
-    if n == 0 {
-        return Err(ClusterError::Config("the number of units must be at least 1".into()));
-    }
+    check_units(backend, n, usize::MAX)?;
     match backend {
         Backend::Threads => first_result(sortfirst_comm::run_threads(n, unit)),
         Backend::Sequential => first_result(sortfirst_comm::run_sequential(n, unit)),

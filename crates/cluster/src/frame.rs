@@ -88,6 +88,16 @@ pub struct FrameOutput {
     pub report: FrameReport,
 }
 
+/// Bytes a frame of `width` × `height` pixels takes in one process beyond its bricks, at most:
+/// the units' region images (and, when rays resume across passes, their states) cover the
+/// screen once whatever the partition, so this holds for all units in one process as for one
+/// MPI rank; the wire encoding and rank 0's assembled RGBA8 image add 8 bytes a pixel. Checked
+/// against the memory limit before the units start, so an absurd size is refused, not crashed on.
+pub fn frame_bytes(width: usize, height: usize, resumable: bool) -> u64 {
+    let ray = if resumable { sortfirst_render::passes::RAY_BYTES } else { 0 };
+    (width as u64 * height as u64) * (std::mem::size_of::<sortfirst_render::image::Rgba>() + 8 + ray) as u64
+}
+
 /// Renders one frame on this unit; returns `Some` on rank 0, `None` elsewhere.
 pub fn render_frame(
     comm: &dyn Communicator,

@@ -22,8 +22,8 @@ pub mod source;
 pub mod stats;
 mod unit_render;
 
-pub use backend::{run_units, Backend};
+pub use backend::{check_units, run_units, Backend, MAX_IN_PROCESS_UNITS};
 pub use error::ClusterError;
-pub use frame::{render_frame, FrameOptions, FrameOutput, Scene, UnitCache, UnitState};
+pub use frame::{frame_bytes, render_frame, FrameOptions, FrameOutput, Scene, UnitCache, UnitState};
 pub use source::{view_bound, SourceLoader, VolumeSource};
 pub use stats::{CacheRecord, FrameReport, UnitFrameStats};

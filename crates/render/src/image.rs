@@ -69,6 +69,12 @@ pub struct Image {
 }
 
 impl Image {
+    /// Bytes an image of `width` × `height` takes with its 8-bit RGB copy for output: what a
+    /// frame of the single-process path allocates, for memory checks.
+    pub fn frame_bytes(width: usize, height: usize) -> u64 {
+        (width as u64 * height as u64) * (std::mem::size_of::<Rgba>() as u64 + 3)
+    }
+
     /// A transparent black image.
     pub fn new(width: usize, height: usize) -> Self {
         Self { width, height, pixels: vec![[0.0; 4]; width * height] }

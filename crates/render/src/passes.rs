@@ -39,6 +39,9 @@ struct Tile {
     open: usize,
 }
 
+/// Bytes a resumable ray keeps between passes (its state and its wait word), for memory checks.
+pub const RAY_BYTES: usize = std::mem::size_of::<Slot>() + std::mem::size_of::<usize>();
+
 const DONE: usize = usize::MAX;
 const FRESH: usize = usize::MAX - 1;
 

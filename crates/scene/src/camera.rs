@@ -2,10 +2,15 @@
 //! optional parallel projection with `parallel_scale` = half the view height), and the ray of
 //! each pixel (conventions: through the pixel centre, row 0 at the top).
 
-use crate::error::{read_json, write_json, SceneError};
+use crate::error::{read_json, to_json_text, JsonKind, SceneError};
 use glam::{DQuat, DVec3, Vec3};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// The largest world coordinate a camera (or a light) may have. Rays are computed in f32, whose
+/// spacing at 1e9 is 64 units: far enough out for any real scene, near enough that a typo such
+/// as 1e20 is refused with its cause instead of rendering nothing.
+pub const MAX_COORDINATE: f32 = 1e9;
 
 /// A camera as stored in camera JSON files.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -70,15 +75,14 @@ impl CameraFrame {
 impl Camera {
     /// Reads a camera JSON file and checks it describes a usable view.
     pub fn from_json_file(path: &Path) -> Result<Self, SceneError> {
-        let cam: Camera = read_json(path)?;
+        let cam: Camera = read_json(path, JsonKind::Camera)?;
         cam.validate(path)?;
         Ok(cam)
     }
 
-    /// Writes the camera as JSON (the format [`Camera::from_json_file`] reads), atomically: a
-    /// temporary file beside `path`, then a rename.
-    pub fn to_json_file(&self, path: &Path) -> Result<(), SceneError> {
-        write_json(path, self)
+    /// The camera as JSON text (the format [`Camera::from_json_file`] reads).
+    pub fn to_json(&self) -> String {
+        to_json_text(self)
     }
 
     /// Checks the camera is usable: finite values, position away from the focal point, view up
@@ -91,17 +95,33 @@ impl Camera {
     /// `keyframes[3].camera.`) goes before each field name in errors.
     pub(crate) fn validate_as(&self, path: &Path, prefix: &str) -> Result<(), SceneError> {
         let bad = |field: &str, message: String| SceneError::field(path, format!("{prefix}{field}"), message);
-        let all = self.position.iter().chain(&self.focal_point).chain(&self.view_up);
-        if all.clone().any(|v| !v.is_finite()) {
-            return Err(bad("position/focal_point/view_up", "values must be finite".into()));
+        let named = [("position", self.position), ("focal_point", self.focal_point), ("view_up", self.view_up)];
+        for (field, v) in named {
+            if v.iter().any(|c| !c.is_finite()) {
+                return Err(bad(field, format!("{v:?}: values must be finite")));
+            }
+            if field != "view_up" && v.iter().any(|c| c.abs() > MAX_COORDINATE) {
+                return Err(bad(
+                    field,
+                    format!(
+                        "{v:?} is beyond ±{MAX_COORDINATE:e} world units, where single-precision rays lose the \
+                         volume's detail; move the camera closer (a volume fills the view from a few of its \
+                         diameters away)"
+                    ),
+                ));
+            }
         }
-        let fwd = Vec3::from(self.focal_point) - Vec3::from(self.position);
-        if fwd.length() <= f32::EPSILON {
+        // In f64: the difference and cross product of far-apart f32 points overflow in f32.
+        let fwd = to_f64(self.focal_point) - to_f64(self.position);
+        if fwd.length() <= f64::from(f32::EPSILON) {
             return Err(bad("focal_point", "must differ from `position`".into()));
         }
-        let up = Vec3::from(self.view_up);
-        if up.length() <= f32::EPSILON || fwd.normalize().cross(up.normalize()).length() < 1e-6 {
-            return Err(bad("view_up", "must be non-zero and not parallel to the view direction".into()));
+        let up = to_f64(self.view_up);
+        if up.length() <= f64::from(f32::EPSILON) {
+            return Err(bad("view_up", "must be non-zero".into()));
+        }
+        if fwd.normalize().cross(up.normalize()).length() < 1e-6 {
+            return Err(bad("view_up", "must not be parallel to the view direction (focal_point − position)".into()));
         }
         if !(self.view_angle > 0.0 && self.view_angle < 180.0) {
             return Err(bad("view_angle", format!("{} is not in (0, 180) degrees", self.view_angle)));

@@ -18,11 +18,25 @@
 //! Time is in whatever unit the file uses; the generators here use frame numbers.
 
 use crate::camera::{to_f32, to_f64, Camera};
-use crate::error::{parse_json, read_json, write_json, SceneError};
+use crate::error::{parse_json_as, read_json, to_json_text, JsonKind, SceneError};
 use glam::{DQuat, DVec3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 use std::path::Path;
+
+/// The most frames a path gives ([`CameraPath::checked_frames`]) and the latest keyframe time
+/// (the generators' times are frame numbers): a day of animation at 10 frames per second.
+/// More is taken as a typo, refused before anything is allocated.
+pub const MAX_FRAMES: usize = 1_000_000;
+
+/// Errors unless `n` frames is between 1 and [`MAX_FRAMES`]; `field` names what asked (a flag
+/// or a file field).
+pub fn check_frame_count(n: usize, origin: &Path, field: &str) -> Result<(), SceneError> {
+    if n == 0 || n > MAX_FRAMES {
+        return Err(SceneError::field(origin, field, format!("{n} frames; a path has between 1 and {MAX_FRAMES}")));
+    }
+    Ok(())
+}
 
 /// A camera at a point in time.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -52,19 +66,19 @@ impl CameraPath {
 
     /// Reads and checks a camera-path JSON file.
     pub fn from_json_file(path: &Path) -> Result<Self, SceneError> {
-        let raw: PathJson = read_json(path)?;
+        let raw: PathJson = read_json(path, JsonKind::CameraPath)?;
         Self::checked(raw.keyframes, path)
     }
 
     /// Parses and checks camera-path JSON text; `origin` names it in errors.
     pub fn from_json_str(text: &str, origin: &Path) -> Result<Self, SceneError> {
-        let raw: PathJson = parse_json(text, origin)?;
+        let raw: PathJson = parse_json_as(text, origin, JsonKind::CameraPath)?;
         Self::checked(raw.keyframes, origin)
     }
 
-    /// Writes the path as JSON, atomically (temporary file, then rename).
-    pub fn to_json_file(&self, path: &Path) -> Result<(), SceneError> {
-        write_json(path, self)
+    /// The path as JSON text (what [`CameraPath::from_json_str`] reads).
+    pub fn to_json(&self) -> String {
+        to_json_text(self)
     }
 
     fn checked(keyframes: Vec<Keyframe>, path: &Path) -> Result<Self, SceneError> {
@@ -75,6 +89,13 @@ impl CameraPath {
             let field = || format!("keyframes[{i}].time");
             if !k.time.is_finite() {
                 return Err(SceneError::field(path, field(), format!("{} is not finite", k.time)));
+            }
+            if k.time.abs() > MAX_FRAMES as f64 {
+                return Err(SceneError::field(
+                    path,
+                    field(),
+                    format!("{} is beyond ±{MAX_FRAMES}: times are frame numbers, and a path has at most {MAX_FRAMES} frames", k.time),
+                ));
             }
             if i > 0 && k.time <= keyframes[i - 1].time {
                 let prev = keyframes[i - 1].time;
@@ -139,6 +160,25 @@ impl CameraPath {
                 self.camera_at(t)
             })
             .collect()
+    }
+
+    /// [`CameraPath::frames`], checked: `n` at most [`MAX_FRAMES`] (before anything is
+    /// allocated) and every interpolated camera usable (a path through its own focal point
+    /// gives a camera that sees nothing). Errors name `origin` and the frame.
+    pub fn checked_frames(&self, n: usize, origin: &Path) -> Result<Vec<Camera>, SceneError> {
+        check_frame_count(n, origin, "frames")?;
+        let cameras = self.frames(n);
+        for (j, c) in cameras.iter().enumerate() {
+            c.validate_as(origin, &format!("frame {j}: camera.")).map_err(|e| match e {
+                SceneError::BadField { path, field, message } => SceneError::BadField {
+                    path,
+                    field,
+                    message: format!("{message}: the interpolated path is degenerate here; move or add keyframes so that it does not pass through its focal point"),
+                },
+                other => other,
+            })?;
+        }
+        Ok(cameras)
     }
 
     /// An orbit: `n_frames` keyframes (at least one) at times 0, 1, ..., frame `j` being `start`

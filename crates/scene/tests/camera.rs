@@ -135,17 +135,15 @@ fn orthogonalize_view_up_matches_the_frame() {
 }
 
 #[test]
-fn camera_json_round_trips_and_leaves_no_temporary_file() {
+fn camera_json_round_trips() {
+    // Writing files (atomically) is the output writer's, tested in sortfirst-volume.
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("cam.json");
     let mut c = cam();
     c.azimuth(33.0).elevation(-12.0).zoom(1.3);
-    c.to_json_file(&path).unwrap();
+    std::fs::write(&path, c.to_json()).unwrap();
     assert_eq!(Camera::from_json_file(&path).unwrap(), c);
-    // Overwrites.
     c.dolly(1.5);
-    c.to_json_file(&path).unwrap();
+    std::fs::write(&path, c.to_json()).unwrap();
     assert_eq!(Camera::from_json_file(&path).unwrap(), c);
-    let entries: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
-    assert_eq!(entries.len(), 1);
 }

@@ -161,7 +161,7 @@ fn path_json_round_trips() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("path.json");
     let path = CameraPath::exploration([0.0, 0.0, 0.0], 1.0, 50);
-    path.to_json_file(&file).unwrap();
+    std::fs::write(&file, path.to_json()).unwrap();
     assert_eq!(CameraPath::from_json_file(&file).unwrap(), path);
     let text = std::fs::read_to_string(&file).unwrap();
     let json: serde_json::Value = serde_json::from_str(&text).unwrap();

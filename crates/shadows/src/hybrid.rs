@@ -169,6 +169,17 @@ pub struct UnitStats {
     pub composite_messages: u64,
 }
 
+/// Bytes a frame of `width` × `height` pixels takes at most in a process running `units_here`
+/// units, beyond their bricks: each unit's eye-space fragments may cover the whole screen, and
+/// compositing holds a second layer of them; each unit has a light buffer of
+/// `light_resolution`² texels. Checked against the memory limit before the units start.
+pub fn frame_bytes(width: usize, height: usize, units_here: usize, light_resolution: usize) -> u64 {
+    let px = width as u64 * height as u64;
+    let fragment = std::mem::size_of::<crate::composite::Fragment>() as u64;
+    let light = (light_resolution as u64).pow(2) * 4;
+    units_here as u64 * (2 * px * fragment + light) + px * 4
+}
+
 /// Renders one unit's share of a shadowed frame on the light partition among `comm.size()`
 /// units and composites the units' images; the final image arrives at rank 0. Every unit
 /// calls it with the same arguments (except `source`, which must hold the unit's bricks:

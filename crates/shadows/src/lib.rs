@@ -56,7 +56,10 @@ pub mod single;
 pub mod slicing;
 
 pub use bench::{time_units, UnitTiming};
-pub use hybrid::{light_costs, light_partition, render_shadowed_unit, HybridParams, UnitFrame, UnitStats};
+pub use hybrid::{
+    frame_bytes as shadow_frame_bytes, light_costs, light_partition, render_shadowed_unit, HybridParams, UnitFrame,
+    UnitStats,
+};
 pub use light::{Light, LightKind};
 pub use single::{render_shadowed, ShadowParams, ShadowStats};
 pub use slicing::SliceGeometry;

@@ -51,6 +51,15 @@ impl Light {
         if v.iter().chain(&self.color).chain([&self.intensity, &self.ambient]).any(|x| !x.is_finite()) {
             return bad("values must be finite");
         }
+        if let LightKind::Point { position } = self.kind {
+            let limit = sortfirst_scene::camera::MAX_COORDINATE;
+            if position.iter().any(|c| c.abs() > limit) {
+                return Err(ShadowError::BadLight(format!(
+                    "point light at {position:?}: beyond ±{limit:e} world units (as cameras); for a light that \
+                     far away, use a directional light (dir:X,Y,Z) along its direction"
+                )));
+            }
+        }
         if matches!(self.kind, LightKind::Directional { .. }) && Vec3::from(v).length() <= 1e-12 {
             return bad("the direction of a directional light must be non-zero");
         }

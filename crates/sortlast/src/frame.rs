@@ -154,6 +154,15 @@ fn rect_array(r: Rect) -> [usize; 4] {
     [r.x0, r.y0, r.width, r.height]
 }
 
+/// Bytes a frame of `width` × `height` pixels takes at most in a process running `units_here`
+/// units, beyond their bricks: each unit's partial image may cover the whole screen, with its
+/// pieces on the wire (u16 RGBA), and rank 0 assembles the RGBA8 image. Checked against the
+/// memory limit before the units start.
+pub fn frame_bytes(width: usize, height: usize, units_here: usize) -> u64 {
+    let px = width as u64 * height as u64;
+    px * (units_here as u64 * (std::mem::size_of::<sortfirst_render::image::Rgba>() as u64 + 8) + 4)
+}
+
 /// Renders one sort-last frame on this unit; returns `Some` on rank 0, `None` elsewhere.
 pub fn render_frame_sort_last(
     comm: &dyn Communicator,

@@ -31,12 +31,12 @@ use crate::metadata::{bins_of_range, StoreMetadata, ATTRIBUTE};
 use rayon::prelude::*;
 use sortfirst_volume::bricks::{BinMapping, ValueRange, DEFAULT_GHOST};
 use sortfirst_volume::generate::{self, GeneratorKind};
+use sortfirst_volume::output::{temporary_sibling, Temporary};
 use sortfirst_volume::volume::MAX_DIM;
 use sortfirst_volume::{formats, memory, BrickGrid, Scalar, ScalarType, Volume, VolumeHeader};
 use std::borrow::Cow;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use zarrs::array::{Array, ArrayBuilder, CodecOptions};
 use zarrs::filesystem::FilesystemStore;
@@ -256,20 +256,6 @@ fn generated<T: StoreScalar>(
     })
 }
 
-/// Removes the temporary directory unless the store was renamed into place.
-struct TempDir {
-    path: PathBuf,
-    keep: bool,
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        if !self.keep {
-            let _ = std::fs::remove_dir_all(&self.path);
-        }
-    }
-}
-
 /// `out` must not exist and must have a name.
 fn check_output(out: &Path) -> Result<(), StoreError> {
     if out.file_name().is_none() {
@@ -296,18 +282,18 @@ fn check_dims(out: &Path, dims: [usize; 3]) -> Result<(), StoreError> {
     })
 }
 
-/// A fresh temporary directory beside `out`.
-fn temp_dir_for(out: &Path) -> Result<TempDir, StoreError> {
-    static COUNTER: AtomicUsize = AtomicUsize::new(0);
-    let parent = match out.parent() {
+/// A fresh temporary directory `.NAME.partial-PID-N` beside `out`, registered so that a signal
+/// removes it ([`Temporary`]).
+fn temp_dir_for(out: &Path) -> Result<Temporary, StoreError> {
+    let dir = match out.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    let path = parent.join(format!(".{name}.partial-{}-{n}", std::process::id()));
-    std::fs::create_dir(&path).map_err(|e| StoreError::io(&path, "create the temporary store directory", e))?;
-    Ok(TempDir { path, keep: false })
+    let name = out.file_name().map(PathBuf::from).unwrap_or_default();
+    let tmp = Temporary::register(temporary_sibling(&dir.join(name), "partial"));
+    std::fs::create_dir(tmp.path())
+        .map_err(|e| StoreError::io(tmp.path(), "create the temporary store directory", e))?;
+    Ok(tmp)
 }
 
 /// The writer behind every convert: slabs of whole z-planes from `slab(z_range)` (exactly the
@@ -339,7 +325,7 @@ fn write_store<'s, T: StoreScalar>(
         .map_err(|e| StoreError::volume(out, "writing slab by slab", e))?;
 
     let tmp = temp_dir_for(out)?;
-    let store = FilesystemStore::new(&tmp.path).map_err(|e| StoreError::zarr(&tmp.path, "create the store", e))?;
+    let store = FilesystemStore::new(tmp.path()).map_err(|e| StoreError::zarr(tmp.path(), "create the store", e))?;
     let chain = codec.bytes_to_bytes(type_size).map_err(|m| StoreError::InvalidArgument {
         path: out.to_path_buf(),
         argument: "codec",
@@ -350,7 +336,7 @@ fn write_store<'s, T: StoreScalar>(
         .bytes_to_bytes_codecs(chain)
         .dimension_names(Some(["z", "y", "x"]))
         .build(Arc::new(store), "/")
-        .map_err(|e| StoreError::zarr(&tmp.path, "create the array", e))?;
+        .map_err(|e| StoreError::zarr(tmp.path(), "create the array", e))?;
 
     let [cx, cy, _] = grid.counts();
     let mut ranges: Vec<ValueRange> = vec![[f32::INFINITY, f32::NEG_INFINITY]; grid.n_bricks()];
@@ -373,7 +359,7 @@ fn write_store<'s, T: StoreScalar>(
                 }
             }
         }
-        write_chunk_layer(&array, &tmp.path, &data, dims, b, cz, &chunk_counts)?;
+        write_chunk_layer(&array, tmp.path(), &data, dims, b, cz, &chunk_counts)?;
         drop(data);
         progress(z.end, dims[2]);
     }
@@ -384,15 +370,14 @@ fn write_store<'s, T: StoreScalar>(
     let bins = ranges.iter().map(|r| bins_of_range(*r, &mapping)).collect();
     let meta = StoreMetadata { header: header.clone(), value_range, brick_size: b, ghost: DEFAULT_GHOST, bins, ranges };
     array.attributes_mut().insert(ATTRIBUTE.to_string(), meta.to_json());
-    array.store_metadata().map_err(|e| StoreError::zarr(&tmp.path, "write zarr.json", e))?;
+    array.store_metadata().map_err(|e| StoreError::zarr(tmp.path(), "write zarr.json", e))?;
     drop(array);
-    let stored_bytes = dir_bytes(&tmp.path)?;
+    let stored_bytes = dir_bytes(tmp.path())?;
     if out.symlink_metadata().is_ok() {
         return Err(StoreError::Exists { path: out.to_path_buf() });
     }
-    std::fs::rename(&tmp.path, out).map_err(|e| StoreError::io(out, "rename the finished store into place", e))?;
-    let mut tmp = tmp;
-    tmp.keep = true;
+    std::fs::rename(tmp.path(), out).map_err(|e| StoreError::io(out, "rename the finished store into place", e))?;
+    tmp.keep();
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         // Makes the rename durable; a failure here leaves a complete store, so it is not fatal.
         let _ = std::fs::File::open(parent).and_then(|d| d.sync_all());

@@ -111,14 +111,25 @@ pub struct BrickGrid {
     counts: [usize; 3],
 }
 
+/// The largest brick edge in cells: a 512³ brick of f32 is 512 MiB, beyond which bricks stop
+/// being units of culling and loading. Every command (render, info, convert) takes the same range.
+pub const MAX_BRICK_SIZE: usize = 512;
+
 impl BrickGrid {
-    /// A grid of bricks of `brick_size` cells per axis (at least 2) with `ghost` ghost layers.
-    pub fn new(dims: [usize; 3], brick_size: usize, ghost: usize) -> Result<Self, VolumeError> {
-        if brick_size < 2 {
+    /// Errors unless `brick_size` is between 2 and [`MAX_BRICK_SIZE`] cells.
+    pub fn check_brick_size(brick_size: usize) -> Result<(), VolumeError> {
+        if !(2..=MAX_BRICK_SIZE).contains(&brick_size) {
             return Err(VolumeError::Invalid(format!(
-                "brick size {brick_size}: a brick needs at least 2 cells per axis"
+                "brick size {brick_size}: a brick has between 2 and {MAX_BRICK_SIZE} cells per axis (default 32)"
             )));
         }
+        Ok(())
+    }
+
+    /// A grid of bricks of `brick_size` cells per axis ([`BrickGrid::check_brick_size`]) with
+    /// `ghost` ghost layers.
+    pub fn new(dims: [usize; 3], brick_size: usize, ghost: usize) -> Result<Self, VolumeError> {
+        Self::check_brick_size(brick_size)?;
         if dims.contains(&0) {
             return Err(VolumeError::Invalid(format!("dims {dims:?}: every dimension must be at least 1")));
         }
@@ -421,6 +432,7 @@ impl BrickedVolume {
             &format!("bricks of size {brick_size} for a {:?} volume", volume.dims()),
             Self::bytes_for(&grid, volume.scalar_type().size_bytes()),
         )?;
+        crate::volume::check_renderable_range(volume.value_range())?;
         let [min, max] = volume.value_range();
         let mapping = BinMapping { min, max };
         let bricks = (0..grid.n_bricks())

@@ -34,8 +34,10 @@ pub enum VolumeError {
     },
     #[error("{path}: unsupported input: {message}")]
     Unsupported { path: PathBuf, message: String },
-    #[error("{what} needs {bytes} bytes ({human}), more than the memory limit of {limit} bytes ({limit_human}); set SORTFIRST_MEMORY_LIMIT (e.g. 16GiB) if more memory is really available, or convert the volume to a bricked store")]
-    TooLarge { what: String, bytes: u64, human: String, limit: u64, limit_human: String },
+    #[error("{what} needs {bytes} bytes ({human}), more than the memory limit of {limit} bytes ({limit_human}); set SORTFIRST_MEMORY_LIMIT (e.g. 16GiB) if more memory is really available, or {remedy}")]
+    TooLarge { what: String, bytes: u64, human: String, limit: u64, limit_human: String, remedy: String },
+    #[error("{path}: will not write here: {message}")]
+    Output { path: PathBuf, message: String },
     #[error("invalid volume: {0}")]
     Invalid(String),
 }

@@ -13,6 +13,7 @@ pub mod error;
 pub mod formats;
 pub mod generate;
 pub mod memory;
+pub mod output;
 pub mod resample;
 pub mod scalar;
 pub mod volume;

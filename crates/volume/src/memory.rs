@@ -57,8 +57,17 @@ pub fn human_bytes(bytes: u64) -> String {
     }
 }
 
-/// Errors when `bytes` for `what` exceed [`limit_bytes`].
+/// What a volume too large for memory can do instead.
+pub const VOLUME_REMEDY: &str = "convert the volume to a bricked store";
+
+/// Errors when `bytes` for `what` (a volume or its bricks) exceed [`limit_bytes`].
 pub fn check_fits(what: &str, bytes: u64) -> Result<(), VolumeError> {
+    check_fits_or(what, bytes, VOLUME_REMEDY)
+}
+
+/// [`check_fits`] for anything else: the error suggests `remedy` (e.g. "render a smaller
+/// --size") beside raising the limit.
+pub fn check_fits_or(what: &str, bytes: u64, remedy: &str) -> Result<(), VolumeError> {
     let limit = limit_bytes();
     if bytes > limit {
         return Err(VolumeError::TooLarge {
@@ -67,6 +76,7 @@ pub fn check_fits(what: &str, bytes: u64) -> Result<(), VolumeError> {
             human: human_bytes(bytes),
             limit,
             limit_human: human_bytes(limit),
+            remedy: remedy.to_string(),
         });
     }
     Ok(())

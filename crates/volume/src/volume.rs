@@ -11,6 +11,19 @@ use std::path::Path;
 /// The largest extent accepted along one axis. Larger values are taken as a corrupt header.
 pub const MAX_DIM: u64 = 1 << 20;
 
+/// The range of spacings accepted, in world units per sample (for millimetres: 1 nm to 1 km).
+/// Beyond it, lengths squared in single precision overflow or vanish and the image would be
+/// black; such a header is taken as corrupt (or in the wrong unit).
+pub const SPACING_RANGE: [f32; 2] = [1e-6, 1e6];
+
+/// The largest world coordinate of a volume's box, in smallest spacings: single-precision
+/// positions there still resolve a quarter of a voxel.
+pub const MAX_COORDINATE_IN_SPACINGS: f32 = (1 << 22) as f32;
+
+/// The largest world coordinate of a volume's box, whatever the spacing (a camera then fits
+/// within `sortfirst_scene`'s limit of 1e9 a few diameters away).
+pub const MAX_COORDINATE: f32 = 1e8;
+
 /// The linear map from stored values to data units (NIfTI's `scl_slope`/`scl_inter`):
 /// `data = slope * stored + inter`. Transfer functions are written in data units.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -58,7 +71,8 @@ impl VolumeHeader {
     }
 
     /// Checks the header of `path` describes a volume that can exist and fits in memory: every
-    /// dimension in `1..=MAX_DIM`, finite positive spacing, finite origin, a usable value scale.
+    /// dimension in `1..=MAX_DIM`, spacing in [`SPACING_RANGE`], a box within
+    /// [`MAX_COORDINATE`] (and [`MAX_COORDINATE_IN_SPACINGS`]), a usable value scale.
     pub fn validate(&self, path: &Path, dims_field: &str, spacing_field: &str) -> Result<(), VolumeError> {
         for (axis, &d) in self.dims.iter().enumerate() {
             if d == 0 || d as u64 > MAX_DIM {
@@ -69,17 +83,45 @@ impl VolumeHeader {
                 ));
             }
         }
+        let [lo, hi] = SPACING_RANGE;
         for (axis, &s) in self.spacing.iter().enumerate() {
             if !(s.is_finite() && s > 0.0) {
                 return Err(VolumeError::field(
                     path,
                     spacing_field,
-                    format!("spacing {axis} is {s}; spacing must be finite and positive"),
+                    format!("spacing {axis} is {s}; spacing must be finite and positive (in every format)"),
+                ));
+            }
+            if !(lo..=hi).contains(&s) {
+                return Err(VolumeError::field(
+                    path,
+                    spacing_field,
+                    format!(
+                        "spacing {axis} is {s:e}, outside {lo:e}..{hi:e} world units; fix the header \
+                         (or rescale the volume to another unit)"
+                    ),
                 ));
             }
         }
         if self.origin.iter().any(|o| !o.is_finite()) {
             return Err(VolumeError::field(path, "origin", "origin must be finite"));
+        }
+        let min_spacing = self.spacing.iter().copied().fold(f32::INFINITY, f32::min);
+        let max_coord = MAX_COORDINATE.min(MAX_COORDINATE_IN_SPACINGS * min_spacing);
+        for axis in 0..3 {
+            let far = f64::from(self.origin[axis]) + (self.dims[axis] as f64 - 1.0) * f64::from(self.spacing[axis]);
+            let reach = f64::from(self.origin[axis]).abs().max(far.abs());
+            if reach > f64::from(max_coord) {
+                return Err(VolumeError::field(
+                    path,
+                    "origin",
+                    format!(
+                        "the volume reaches {reach:e} along axis {axis}, beyond ±{max_coord:e} world units \
+                         (at most {MAX_COORDINATE:e}, and {MAX_COORDINATE_IN_SPACINGS:e} of its smallest spacing, \
+                         where single-precision positions still resolve its voxels); fix the origin"
+                    ),
+                ));
+            }
         }
         let vs = self.value_scale;
         if !(vs.slope.is_finite() && vs.slope != 0.0 && vs.inter.is_finite()) {
@@ -91,6 +133,19 @@ impl VolumeHeader {
         }
         memory::check_fits(&format!("{} ({:?} {})", path.display(), self.dims, self.scalar_type), self.data_bytes())
     }
+}
+
+/// Errors unless a stored value range `[lo, hi]` can be rendered: its width must be finite in
+/// single precision, or interpolation and the classifier's table compute infinities. (Any f32
+/// can be stored and converted; only bricking for rendering needs this.)
+pub fn check_renderable_range([lo, hi]: [f32; 2]) -> Result<(), VolumeError> {
+    if !(lo.is_finite() && hi.is_finite()) || f64::from(hi) - f64::from(lo) > f64::from(f32::MAX) {
+        return Err(VolumeError::Invalid(format!(
+            "the samples range from {lo:e} to {hi:e}, a width that overflows single precision (interpolation \
+             and the transfer function's table would compute infinities); rescale the values, e.g. to 0..1"
+        )));
+    }
+    Ok(())
 }
 
 /// A volume in memory, samples in their stored type.

@@ -613,7 +613,8 @@ fn slabs_stream_to_the_same_file_as_a_whole_volume() {
     let v = sample(ScalarType::F32);
     let VoxelData::F32(all) = v.data() else { unreachable!() };
     let plane = DIMS[0] * DIMS[1];
-    for name in ["a.raw", "a.nii.gz", "a.nrrd", "a.mhd"] {
+    // Distinct stems: `a.mhd` writes `a.raw`, which must not be another volume's file.
+    for name in ["a.raw", "b.nii.gz", "c.nrrd", "d.mhd"] {
         let path = dir.path().join(name);
         let mut w = create_writer(&path, &v.header()).unwrap();
         for z in all.chunks(plane) {

@@ -2,7 +2,7 @@
 //! an animation on sort-first units, one PNG per frame and one CSV row per unit per frame.
 
 use crate::cluster_run::{self, ClusterArgs};
-use crate::output::{write_png, write_png_rgba8, write_text};
+use crate::output::{check_outputs, write_png, write_png_rgba8, write_text, Kind};
 use crate::pipeline::{self, world_bounds, LookArgs};
 use crate::shadow_run::{self, ShadowArgs};
 use crate::sortlast_run;
@@ -10,7 +10,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use sortfirst_cluster::FrameReport;
-use sortfirst_scene::camera_path::CameraPath;
+use sortfirst_scene::camera_path::{check_frame_count, CameraPath};
 use sortfirst_scene::Camera;
 use sortfirst_volume::VolumeHeader;
 use std::fmt::Write as _;
@@ -61,7 +61,8 @@ pub fn parse_orbit(s: &str) -> Result<(f32, usize), String> {
     Ok((d, n))
 }
 
-/// The cameras of the animation, before `--skip`.
+/// The cameras of the animation, before `--skip`: every one checked ([`CameraPath::checked_frames`]),
+/// their number checked before anything is allocated.
 pub fn cameras(
     vol: &VolumeHeader,
     path: Option<&Path>,
@@ -72,28 +73,45 @@ pub fn cameras(
     if let Some(p) = path {
         let path = CameraPath::from_json_file(p).with_context(|| format!("reading camera path {}", p.display()))?;
         let (t0, t1) = path.time_range();
-        let n = ((t1 - t0).round() as usize + 1).max(1);
-        return Ok(path.frames(n));
+        // Keyframe times are at most MAX_FRAMES apart from 0, so this neither overflows nor saturates.
+        let n = (t1 - t0).round() as usize + 1;
+        return Ok(path.checked_frames(n, p)?);
     }
+    let flag = |f: &str| PathBuf::from(format!("--{f}"));
     if let Some(n) = explore {
-        return Ok(exploration(world_bounds(vol), n));
+        check_frame_count(n, &flag("explore"), "frames")?;
+        return Ok(exploration_path(world_bounds(vol), n).checked_frames(n, &flag("explore"))?);
     }
     let Some((deg, n)) = orbit else { bail!("give one of --path, --orbit or --explore") };
+    check_frame_count(n, &flag("orbit"), "frames")?;
     let start = pipeline::camera(start, world_bounds(vol))?;
-    Ok(CameraPath::orbit(&start, deg, n).frames(n))
+    Ok(CameraPath::orbit(&start, deg, n).checked_frames(n, &flag("orbit"))?)
 }
 
 /// `n` frames of the generated exploration path around the world box `(lo, hi)`.
-pub fn exploration((lo, hi): ([f32; 3], [f32; 3]), n: usize) -> Vec<Camera> {
+pub fn exploration(bounds: ([f32; 3], [f32; 3]), n: usize) -> Vec<Camera> {
+    exploration_path(bounds, n).frames(n)
+}
+
+/// The generated exploration path of `n` frames around the world box `(lo, hi)`.
+fn exploration_path((lo, hi): ([f32; 3], [f32; 3]), n: usize) -> CameraPath {
     let centre: [f32; 3] = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]));
     let radius = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f32>().sqrt() * 0.5;
-    CameraPath::exploration(centre, radius, n).frames(n)
+    CameraPath::exploration(centre, radius, n)
 }
 
 pub fn run(args: AnimateArgs) -> Result<()> {
     if args.skip == 0 {
         bail!("--skip must be at least 1");
     }
+    if args.output.symlink_metadata().is_ok() && !args.output.is_dir() {
+        bail!(
+            "-o {}: exists and is not a directory; animate writes its frames into a directory",
+            args.output.display()
+        );
+    }
+    let stats = args.stats.as_deref().map(|p| ("--stats", p, Kind::Text));
+    check_outputs(&Vec::from_iter(stats))?;
     let size = pipeline::parse_size(&args.size)?;
     let tf = args.look.transfer_function()?;
     // Sort-last and the shadowed renderer hold the whole volume; sort-first units read a
@@ -106,8 +124,12 @@ pub fn run(args: AnimateArgs) -> Result<()> {
             .into_iter()
             .step_by(args.skip)
             .collect();
+    let frames: Vec<PathBuf> = (0..cams.len()).map(|i| frame_path(&args.output, i)).collect();
+    let mut outputs: Vec<_> = frames.iter().map(|p| ("-o", p.as_path(), Kind::Png)).collect();
+    outputs.extend(stats);
+    check_outputs(&outputs)?;
     let params = args.look.render_params();
-    let n = args.cluster.units.unwrap_or(1);
+    let n = args.cluster.unit_count(1, size)?;
     let display = cluster_run::is_display_rank();
     let bar = if display { ProgressBar::new(cams.len() as u64) } else { ProgressBar::hidden() };
     bar.set_style(

@@ -52,7 +52,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         ),
         (GeneratorKind::Shells, demo_tf("shells")?, true, [1.0, 0.8, 0.3]),
     ];
-    let n = args.cluster.units.unwrap_or(4);
+    let n = args.cluster.unit_count(4, (w, h))?;
     let display = cluster_run::is_display_rank();
     if display {
         println!(

@@ -48,6 +48,10 @@ pub fn run(args: InfoArgs) -> Result<()> {
     }
     print_histogram(&vol);
     let tf = args.tf.as_deref().map(|t| pipeline::transfer_function(t, args.preset.as_deref())).transpose()?;
+    if let Err(e) = sortfirst_volume::volume::check_renderable_range(vol.value_range()) {
+        println!("renders:     no: {e}");
+        return Ok(());
+    }
     let opts = PrepareOptions { brick_size: args.brick_size, ..PrepareOptions::default() };
     let bricked = sortfirst_volume::BrickedVolume::from_volume(&vol, args.brick_size).context("bricking")?;
     let g = bricked.grid();
@@ -89,13 +93,15 @@ fn print_histogram(vol: &Volume) {
     let total: u64 = counts.iter().sum();
     let peak = counts.iter().copied().max().unwrap_or(1).max(1);
     println!("histogram:   {HIST_BINS} bins over the stored range");
-    let w = (hi - lo) / HIST_BINS as f32;
+    // In f64: the width of an f32 range can overflow f32.
+    let (lo, hi) = (f64::from(lo), f64::from(hi));
+    let w = (hi - lo) / HIST_BINS as f64;
     for (i, &c) in counts.iter().enumerate() {
         let bar = "#".repeat(((c as f64 / peak as f64) * 40.0).ceil() as usize);
         println!(
-            "  {:>12.4} .. {:<12.4} {:>6.2}% {bar}",
-            lo + i as f32 * w,
-            lo + (i + 1) as f32 * w,
+            "  {:>12.4e} .. {:<12.4e} {:>6.2}% {bar}",
+            lo + i as f64 * w,
+            lo + (i + 1) as f64 * w,
             100.0 * c as f64 / total.max(1) as f64
         );
     }
@@ -103,9 +109,10 @@ fn print_histogram(vol: &Volume) {
 
 fn histogram<T: Scalar>(v: &[T], lo: f32, hi: f32) -> [u64; HIST_BINS] {
     let mut h = [0u64; HIST_BINS];
-    let scale = if hi > lo { HIST_BINS as f32 / (hi - lo) } else { 0.0 };
+    let (lo, hi) = (f64::from(lo), f64::from(hi));
+    let scale = if hi > lo { HIST_BINS as f64 / (hi - lo) } else { 0.0 };
     for &x in v {
-        let b = (((x.to_f32() - lo) * scale) as usize).min(HIST_BINS - 1);
+        let b = (((f64::from(x.to_f32()) - lo) * scale) as usize).min(HIST_BINS - 1);
         h[b] += 1;
     }
     h

@@ -2,6 +2,7 @@
 //! (keyframe times are frame numbers) that `animate --path` replays.
 
 use crate::cmd::animate;
+use crate::output::{check_outputs, write_text, Kind};
 use anyhow::{Context, Result};
 use clap::Args;
 use sortfirst_scene::camera_path::{CameraPath, Keyframe};
@@ -25,12 +26,13 @@ pub struct PathArgs {
 }
 
 pub fn run(args: PathArgs) -> Result<()> {
+    check_outputs(&[("-o", &args.output, Kind::Text)])?;
     let header = formats::read_header(&args.volume).with_context(|| format!("reading {}", args.volume.display()))?;
     let cams = animate::cameras(&header, None, args.orbit, args.explore, args.camera.as_deref())?;
     let n = cams.len();
     let keyframes = cams.into_iter().enumerate().map(|(i, camera)| Keyframe { time: i as f64, camera }).collect();
     let path = CameraPath::new(keyframes).context("building the path")?;
-    path.to_json_file(&args.output).with_context(|| format!("writing {}", args.output.display()))?;
+    write_text(&args.output, &path.to_json())?;
     println!("wrote {} ({n} frames)", args.output.display());
     Ok(())
 }

@@ -3,7 +3,7 @@
 //! a brick store (`sortfirst convert`), which renders on units with a memory budget.
 
 use crate::cluster_run::{self, ClusterArgs};
-use crate::output::{write_png, write_png_rgba8, write_text};
+use crate::output::{check_outputs, write_png, write_png_rgba8, write_text, Kind};
 use crate::pipeline::{self, ms, LookArgs};
 use crate::shadow_run::{self, ShadowArgs};
 use crate::sortlast_run;
@@ -61,7 +61,11 @@ struct FrameStats {
 }
 
 pub fn run(args: RenderArgs) -> Result<()> {
+    let mut outputs = vec![("-o", args.output.as_path(), Kind::Png)];
+    outputs.extend(args.stats.as_deref().map(|p| ("--stats", p, Kind::Text)));
+    check_outputs(&outputs)?;
     let (w, h) = pipeline::parse_size(&args.size)?;
+    let n = args.cluster.unit_count(1, (w, h))?;
     let tf = args.look.transfer_function()?;
     // Sort-last and the shadowed renderer hold the whole volume; sort-first units read a
     // store brick by brick.
@@ -71,11 +75,12 @@ pub fn run(args: RenderArgs) -> Result<()> {
     let camera = pipeline::camera(args.camera.as_deref(), prep.world_bounds())?;
     let params = args.look.render_params();
     if args.shadow.shadows {
-        return render_shadowed(&args, &prep, (w, h), &camera);
+        return render_shadowed(&args, &prep, (w, h), &camera, n);
     }
     if prep.is_store() || args.cluster.needs_units() {
-        return render_on_units(&args, &prep, params, (w, h), &camera, args.cluster.units.unwrap_or(1));
+        return render_on_units(&args, &prep, params, (w, h), &camera, n);
     }
+    pipeline::check_frame_memory((w, h), 1, "one process", sortfirst_render::Image::frame_bytes(w, h))?;
     let t = Instant::now();
     let (image, rs) = render(prep.bricked(), &prep.visibility, &prep.classifier, &camera.frame(w, h), &params);
     let render_time = t.elapsed();
@@ -120,8 +125,13 @@ pub fn run(args: RenderArgs) -> Result<()> {
 }
 
 /// `render --shadows [--units N]`: half-angle slicing, with the per-unit table.
-fn render_shadowed(args: &RenderArgs, prep: &pipeline::Prepared, size: (usize, usize), camera: &Camera) -> Result<()> {
-    let n = args.cluster.units.unwrap_or(1);
+fn render_shadowed(
+    args: &RenderArgs,
+    prep: &pipeline::Prepared,
+    size: (usize, usize),
+    camera: &Camera,
+    n: usize,
+) -> Result<()> {
     shadow_run::run_shadowed(prep, size, std::slice::from_ref(camera), &args.shadow, &args.cluster, n, |f| {
         write_png(&args.output, &f.image)?;
         println!("shadowed by half-angle slicing on {n} unit(s), {} backend:", args.cluster.cluster);

@@ -13,7 +13,7 @@ mod piecewise;
 pub use builtin::{BUILTIN_PRESETS_JSON, HU_RANGE};
 pub use color::ColorSpace;
 
-use crate::error::{parse_json, read_text, SceneError};
+use crate::error::{parse_json_as, read_text, JsonKind, SceneError};
 use piecewise::{locate, vtk_segment, Span};
 use serde::Deserialize;
 use std::path::Path;
@@ -72,9 +72,9 @@ impl TransferFunction {
         // Parsed by its outer shape rather than as an untagged enum, so that serde's message
         // (with line and column) survives.
         let presets: Vec<PresetJson> = if text.trim_start().starts_with('[') {
-            parse_json(text, origin)?
+            parse_json_as(text, origin, JsonKind::TransferFunction)?
         } else {
-            vec![parse_json(text, origin)?]
+            vec![parse_json_as(text, origin, JsonKind::TransferFunction)?]
         };
         let preset = match name {
             None => presets.first(),

@@ -176,7 +176,7 @@ pub(super) fn writer(path: &Path, header: &VolumeHeader, options: WriteOptions) 
     let attached = path.to_string_lossy().to_ascii_lowercase().ends_with(".mha");
     let compression = if options.compress { Compression::Zlib } else { Compression::None };
     let h = header.clone();
-    let (data_path, plain_prefix, epilogue): (PathBuf, Vec<u8>, Epilogue) = if attached {
+    let (data_path, companion, plain_prefix, epilogue): (PathBuf, Option<PathBuf>, Vec<u8>, Epilogue) = if attached {
         let placeholder = options.compress.then(|| "0".repeat(SIZE_DIGITS));
         let text = header_text(&h, options, placeholder, "LOCAL");
         let epilogue: Epilogue = match text.find("CompressedDataSize = ") {
@@ -189,19 +189,20 @@ pub(super) fn writer(path: &Path, header: &VolumeHeader, options: WriteOptions) 
             }
             None => Box::new(|_| Vec::new()),
         };
-        (path.to_path_buf(), text.into_bytes(), epilogue)
+        (path.to_path_buf(), None, text.into_bytes(), epilogue)
     } else {
         let data = path.with_extension(if options.compress { "zraw" } else { "raw" });
         let name = data.file_name().unwrap_or_default().to_string_lossy().into_owned();
-        let header_path = path.to_path_buf();
         let epilogue: Epilogue = Box::new(move |stored| {
             let text = header_text(&h, options, options.compress.then(|| stored.to_string()), &name);
-            vec![Extra::Companion { path: header_path, bytes: text.into_bytes() }]
+            vec![Extra::Companion(text.into_bytes())]
         });
-        (data, Vec::new(), epilogue)
+        (data, Some(path.to_path_buf()), Vec::new(), epilogue)
     };
     Ok(StreamSpec {
         data_path,
+        companion,
+        patches: attached && options.compress,
         plain_prefix,
         encoded_prefix: Vec::new(),
         compression,

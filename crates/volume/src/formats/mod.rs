@@ -18,7 +18,9 @@
 //!
 //! Writing streams whole z-planes through a [`SlabWriter`] into a temporary file in the
 //! destination's directory, renamed into place by [`SlabWriter::finish`]: a reader never sees a
-//! half-written file under the final name.
+//! half-written file under the final name (the rules of [`crate::output`]: a FIFO or device is
+//! written in place). A file the name only implies (a detached header's data file, a sidecar)
+//! is written only when it does not exist or belongs to the volume being replaced.
 
 mod metaimage;
 mod nifti;
@@ -243,7 +245,35 @@ pub fn create_writer_with(
         Format::Nrrd => nrrd::writer(path, header, options)?,
         Format::MetaImage => metaimage::writer(path, header, options)?,
     };
+    check_implied_files(path, &spec)?;
     Ok(Box::new(output::StreamWriter::create(spec, header)?))
+}
+
+/// Refuses to write a file that the output name only implies (the data file of a detached
+/// header, a sidecar) when a file of that name exists and is not part of the volume being
+/// replaced at `path`: writing `vict.nhdr` must not overwrite a `vict.raw` of another volume.
+fn check_implied_files(path: &Path, spec: &output::StreamSpec) -> Result<(), VolumeError> {
+    let implied = [Some(&spec.data_path), spec.companion.as_ref()].into_iter().flatten().filter(|p| *p != path);
+    for file in implied {
+        if file.symlink_metadata().is_err() {
+            continue;
+        }
+        let same =
+            |a: &Path| std::fs::canonicalize(a).ok().zip(std::fs::canonicalize(file).ok()).is_some_and(|(a, b)| a == b);
+        let belongs = layout(path).is_ok_and(|l| same(&l.payload.file) || same(&l.header_path));
+        if !belongs {
+            return Err(VolumeError::Output {
+                path: file.clone(),
+                message: format!(
+                    "writing {} also writes this file, which exists and is not part of a volume at {}; \
+                     remove or rename it, or choose another output name",
+                    path.display(),
+                    path.display()
+                ),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Writes a whole volume, in the format the name of `path` says (see [`create_writer`]).

@@ -4,7 +4,7 @@
 //! order); the samples are then read by this crate's bounded payload reader, so the header is
 //! checked against the memory limit before anything is allocated (the `nifti` crate's in-memory
 //! reader would allocate whatever the header says first). Following the conventions, spacing
-//! comes from `pixdim[1..4]` (absolute values), `scl_slope`/`scl_inter` become the
+//! comes from `pixdim[1..4]` (positive, as in every format), `scl_slope`/`scl_inter` become the
 //! [`ValueScale`] when the slope is set (non-zero and finite), and the sform/qform is not
 //! applied: the volume is axis-aligned with origin 0. Datatypes 2 (u8), 512 (u16), 4 (i16)
 //! and 16 (f32) are read; `dim[0]` must be 3, or 4 with `dim[4] = 1`. A gzip-compressed file is
@@ -132,13 +132,8 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
     } else {
         ValueScale::default()
     };
-    let header = VolumeHeader {
-        dims,
-        spacing: [1, 2, 3].map(|i| h.pixdim[i].abs()),
-        origin: [0.0; 3],
-        scalar_type,
-        value_scale,
-    };
+    let header =
+        VolumeHeader { dims, spacing: [1, 2, 3].map(|i| h.pixdim[i]), origin: [0.0; 3], scalar_type, value_scale };
     check_shape(&header, path, "dim", "pixdim")?;
     let vox_offset = h.vox_offset;
     if !(vox_offset.is_finite() && vox_offset >= HEADER_BYTES as f32 && vox_offset.fract() == 0.0) {
@@ -233,6 +228,8 @@ pub(super) fn writer(path: &Path, header: &VolumeHeader, options: WriteOptions) 
     let (plain_prefix, encoded_prefix) = if gz { (Vec::new(), bytes) } else { (bytes, Vec::new()) };
     Ok(StreamSpec {
         data_path: path.to_path_buf(),
+        companion: None,
+        patches: false,
         plain_prefix,
         encoded_prefix,
         compression: if gz { Compression::Gzip } else { Compression::None },

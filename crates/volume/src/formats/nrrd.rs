@@ -235,8 +235,10 @@ pub(super) fn writer(path: &Path, header: &VolumeHeader, options: WriteOptions) 
         if options.compress { "gzip" } else { "raw" },
     );
     let compression = if options.compress { Compression::Gzip } else { Compression::None };
-    let spec = |data_path: PathBuf, plain_prefix: Vec<u8>, epilogue: Epilogue| StreamSpec {
+    let spec = |data_path: PathBuf, companion: Option<PathBuf>, plain_prefix: Vec<u8>, epilogue: Epilogue| StreamSpec {
         data_path,
+        companion,
+        patches: false,
         plain_prefix,
         encoded_prefix: Vec::new(),
         compression,
@@ -247,11 +249,10 @@ pub(super) fn writer(path: &Path, header: &VolumeHeader, options: WriteOptions) 
         let data = path.with_extension(if options.compress { "raw.gz" } else { "raw" });
         let name = data.file_name().unwrap_or_default().to_string_lossy().into_owned();
         h.push_str(&format!("data file: {name}\n"));
-        let header_path = path.to_path_buf();
         let bytes = h.into_bytes();
-        Ok(spec(data, Vec::new(), Box::new(move |_| vec![Extra::Companion { path: header_path, bytes }])))
+        Ok(spec(data, Some(path.to_path_buf()), Vec::new(), Box::new(move |_| vec![Extra::Companion(bytes)])))
     } else {
         h.push('\n');
-        Ok(spec(path.to_path_buf(), h.into_bytes(), Box::new(|_| Vec::new())))
+        Ok(spec(path.to_path_buf(), None, h.into_bytes(), Box::new(|_| Vec::new())))
     }
 }

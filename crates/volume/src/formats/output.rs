@@ -1,76 +1,27 @@
-//! Writing any format: temporary files renamed into place, and the one [`SlabWriter`] all
-//! formats share.
+//! Writing any format: the one [`SlabWriter`] all formats share, over [`crate::output`]'s files
+//! (a temporary renamed into place, or a FIFO or device written in place).
 //!
 //! A format's writer only describes its file layout as a [`StreamSpec`] (header bytes before
-//! the samples, compression, byte order, companion files such as a sidecar or a detached
+//! the samples, compression, byte order, a companion file such as a sidecar or a detached
 //! header); [`StreamWriter`] streams the slabs, counts the samples and commits the files.
 
 use super::{Compression, SlabWriter};
 use crate::error::VolumeError;
+use crate::output::OutputFile;
 use crate::scalar::{Scalar, VoxelData};
 use crate::volume::VolumeHeader;
 use crate::with_voxels;
 use flate2::write::{GzEncoder, ZlibEncoder};
-use std::fs::File;
 use std::io::{self, BufWriter, Seek, SeekFrom, Write};
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
-
-/// A file being written under a temporary name (`.NAME.tmp-PID-N`) in its destination's
-/// directory, so that the rename into place is atomic. Dropping it before
-/// [`TempPath::commit`] removes the temporary file.
-pub(crate) struct TempPath {
-    tmp: PathBuf,
-    dest: PathBuf,
-    committed: bool,
-}
-
-impl TempPath {
-    /// Creates the temporary file for `dest`.
-    pub fn create(dest: &Path) -> Result<(Self, File), VolumeError> {
-        static COUNTER: AtomicU64 = AtomicU64::new(0);
-        let name = dest
-            .file_name()
-            .ok_or_else(|| VolumeError::field(dest, "path", "the path names no file"))?
-            .to_string_lossy();
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let tmp_name = format!(".{name}.tmp-{}-{n}", std::process::id());
-        let tmp = dest.parent().unwrap_or(Path::new("")).join(tmp_name);
-        let file = File::create(&tmp).map_err(|e| VolumeError::io(dest, e))?;
-        let guard = Self { tmp, dest: dest.to_path_buf(), committed: false };
-        Ok((guard, file))
-    }
-
-    /// Writes `bytes` to a new temporary file for `dest`, synced, ready to commit.
-    pub fn with_contents(dest: &Path, bytes: &[u8]) -> Result<Self, VolumeError> {
-        let (guard, mut file) = Self::create(dest)?;
-        file.write_all(bytes).and_then(|_| file.sync_all()).map_err(|e| VolumeError::io(dest, e))?;
-        Ok(guard)
-    }
-
-    /// Renames the temporary file to its destination.
-    pub fn commit(mut self) -> Result<(), VolumeError> {
-        std::fs::rename(&self.tmp, &self.dest).map_err(|e| VolumeError::io(&self.dest, e))?;
-        self.committed = true;
-        Ok(())
-    }
-}
-
-impl Drop for TempPath {
-    fn drop(&mut self) {
-        if !self.committed {
-            let _ = std::fs::remove_file(&self.tmp);
-        }
-    }
-}
+use std::path::PathBuf;
 
 /// Something written when the samples are complete, knowing the stored size of the data.
 pub(crate) enum Extra {
     /// Overwrite bytes of the data file at `offset` (a size field in an attached header).
     Patch { offset: u64, bytes: Vec<u8> },
-    /// Another file: a sidecar or a detached header, committed after the data file so that it
+    /// The content of the spec's companion file, committed after the data file so that it
     /// never names missing data.
-    Companion { path: PathBuf, bytes: Vec<u8> },
+    Companion(Vec<u8>),
 }
 
 /// Called at `finish` with the bytes stored after the plain prefix (the compressed size when
@@ -81,6 +32,10 @@ pub(crate) type Epilogue = Box<dyn FnOnce(u64) -> Vec<Extra>>;
 pub(crate) struct StreamSpec {
     /// The file holding the samples.
     pub data_path: PathBuf,
+    /// A second file (a sidecar or a detached header) whose content the epilogue gives.
+    pub companion: Option<PathBuf>,
+    /// Whether the epilogue patches the data file (which must then be seekable).
+    pub patches: bool,
     /// Bytes written as they are before the samples (an attached text header).
     pub plain_prefix: Vec<u8>,
     /// Bytes written through the compressor before the samples (the NIfTI header of a
@@ -108,7 +63,7 @@ impl<W: Write> Write for Counter<W> {
     }
 }
 
-type FileOut = Counter<BufWriter<File>>;
+type FileOut = Counter<BufWriter<OutputFile>>;
 
 /// The data file, through the chosen compressor.
 enum Sink {
@@ -138,10 +93,9 @@ impl Sink {
 
 /// The [`SlabWriter`] of every format.
 pub(crate) struct StreamWriter {
-    // Declared before `temp` so that the file is closed before the temporary name is removed.
     sink: Sink,
-    temp: TempPath,
     data_path: PathBuf,
+    companion: Option<PathBuf>,
     header: VolumeHeader,
     big_endian: bool,
     epilogue: Epilogue,
@@ -156,9 +110,17 @@ const CHUNK_SAMPLES: usize = 64 << 10;
 impl StreamWriter {
     /// Creates the temporary data file and writes the prefixes.
     pub fn create(spec: StreamSpec, header: &VolumeHeader) -> Result<Self, VolumeError> {
-        let (temp, file) = TempPath::create(&spec.data_path)?;
+        let out = OutputFile::create(&spec.data_path)?;
         let path = spec.data_path.clone();
-        let mut file = BufWriter::new(file);
+        if spec.patches && !out.is_seekable() {
+            return Err(VolumeError::Output {
+                path,
+                message: "this layout writes a size into its header after the samples, which a pipe or device \
+                          cannot take; write a regular file (or a detached header, .mhd)"
+                    .into(),
+            });
+        }
+        let mut file = BufWriter::new(out);
         file.write_all(&spec.plain_prefix).map_err(|e| VolumeError::io(&path, e))?;
         let out = Counter { inner: file, count: 0 };
         let level = flate2::Compression::default();
@@ -170,8 +132,8 @@ impl StreamWriter {
         sink.writer().write_all(&spec.encoded_prefix).map_err(|e| VolumeError::io(&path, e))?;
         Ok(Self {
             sink,
-            temp,
             data_path: path,
+            companion: spec.companion,
             header: header.clone(),
             big_endian: spec.big_endian,
             epilogue: spec.epilogue,
@@ -234,12 +196,11 @@ impl SlabWriter for StreamWriter {
     }
 
     fn finish(self: Box<Self>) -> Result<(), VolumeError> {
-        let StreamWriter { sink, temp, data_path: path, header, epilogue, written, failed, .. } = *self;
+        let StreamWriter { sink, data_path: path, companion, header, epilogue, written, failed, .. } = *self;
         let total = header.voxel_count();
         if failed || written != total {
-            // Close the file before its temporary name is removed.
+            // Dropping the sink removes the temporary file.
             drop(sink);
-            drop(temp);
             let size = header.scalar_type.size_bytes() as u64;
             return Err(VolumeError::SizeMismatch {
                 path,
@@ -251,22 +212,26 @@ impl SlabWriter for StreamWriter {
         let io_err = |e| VolumeError::io(&path, e);
         let out = sink.finish().map_err(io_err)?;
         let stored = out.count;
-        let mut file = out.inner.into_inner().map_err(|e| io_err(e.into_error()))?;
-        let mut companions = Vec::new();
+        let mut out = out.inner.into_inner().map_err(|e| io_err(e.into_error()))?;
+        let mut companion_bytes = None;
         for extra in epilogue(stored) {
             match extra {
                 Extra::Patch { offset, bytes } => {
+                    let file = out.file();
                     file.seek(SeekFrom::Start(offset)).and_then(|_| file.write_all(&bytes)).map_err(io_err)?;
                 }
-                Extra::Companion { path, bytes } => companions.push(TempPath::with_contents(&path, &bytes)?),
+                Extra::Companion(bytes) => companion_bytes = Some(bytes),
             }
         }
-        file.sync_all().map_err(io_err)?;
-        drop(file);
-        temp.commit()?;
-        for c in companions {
-            c.commit()?;
-        }
-        Ok(())
+        let companion = match (companion, companion_bytes) {
+            (Some(p), Some(bytes)) => {
+                let mut c = OutputFile::create(&p)?;
+                c.file().write_all(&bytes).map_err(|e| VolumeError::io(&p, e))?;
+                Some(c)
+            }
+            _ => None,
+        };
+        out.commit()?;
+        companion.map_or(Ok(()), OutputFile::commit)
     }
 }

@@ -224,5 +224,6 @@ fn too_large(path: &Path, bytes: u64) -> VolumeError {
         human: memory::human_bytes(bytes),
         limit,
         limit_human: memory::human_bytes(limit),
+        remedy: memory::VOLUME_REMEDY.into(),
     }
 }

@@ -135,10 +135,12 @@ pub(super) fn writer(path: &Path, header: &VolumeHeader, options: WriteOptions) 
     json.push(b'\n');
     Ok(StreamSpec {
         data_path: data,
+        companion: Some(sidecar),
+        patches: false,
         plain_prefix: Vec::new(),
         encoded_prefix: Vec::new(),
         compression: Compression::None,
         big_endian: options.big_endian,
-        epilogue: Box::new(move |_| vec![Extra::Companion { path: sidecar, bytes: json }]),
+        epilogue: Box::new(move |_| vec![Extra::Companion(json)]),
     })
 }

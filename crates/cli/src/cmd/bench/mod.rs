@@ -10,6 +10,7 @@ pub mod render;
 pub mod scaling;
 pub mod shadows;
 
+use crate::output::{check_outputs, Kind};
 use anyhow::Result;
 use clap::Subcommand;
 
@@ -35,6 +36,17 @@ pub enum BenchCommand {
 }
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
+    let report = match &cmd {
+        BenchCommand::Render(a) => &a.output,
+        BenchCommand::Balance(a) => &a.output,
+        BenchCommand::Caching(a) => &a.output,
+        BenchCommand::Scaling(a) => &a.output,
+        BenchCommand::Culling(a) => &a.output,
+        BenchCommand::Shadows(a) => &a.output,
+    };
+    if let Some(p) = report {
+        check_outputs(&[("--output", p, Kind::Text)])?;
+    }
     match cmd {
         BenchCommand::Render(a) => render::run(a),
         BenchCommand::Balance(a) => balance::run_bench(a),
