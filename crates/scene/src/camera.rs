@@ -82,7 +82,8 @@ impl Camera {
     }
 
     /// Checks the camera is usable: finite values, position away from the focal point, view up
-    /// not parallel to the view direction, a view angle in (0, 180), a positive parallel scale.
+    /// not parallel to the view direction, a view angle in (0, 180), a finite parallel scale
+    /// (positive with parallel projection).
     pub fn validate(&self, path: &Path) -> Result<(), SceneError> {
         self.validate_as(path, "")
     }
@@ -106,7 +107,12 @@ impl Camera {
         if !(self.view_angle > 0.0 && self.view_angle < 180.0) {
             return Err(bad("view_angle", format!("{} is not in (0, 180) degrees", self.view_angle)));
         }
-        if self.parallel_projection && !(self.parallel_scale > 0.0 && self.parallel_scale.is_finite()) {
+        // Finite even for a perspective camera: paths interpolate it (an infinite scale made
+        // every camera between two keyframes NaN), and it is written back to JSON.
+        if !self.parallel_scale.is_finite() {
+            return Err(bad("parallel_scale", format!("{} is not finite", self.parallel_scale)));
+        }
+        if self.parallel_projection && !(self.parallel_scale > 0.0) {
             return Err(bad("parallel_scale", "must be positive with parallel_projection".into()));
         }
         Ok(())
