@@ -16,7 +16,7 @@
 //!
 //! Case counts: each target passes a default small enough for CI (a few seconds);
 //! `SORTFIRST_FUZZ_CASES=N` runs `N` cases per target instead, and then each target prints its
-//! count and time on stderr (`cargo test ... -- --nocapture` shows them).
+//! count and time on stderr (past the harness's capture).
 
 pub mod mutate;
 
@@ -111,12 +111,12 @@ where
     match result {
         Ok(()) => {
             if std::env::var_os(CASES_ENV).is_some() {
-                eprintln!(
-                    "fuzz {target}: {n} cases ({} accepted, {} rejected) in {:.1} s",
+                report(&format!(
+                    "fuzz {target}: {n} cases ({} accepted, {} rejected) in {:.1} s\n",
                     accepted.load(Ordering::Relaxed),
                     rejected.load(Ordering::Relaxed),
                     start.elapsed().as_secs_f64()
-                );
+                ));
             }
         }
         Err(e) => panic!("fuzz target {target} failed: {e}"),
@@ -174,10 +174,8 @@ fn watchdog() {
             std::thread::sleep(Duration::from_millis(250));
             let slots = slots().lock().unwrap_or_else(|e| e.into_inner());
             if let Some((t, what)) = slots.values().find(|(t, _)| t.elapsed().as_secs() >= CASE_TIMEOUT_S) {
-                eprintln!(
-                    "fuzz watchdog: a case has run {:.0} s, taken for a hang:\n{what}",
-                    t.elapsed().as_secs_f64()
-                );
+                let secs = t.elapsed().as_secs_f64();
+                report(&format!("fuzz watchdog: a case has run {secs:.0} s, taken for a hang:\n{what}\n"));
                 std::process::abort();
             }
         });
@@ -229,12 +227,19 @@ unsafe impl GlobalAlloc for CappedAlloc {
 /// Reports a refused allocation and the cases running (small allocations only; `try_lock`, as
 /// the allocating thread may hold the lock).
 fn refused(size: usize) {
-    eprintln!("fuzz allocator: refused an allocation of {size} bytes (cap {ALLOC_CAP})");
+    report(&format!("fuzz allocator: refused an allocation of {size} bytes (cap {ALLOC_CAP})\n"));
     if let Ok(slots) = slots().try_lock() {
         for (_, what) in slots.values() {
-            eprintln!("  running: {what}");
+            report(&format!("  running: {what}\n"));
         }
     }
+}
+
+/// Writes to the process's stderr directly: `eprintln!` in a test thread (and in threads it
+/// spawns) goes to the harness's capture, which an abort discards.
+fn report(text: &str) {
+    use std::io::Write;
+    let _ = std::io::stderr().write_all(text.as_bytes());
 }
 
 #[cfg(test)]
