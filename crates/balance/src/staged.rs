@@ -277,7 +277,9 @@ impl Stage2 {
         if n_rows > height || (cells.is_empty() && n_rows > 0) {
             return Err(DecodeError::Malformed { what: "more table rows than cell rows" });
         }
-        let mut rows: Vec<(usize, Vec<u64>)> = Vec::with_capacity(n_rows);
+        // Grown row by row, not reserved for `n_rows`: the count is only checked against the
+        // cell rows, which a payload may claim to be 4 billion, and each row must be there.
+        let mut rows: Vec<(usize, Vec<u64>)> = Vec::new();
         for _ in 0..n_rows {
             let y = r.u32("grid row")?;
             let below_previous = rows.last().map_or(y0, |(prev, _)| *prev);
