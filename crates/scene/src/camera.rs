@@ -112,7 +112,7 @@ impl Camera {
         if !self.parallel_scale.is_finite() {
             return Err(bad("parallel_scale", format!("{} is not finite", self.parallel_scale)));
         }
-        if self.parallel_projection && !(self.parallel_scale > 0.0) {
+        if self.parallel_projection && self.parallel_scale <= 0.0 {
             return Err(bad("parallel_scale", "must be positive with parallel_projection".into()));
         }
         Ok(())
