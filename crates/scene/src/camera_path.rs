@@ -31,8 +31,8 @@ pub struct Keyframe {
     pub camera: Camera,
 }
 
-/// A validated camera path: at least one keyframe, times finite and strictly ascending, every
-/// camera valid. Serialises to the JSON the readers take.
+/// A validated camera path: at least one keyframe, times finite and strictly ascending over a
+/// finite interval, every camera valid. Serialises to the JSON the readers take.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct CameraPath {
     keyframes: Vec<Keyframe>,
@@ -85,6 +85,16 @@ impl CameraPath {
                 ));
             }
             k.camera.validate_as(path, &format!("keyframes[{i}].camera."))?;
+        }
+        // Finite times can still span an infinite interval (-1e308 to 1e308), which made the
+        // position within a segment NaN.
+        let (first, last) = (keyframes[0].time, keyframes[keyframes.len() - 1].time);
+        if !(last - first).is_finite() {
+            return Err(SceneError::field(
+                path,
+                format!("keyframes[{}].time", keyframes.len() - 1),
+                format!("{last} is too far from the first keyframe's {first}: the times must span a finite interval"),
+            ));
         }
         Ok(CameraPath { keyframes })
     }
@@ -187,20 +197,24 @@ impl CameraPath {
         let k = &self.keyframes;
         let last = k.len() - 1;
         let p = |j: usize| to_f64(get(&k[j].camera));
-        let tangent = |j: usize| {
+        let h = k[i + 1].time - k[i].time;
+        // The tangent at keyframe `j` times the segment's length `h`, computed as the
+        // difference of positions times `h / span`: `h` never exceeds `span`, so nothing
+        // overflows (the tangent alone is infinite when keyframes are a subnormal time apart,
+        // and infinity times a zero basis weight made the camera NaN).
+        let scaled_tangent = |j: usize| {
             let (lo, hi) = (j.saturating_sub(1), (j + 1).min(last));
             let span = k[hi].time - k[lo].time;
             // An end keyframe is doubled one interval outside: the span is twice as long.
             let span = if j == 0 || j == last { 2.0 * span } else { span };
-            (p(hi) - p(lo)) / span
+            (p(hi) - p(lo)) * (h / span)
         };
-        let h = k[i + 1].time - k[i].time;
         let (u2, u3) = (u * u, u * u * u);
         let h00 = 2.0 * u3 - 3.0 * u2 + 1.0;
         let h10 = u3 - 2.0 * u2 + u;
         let h01 = -2.0 * u3 + 3.0 * u2;
         let h11 = u3 - u2;
-        p(i) * h00 + tangent(i) * (h * h10) + p(i + 1) * h01 + tangent(i + 1) * (h * h11)
+        p(i) * h00 + scaled_tangent(i) * h10 + p(i + 1) * h01 + scaled_tangent(i + 1) * h11
     }
 }
 

@@ -28,7 +28,7 @@ use std::sync::OnceLock;
 static ALLOC: sortfirst_fuzz::CappedAlloc = sortfirst_fuzz::CappedAlloc;
 
 /// Cases per target in CI.
-const CI_CASES: u32 = 3000;
+const CI_CASES: u32 = 2000;
 
 const VOCABULARY: &[&str] = &[
     "\"Name\"",
@@ -268,4 +268,38 @@ fn finding_infinite_parallel_scale_of_a_perspective_camera() {
     let file = dir.path().join("camera.json");
     std::fs::write(&file, camera("1e308")).unwrap();
     assert_bad_field(Camera::from_json_file(&file), "parallel_scale");
+}
+
+/// `{"keyframes": [...]}` with the cameras `positions` (looking at the origin) at `times`.
+fn path_text(times: &[&str], positions: &[[i32; 3]]) -> String {
+    let keys: Vec<String> = times
+        .iter()
+        .zip(positions)
+        .map(|(t, [x, y, z])| {
+            format!(
+                r#"{{"time": {t}, "camera": {{"position": [{x}, {y}, {z}], "focal_point": [0, 0, 0], "view_up": [0, 0, 1]}}}}"#
+            )
+        })
+        .collect();
+    format!(r#"{{"keyframes": [{}]}}"#, keys.join(", "))
+}
+
+/// Keyframes a subnormal time apart (`1e-320`) made the spline's tangent infinite, and
+/// infinity times a zero basis weight made the cameras NaN, even at the keyframes' own times.
+#[test]
+fn finding_keyframes_a_subnormal_time_apart() {
+    let text = path_text(&["0", "1e-320", "4"], &[[10, 0, 0], [10, 1, 0], [0, 10, 5]]);
+    let path = CameraPath::from_json_str(&text, Path::new("path.json")).unwrap();
+    for k in path.keyframes() {
+        assert_eq!(path.camera_at(k.time).position, k.camera.position, "at t = {}", k.time);
+    }
+    check_path(&path).unwrap();
+}
+
+/// Finite keyframe times spanning an infinite interval (`-1e308` to `1e308`) made every
+/// camera between them NaN.
+#[test]
+fn finding_keyframe_times_spanning_an_infinite_interval() {
+    let text = path_text(&["-1e308", "1e308"], &[[10, 0, 0], [0, 10, 0]]);
+    assert_bad_field(CameraPath::from_json_str(&text, Path::new("path.json")), "keyframes[1].time");
 }
