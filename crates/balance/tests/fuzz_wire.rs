@@ -247,8 +247,5 @@ fn finding_stage2_row_count_reserved_before_the_rows_are_read() {
     for v in [0u32, 0, 1, u32::MAX, u32::MAX] {
         bytes.extend_from_slice(&v.to_le_bytes());
     }
-    assert_eq!(
-        Stage2::from_bytes(&bytes),
-        Err(DecodeError::Truncated { what: "grid row", needed: 4, available: 0 })
-    );
+    assert_eq!(Stage2::from_bytes(&bytes), Err(DecodeError::Truncated { what: "grid row", needed: 4, available: 0 }));
 }

@@ -181,7 +181,9 @@ pub fn mutation(text: bool, vocabulary: &'static [&'static str]) -> impl Strateg
         1 => proptest::collection::vec(any::<u8>(), 1..16),
         1 => token.clone().prop_map(String::into_bytes),
     ];
-    let (bin, txt) = if text { (1, 3) } else { (3, 0) };
+    // Text inputs: mostly text mutations (a flipped bit mostly breaks the syntax, which the
+    // first lines of a parser catch), with byte mutations one draw in seven.
+    let (bin, txt) = if text { (1, 9) } else { (3, 0) };
     prop_oneof![
         bin * 3 => (at(), 0u8..8).prop_map(|(at, bit)| Mutation::FlipBit { at, bit }),
         bin * 3 => (at(), bytes.clone()).prop_map(|(at, bytes)| Mutation::Overwrite { at, bytes }),
