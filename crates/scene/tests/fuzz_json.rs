@@ -303,3 +303,15 @@ fn finding_keyframe_times_spanning_an_infinite_interval() {
     let text = path_text(&["-1e308", "1e308"], &[[10, 0, 0], [0, 10, 0]]);
     assert_bad_field(CameraPath::from_json_str(&text, Path::new("path.json")), "keyframes[1].time");
 }
+
+/// Nodes at -1e308 and 1e308 (finite, ascending, so accepted) gave NaN opacity and colour at
+/// the upper node: the position between them was inf / inf. Found by probing after the
+/// transfer-function target missed it (it needs two coordinated edits).
+#[test]
+fn finding_transfer_function_nodes_whose_distance_overflows() {
+    let text = r#"{"RGBPoints": [-1e308, 0, 0, 0, 1e308, 1, 1, 1], "Points": [-1e308, 0, 0.5, 0, 1e308, 1, 0.5, 0]}"#;
+    let tf = TransferFunction::from_json_str(text, None, Path::new("tf.json")).unwrap();
+    assert_eq!(tf.opacity(1e308), 1.0);
+    assert_eq!(tf.color(1e308), [1.0; 3]);
+    check_tf(&tf).unwrap();
+}

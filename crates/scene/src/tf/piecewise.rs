@@ -24,7 +24,9 @@ pub(crate) fn locate<T>(nodes: &[T], x: f64, node_x: impl Fn(&T) -> f64) -> Span
         Span::Last
     } else {
         let (x1, x2) = (node_x(&nodes[idx - 1]), node_x(&nodes[idx]));
-        Span::Between { lower: idx - 1, s: (x - x1) / (x2 - x1) }
+        // In halves: nodes a finite distance apart whose difference overflows (-1e308 and
+        // 1e308) made `s` inf / inf = NaN; halving is exact, so `s` is otherwise unchanged.
+        Span::Between { lower: idx - 1, s: (0.5 * x - 0.5 * x1) / (0.5 * x2 - 0.5 * x1) }
     }
 }
 
