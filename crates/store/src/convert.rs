@@ -27,7 +27,7 @@
 
 use crate::codec::{zarr_data_type, zero_fill, Codec, StoreScalar};
 use crate::error::StoreError;
-use crate::metadata::{bins_of_range, StoreMetadata, ATTRIBUTE};
+use crate::metadata::{bins_of_range, StoreMetadata, ATTRIBUTE, FORMAT_VERSION};
 use rayon::prelude::*;
 use sortfirst_volume::bricks::{BinMapping, ValueRange, DEFAULT_GHOST};
 use sortfirst_volume::generate::{self, GeneratorKind};
@@ -382,7 +382,16 @@ fn write_store<'s, T: StoreScalar>(
     let value_range = ranges.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |a, r| [a[0].min(r[0]), a[1].max(r[1])]);
     let mapping = BinMapping { min: value_range[0], max: value_range[1] };
     let bins = ranges.iter().map(|r| bins_of_range(*r, &mapping)).collect();
-    let meta = StoreMetadata { header: header.clone(), value_range, brick_size: b, ghost: DEFAULT_GHOST, bins, ranges };
+    let meta = StoreMetadata {
+        format_version: FORMAT_VERSION,
+        checksummed: true,
+        header: header.clone(),
+        value_range,
+        brick_size: b,
+        ghost: DEFAULT_GHOST,
+        bins,
+        ranges,
+    };
     array.attributes_mut().insert(ATTRIBUTE.to_string(), meta.to_json());
     array.store_metadata().map_err(|e| StoreError::zarr(&tmp.path, "write zarr.json", e))?;
     drop(array);

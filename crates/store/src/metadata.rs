@@ -2,7 +2,7 @@
 //!
 //! ```json
 //! "sortfirst": {
-//!   "format_version": 1,
+//!   "format_version": 2,
 //!   "dims": [nx, ny, nz],            // x fastest, as everywhere in sortfirst (the Zarr shape is [nz, ny, nx])
 //!   "scalar_type": "u16",            // u8, u16, i16, f32 (the Zarr data type says the same)
 //!   "spacing": [sx, sy, sz],
@@ -16,7 +16,8 @@
 //!     "counts": [cx, cy, cz],        // bricks per axis (sortfirst_volume::BrickGrid)
 //!     "bins": ["<64 hex digits>", ...],   // per brick, x fastest
 //!     "ranges": [[min, max], ...]    // per brick: stored min and max over its stored region
-//!   }
+//!   },
+//!   "checksum": "sha256:<64 hex digits>"   // version 2: of every field above (see below)
 //! }
 //! ```
 //!
@@ -26,10 +27,33 @@
 //! here, so a render unit opens the store, culls by masks and reads only the bricks it needs.
 //!
 //! Reading checks every field and names the first one at fault; a store whose metadata does not
-//! pass is never opened.
+//! pass is never opened. Beyond each field's type and range, the fields must agree with each
+//! other, as convert writes them: every brick's mask is exactly the bins its range spans
+//! ([`bins_of_range`]), and `value_range` is the union of the bricks' ranges. A store with
+//! zeroed masks, the edit that would silently cull every brick and render black, fails here.
+//!
+//! **Checksum.** Version 2 adds `checksum`, the SHA-256 of the parsed fields in a canonical
+//! byte order, so an edit that keeps the fields consistent with each other (a brick's range
+//! and mask both narrowed) is refused too, as are edits of the header (spacing, value scale).
+//! The bytes are hashed from the parsed values, not the JSON text, so a tool that rewrites
+//! `zarr.json` (reformats it, adds its own attributes) keeps the checksum valid. In order,
+//! integers as u64 and floats as their IEEE bits (f32 as u32, f64 as u64), all little endian:
+//! `format_version`, `dims` (3), the byte length of `scalar_type` then its UTF-8 bytes,
+//! `spacing` (3 f32), `origin` (3 f32), `value_scale.slope` and `.intercept` (f64),
+//! `value_range` (2 f32), `brick_size`, `ghost`, `n_bins`, `bricks.counts` (3), the number of
+//! bricks, then per brick its mask as 4 u64 words (bin `64w + i` is bit `i` of word `w`, word 0
+//! first) and its range (2 f32). In Python: `struct.pack("<Q", v)`, `struct.pack("<f", x)`,
+//! `struct.pack("<d", x)`, `hashlib.sha256(...)`.
+//!
+//! Version 1 stores (written before the checksum) still open: their fields are checked as above
+//! but nothing proves a consistent edit absent, so for them the check that every brick read
+//! ([`crate::BrickStore::read_brick`]) takes only bins its mask holds is what catches a wrong
+//! mask, for the bricks that are read (a brick culled by a wrong mask is never read; re-running
+//! convert writes version 2). Stores of both versions are checked on read.
 
 use crate::error::StoreError;
 use serde_json::{json, Map, Value};
+use sha2::{Digest, Sha256};
 use sortfirst_volume::bricks::{BinMapping, ValueRange, DEFAULT_GHOST};
 use sortfirst_volume::volume::MAX_DIM;
 use sortfirst_volume::{BinMask, BrickGrid, ScalarType, ValueScale, VolumeHeader, N_BINS};
@@ -38,13 +62,25 @@ use std::path::Path;
 /// The key of the sortfirst object in the array's attributes.
 pub const ATTRIBUTE: &str = "sortfirst";
 
-/// The version of the layout this crate writes and reads. A store of another version is
+/// The version of the layout this crate writes: 2, with a checksum of the attributes. It reads
+/// this version and version 1 (the same fields, no checksum); a store of another version is
 /// refused, so a future layout is never misread.
-pub const FORMAT_VERSION: u64 = 1;
+pub const FORMAT_VERSION: u64 = 2;
+
+/// The oldest version this crate reads.
+pub const OLDEST_FORMAT_VERSION: u64 = 1;
+
+/// What to do about metadata that does not check out, for error messages.
+pub(crate) const REPAIR: &str =
+    "zarr.json was edited or damaged after convert; re-run `sortfirst convert` from the source volume";
 
 /// What a store knows about its volume and bricks, beyond the Zarr array itself.
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) struct StoreMetadata {
+    /// The layout version read ([`FORMAT_VERSION`] when written).
+    pub format_version: u64,
+    /// Whether the attributes carry a checksum, which matched (every version 2 store does).
+    pub checksummed: bool,
     pub header: VolumeHeader,
     /// Stored minimum and maximum of the whole volume: the range the bins cut.
     pub value_range: [f32; 2],
@@ -66,12 +102,14 @@ impl StoreMetadata {
         BinMapping { min: self.value_range[0], max: self.value_range[1] }
     }
 
-    /// The `"sortfirst"` attribute value.
+    /// The `"sortfirst"` attribute value, in the current layout ([`FORMAT_VERSION`], with its
+    /// checksum).
     pub fn to_json(&self) -> Value {
         let h = &self.header;
         let grid = self.grid();
         json!({
             "format_version": FORMAT_VERSION,
+            "checksum": self.checksum(FORMAT_VERSION),
             "dims": h.dims,
             "scalar_type": h.scalar_type.name(),
             "spacing": h.spacing.map(f32_json),
@@ -89,18 +127,64 @@ impl StoreMetadata {
         })
     }
 
+    /// The canonical bytes of the fields (see the module documentation), for `version`.
+    fn canonical_bytes(&self, version: u64) -> Vec<u8> {
+        let h = &self.header;
+        let mut out = Vec::with_capacity(256 + self.bins.len() * 40);
+        let u = |v: u64, out: &mut Vec<u8>| out.extend_from_slice(&v.to_le_bytes());
+        let f = |x: f32, out: &mut Vec<u8>| out.extend_from_slice(&x.to_bits().to_le_bytes());
+        u(version, &mut out);
+        h.dims.iter().for_each(|&d| u(d as u64, &mut out));
+        let name = h.scalar_type.name().as_bytes();
+        u(name.len() as u64, &mut out);
+        out.extend_from_slice(name);
+        h.spacing.iter().chain(&h.origin).for_each(|&x| f(x, &mut out));
+        u(h.value_scale.slope.to_bits(), &mut out);
+        u(h.value_scale.inter.to_bits(), &mut out);
+        self.value_range.iter().for_each(|&x| f(x, &mut out));
+        for v in [self.brick_size, self.ghost, N_BINS] {
+            u(v as u64, &mut out);
+        }
+        let grid = self.grid();
+        grid.counts().iter().for_each(|&c| u(c as u64, &mut out));
+        u(self.bins.len() as u64, &mut out);
+        for (mask, range) in self.bins.iter().zip(&self.ranges) {
+            mask.0.iter().for_each(|&w| u(w, &mut out));
+            range.iter().for_each(|&x| f(x, &mut out));
+        }
+        out
+    }
+
+    /// `sha256:` and the 64 hex digits of the SHA-256 of [`StoreMetadata::canonical_bytes`].
+    pub fn checksum(&self, version: u64) -> String {
+        let digest = Sha256::digest(self.canonical_bytes(version));
+        let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
+        format!("sha256:{hex}")
+    }
+
     /// Parses and checks the attributes of the array at `path`: every field present, of the
-    /// right type and in range, the per-brick lists as long as the grid has bricks.
+    /// right type and in range, the per-brick lists as long as the grid has bricks, the fields
+    /// consistent with each other (masks exactly the bins of the ranges, `value_range` the
+    /// union of the ranges), and the checksum (required from version 2) equal to theirs.
     pub fn from_json(path: &Path, attributes: &Map<String, Value>) -> Result<Self, StoreError> {
         let root = attributes.get(ATTRIBUTE).ok_or_else(|| {
-            StoreError::metadata(path, ATTRIBUTE, "missing: this Zarr array is not a sortfirst brick store")
+            StoreError::metadata(
+                path,
+                ATTRIBUTE,
+                format!(
+                    "missing: this Zarr array is not a sortfirst brick store (it has no brick masks to cull by); \
+                     make one from it with `sortfirst convert {} -o NEW.zarr`",
+                    path.display()
+                ),
+            )
         })?;
         let f = Fields { path, prefix: ATTRIBUTE.to_string(), value: root };
         let version = f.u64("format_version")?;
-        if version != FORMAT_VERSION {
-            return Err(
-                f.err("format_version", format!("version {version}; this build reads version {FORMAT_VERSION}"))
-            );
+        if !(OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&version) {
+            return Err(f.err(
+                "format_version",
+                format!("version {version}; this build reads versions {OLDEST_FORMAT_VERSION} to {FORMAT_VERSION}"),
+            ));
         }
         let dims = f.usizes3("dims")?;
         if let Some(a) = (0..3).find(|&a| dims[a] == 0 || dims[a] as u64 > MAX_DIM) {
@@ -167,7 +251,92 @@ impl StoreMetadata {
             })
             .collect::<Result<Vec<_>, _>>()?;
         let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale };
-        Ok(Self { header, value_range, brick_size, ghost, bins, ranges })
+        let checksum = match root.get("checksum") {
+            None if version >= 2 => {
+                return Err(f.err("checksum", format!("missing (every version {version} store has one); {REPAIR}")))
+            }
+            None => None,
+            Some(v) => Some(v.as_str().ok_or_else(|| f.err("checksum", "expected a string `sha256:...`"))?),
+        };
+        let meta = Self {
+            format_version: version,
+            checksummed: checksum.is_some(),
+            header,
+            value_range,
+            brick_size,
+            ghost,
+            bins,
+            ranges,
+        };
+        meta.check_consistent(&f, &bricks)?;
+        if let Some(stored) = checksum {
+            let actual = meta.checksum(version);
+            if stored != actual {
+                return Err(f.err(
+                    "checksum",
+                    format!("`{stored}` does not match the attributes (their checksum is `{actual}`): {REPAIR}"),
+                ));
+            }
+        }
+        Ok(meta)
+    }
+
+    /// The checks across fields: the volume's range against the bricks' ranges (first, since
+    /// the masks are bins of that range), then each brick's mask against the bins its range
+    /// spans.
+    fn check_consistent(&self, f: &Fields, bricks: &Fields) -> Result<(), StoreError> {
+        let union =
+            self.ranges.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |a, r| [a[0].min(r[0]), a[1].max(r[1])]);
+        if union != self.value_range {
+            return Err(f.err(
+                "value_range",
+                format!(
+                    "{:?}, but the bricks' ranges (bricks.ranges) span {union:?}, and every sample lies in some brick: {REPAIR}",
+                    self.value_range
+                ),
+            ));
+        }
+        let mapping = self.mapping();
+        for (b, (mask, range)) in self.bins.iter().zip(&self.ranges).enumerate() {
+            let want = bins_of_range(*range, &mapping);
+            if *mask != want {
+                let (lo, hi) = (mapping.bin(range[0]), mapping.bin(range[1]));
+                let missing = describe_bins(&BinMask(std::array::from_fn(|w| want.0[w] & !mask.0[w])));
+                let extra = describe_bins(&BinMask(std::array::from_fn(|w| mask.0[w] & !want.0[w])));
+                return Err(bricks.err(
+                    &format!("bins[{b}]"),
+                    format!(
+                        "holds {} bins, but the brick's range {range:?} (bricks.ranges[{b}]) spans bins {lo}..={hi} \
+                         (missing: {missing}; extra: {extra}); culling by it would be wrong: {REPAIR}",
+                        mask.count()
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The bins of a mask as a short list of runs (`3..=7, 200`), `none` when empty.
+pub(crate) fn describe_bins(m: &BinMask) -> String {
+    let mut runs: Vec<String> = Vec::new();
+    let mut b = 0;
+    while b < N_BINS {
+        if !m.contains(b) {
+            b += 1;
+            continue;
+        }
+        let start = b;
+        while b + 1 < N_BINS && m.contains(b + 1) {
+            b += 1;
+        }
+        runs.push(if start == b { format!("{b}") } else { format!("{start}..={b}") });
+        b += 1;
+    }
+    match runs.len() {
+        0 => "none".into(),
+        n if n > 6 => format!("{} and {} more runs", runs[..6].join(", "), n - 6),
+        _ => runs.join(", "),
     }
 }
 
@@ -321,16 +490,27 @@ mod tests {
         };
         let grid = BrickGrid::new(header.dims, 2, 1).unwrap();
         let n = grid.n_bricks();
-        let mut m = BinMask::default();
-        m.set_range(3, 200);
+        // Ranges of different widths; brick 0 holds the minimum, the last brick the maximum.
+        let ranges: Vec<ValueRange> = (0..n).map(|b| [-10.0 + b as f32, 3.0 + 2.0 * b as f32]).collect();
+        let value_range = [-10.0, ranges[n - 1][1]];
+        let mapping = BinMapping { min: value_range[0], max: value_range[1] };
+        let bins = ranges.iter().map(|r| bins_of_range(*r, &mapping)).collect();
         StoreMetadata {
+            format_version: FORMAT_VERSION,
+            checksummed: true,
             header,
-            value_range: [-10.0, 30.0],
+            value_range,
             brick_size: 2,
             ghost: 1,
-            bins: vec![m; n],
-            ranges: vec![[-1.0, 3.0]; n],
+            bins,
+            ranges,
         }
+    }
+
+    fn parse(v: Value) -> Result<StoreMetadata, StoreError> {
+        let mut a = Map::new();
+        a.insert(ATTRIBUTE.into(), v);
+        StoreMetadata::from_json(Path::new("x.zarr"), &a)
     }
 
     fn attributes(m: &StoreMetadata) -> Map<String, Value> {
@@ -345,6 +525,41 @@ mod tests {
         let back = StoreMetadata::from_json(Path::new("x.zarr"), &attributes(&m)).unwrap();
         assert_eq!(back, m);
         assert_eq!(m.to_json()["spacing"][0].to_string(), "0.1");
+        assert!(m.to_json()["checksum"].as_str().unwrap().starts_with("sha256:"));
+    }
+
+    /// The checksum covers the parsed values, not the text: reformatted JSON and attributes of
+    /// other tools keep it valid.
+    #[test]
+    fn the_checksum_survives_a_rewrite_of_the_json() {
+        let mut v = sample().to_json();
+        // 0.10000000149011612: another text than `0.1`, the same f32.
+        v["spacing"][0] = json!(0.1f32 as f64);
+        v["added_by_another_tool"] = json!({"note": 1});
+        let pretty: Value = serde_json::from_str(&serde_json::to_string_pretty(&v).unwrap()).unwrap();
+        assert_eq!(parse(pretty).unwrap(), sample());
+    }
+
+    /// A version 1 store (no checksum) opens when its fields agree; one with a checksum of the
+    /// wrong version does not.
+    #[test]
+    fn version_1_opens_without_a_checksum() {
+        let mut v = sample().to_json();
+        v["format_version"] = json!(1);
+        let with_v2_sum = v.clone();
+        v.as_object_mut().unwrap().remove("checksum");
+        let m = parse(v).unwrap();
+        assert_eq!((m.format_version, m.checksummed), (1, false));
+        assert!(matches!(parse(with_v2_sum), Err(StoreError::Metadata { field, .. }) if field == "sortfirst.checksum"));
+    }
+
+    #[test]
+    fn bins_are_described_as_runs() {
+        let mut m = BinMask::default();
+        assert_eq!(describe_bins(&m), "none");
+        m.set_range(3, 7);
+        m.set(200);
+        assert_eq!(describe_bins(&m), "3..=7, 200");
     }
 
     #[test]
@@ -365,12 +580,29 @@ mod tests {
     #[test]
     fn broken_fields_are_named() {
         type Break = fn(&mut Value);
-        let cases: [(&str, Break); 10] = [
+        let cases: [(&str, Break); 16] = [
             ("sortfirst.spacing", |v| v["spacing"] = json!([1.0, 0.0, 1.0])),
             ("sortfirst.spacing", |v| {
                 v.as_object_mut().unwrap().remove("spacing");
             }),
-            ("sortfirst.format_version", |v| v["format_version"] = json!(2)),
+            ("sortfirst.format_version", |v| v["format_version"] = json!(3)),
+            ("sortfirst.format_version", |v| v["format_version"] = json!(0)),
+            // Consistent with each other but not with the checksum.
+            ("sortfirst.checksum", |v| v["spacing"][1] = json!(0.25)),
+            ("sortfirst.checksum", |v| {
+                v["bricks"]["ranges"][2] = v["bricks"]["ranges"][1].clone();
+                v["bricks"]["bins"][2] = v["bricks"]["bins"][1].clone();
+            }),
+            ("sortfirst.checksum", |v| {
+                v.as_object_mut().unwrap().remove("checksum");
+            }),
+            // Zeroed masks: the edit that rendered black.
+            ("sortfirst.bricks.bins[0]", |v| {
+                for m in v["bricks"]["bins"].as_array_mut().unwrap() {
+                    *m = json!("0".repeat(64));
+                }
+            }),
+            ("sortfirst.value_range", |v| v["value_range"][0] = json!(-20.0)),
             ("sortfirst.scalar_type", |v| v["scalar_type"] = json!("u32")),
             ("sortfirst.value_scale.slope", |v| v["value_scale"]["slope"] = json!("one")),
             ("sortfirst.value_range", |v| v["value_range"] = json!([3.0, 1.0])),
@@ -384,10 +616,13 @@ mod tests {
         for (field, break_it) in cases {
             let mut v = sample().to_json();
             break_it(&mut v);
-            let mut a = Map::new();
-            a.insert(ATTRIBUTE.into(), v);
-            match StoreMetadata::from_json(Path::new("x.zarr"), &a) {
-                Err(StoreError::Metadata { field: f, .. }) => assert_eq!(f, field),
+            match parse(v) {
+                Err(StoreError::Metadata { field: f, message, .. }) => {
+                    assert_eq!(f, field, "{message}");
+                    if f == "sortfirst.checksum" || f.starts_with("sortfirst.bricks.bins[0") {
+                        assert!(message.contains("re-run `sortfirst convert`"), "{message}");
+                    }
+                }
                 other => panic!("{field}: expected a metadata error, got {other:?}"),
             }
         }

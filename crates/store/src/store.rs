@@ -48,8 +48,10 @@ impl BrickStore {
     /// Opens the store at `path`, keeping up to `cache_bytes` of decoded chunks (0: none).
     ///
     /// Checks the Zarr metadata against the sortfirst attributes: shape `[nz, ny, nx]`, data
-    /// type, regular chunks of `brick_size`³, and every attribute field (see
-    /// [`crate::metadata`]). A missing `zarr.json`, as an interrupted convert leaves, is an error.
+    /// type, regular chunks of `brick_size`³, and every attribute field, their consistency and
+    /// their checksum (see [`crate::metadata`]); no chunk is read. A missing `zarr.json`, as an
+    /// interrupted convert leaves, is an error; so is a Zarr array without the sortfirst
+    /// attributes (one another tool wrote), with the `convert` that makes a store of it.
     pub fn open_with_cache(path: &Path, cache_bytes: usize) -> Result<Self, StoreError> {
         let meta_file = path.join("zarr.json");
         if !meta_file.is_file() {
@@ -125,6 +127,22 @@ impl BrickStore {
     /// The volume's stored minimum and maximum.
     pub fn value_range(&self) -> [f32; 2] {
         self.meta.value_range
+    }
+
+    /// The layout version of the store's attributes (1 or 2, see [`crate::metadata`]).
+    pub fn format_version(&self) -> u64 {
+        self.meta.format_version
+    }
+
+    /// Whether the attributes carry a checksum (which matched): version 2 stores. A version 1
+    /// store's masks are checked against each brick's samples only when the brick is read.
+    pub fn is_checksummed(&self) -> bool {
+        self.meta.checksummed
+    }
+
+    /// The brick size (cells per brick and samples per chunk along each axis).
+    pub fn brick_size(&self) -> usize {
+        self.meta.brick_size
     }
 
     /// The bins a trilinear sample in brick `brick_idx` can take (as

@@ -143,8 +143,15 @@ fn damaged_metadata_names_the_field() {
     let err = BrickStore::open(&s).unwrap_err().to_string();
     assert!(err.contains("bins[7]") && err.contains("00ff"), "{err}");
 
+    // An edit of the header fails the checksum; without one (format 1), the Zarr data type.
     let s = fresh();
     edit_metadata(&s, |v| v["attributes"]["sortfirst"]["scalar_type"] = serde_json::json!("u8"));
+    assert_eq!(open_error_field(&s), "sortfirst.checksum");
+    edit_metadata(&s, |v| {
+        let a = v["attributes"]["sortfirst"].as_object_mut().unwrap();
+        a.insert("format_version".into(), serde_json::json!(1));
+        a.remove("checksum");
+    });
     assert_eq!(open_error_field(&s), "data_type");
 
     let s = fresh();
@@ -166,4 +173,70 @@ fn damaged_metadata_names_the_field() {
     let err = BrickStore::open(&s).unwrap_err();
     assert!(matches!(err, StoreError::Zarr { .. }), "{err:?}");
     assert!(err.to_string().contains(&s.display().to_string()), "{err}");
+}
+
+/// The attributes of a store as JSON.
+fn sortfirst_attributes(store: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(store.join("zarr.json")).unwrap();
+    serde_json::from_str::<serde_json::Value>(&text).unwrap()["attributes"]["sortfirst"].clone()
+}
+
+/// A brick whose maximum is below the volume's and above its own minimum, so that narrowing
+/// its range to its minimum keeps `value_range` the union of the ranges.
+fn inner_brick(store: &Path) -> usize {
+    let a = sortfirst_attributes(store);
+    let vr: Vec<f64> = serde_json::from_value(a["value_range"].clone()).unwrap();
+    let ranges: Vec<[f64; 2]> = serde_json::from_value(a["bricks"]["ranges"].clone()).unwrap();
+    ranges.iter().position(|r| r[1] < vr[1] && r[0] < r[1]).expect("an inner brick")
+}
+
+/// Narrows brick `b`'s range to its minimum and its mask to that one bin, consistently (the
+/// bin of the minimum is the lowest bit of its old mask).
+fn narrow_brick(v: &mut serde_json::Value, b: usize) {
+    let s = &mut v["attributes"]["sortfirst"]["bricks"];
+    let lo = s["ranges"][b][0].clone();
+    s["ranges"][b] = serde_json::json!([lo, lo]);
+    let mask = s["bins"][b].as_str().unwrap().to_string();
+    let words: Vec<u64> =
+        (0..4).map(|w| u64::from_str_radix(&mask[64 - 16 * (w + 1)..64 - 16 * w], 16).unwrap()).collect();
+    let lowest = (0..256).find(|&bin| words[bin / 64] >> (bin % 64) & 1 == 1).unwrap();
+    let mut narrowed = [0u64; 4];
+    narrowed[lowest / 64] = 1 << (lowest % 64);
+    s["bins"][b] = serde_json::json!(narrowed.iter().rev().map(|w| format!("{w:016x}")).collect::<String>());
+}
+
+/// Zeroing the masks culled every brick and rendered black with exit 0; now the store does not
+/// open, and the error names the field and the fix.
+#[test]
+fn zeroed_bin_masks_are_refused_at_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = make(dir.path(), Codec::Zstd);
+    edit_metadata(&s, |v| {
+        for m in v["attributes"]["sortfirst"]["bricks"]["bins"].as_array_mut().unwrap() {
+            *m = serde_json::json!("0".repeat(64));
+        }
+    });
+    assert_eq!(open_error_field(&s), "sortfirst.bricks.bins[0]");
+    let err = BrickStore::open(&s).unwrap_err().to_string();
+    assert!(err.contains(&s.display().to_string()) && err.contains("re-run `sortfirst convert`"), "{err}");
+    assert!(err.contains("missing: "), "the bins the mask lacks are named: {err}");
+}
+
+/// An edit that keeps the fields consistent with each other (a brick's range and mask both
+/// narrowed), or one of the header, fails the checksum.
+#[test]
+fn a_consistent_edit_fails_the_checksum() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = make(dir.path(), Codec::Zstd);
+    assert!(BrickStore::open(&s).unwrap().is_checksummed());
+    let b = inner_brick(&s);
+    edit_metadata(&s, |v| narrow_brick(v, b));
+    assert_eq!(open_error_field(&s), "sortfirst.checksum");
+    let err = BrickStore::open(&s).unwrap_err().to_string();
+    assert!(err.contains("re-run `sortfirst convert`"), "{err}");
+
+    let s = dir.path().join("spacing.zarr");
+    convert_volume(&test_volume([37, 20, 13], ScalarType::U16), &s, 8, Codec::Zstd, &mut quiet()).unwrap();
+    edit_metadata(&s, |v| v["attributes"]["sortfirst"]["spacing"][0] = serde_json::json!(3.0));
+    assert_eq!(open_error_field(&s), "sortfirst.checksum");
 }

@@ -36,6 +36,27 @@ bins = [int(s, 16) for s in meta["bricks"]["bins"]]
 assert len(bins) == len(meta["bricks"]["ranges"]) > 0
 # Bin 255 (the volume's maximum) is in some brick's mask, bin 0 (its minimum) too.
 assert any(b >> 255 & 1 for b in bins) and any(b & 1 for b in bins)
+# The checksum, recomputed as crate::metadata documents it.
+import hashlib, struct
+def canonical(m):
+    out = bytearray()
+    u = lambda v: out.extend(struct.pack("<Q", v))
+    f = lambda x: out.extend(struct.pack("<f", x))
+    u(m["format_version"])
+    for d in m["dims"]: u(d)
+    name = m["scalar_type"].encode()
+    u(len(name)); out.extend(name)
+    for x in m["spacing"] + m["origin"]: f(x)
+    out.extend(struct.pack("<dd", m["value_scale"]["slope"], m["value_scale"]["intercept"]))
+    for x in m["value_range"]: f(x)
+    for v in (m["brick_size"], m["ghost"], m["n_bins"], *m["bricks"]["counts"], len(m["bricks"]["bins"])): u(v)
+    for s, r in zip(m["bricks"]["bins"], m["bricks"]["ranges"]):
+        mask = int(s, 16)
+        for w in range(4): u(mask >> (64 * w) & (2**64 - 1))
+        for x in r: f(x)
+    return bytes(out)
+want_sum = "sha256:" + hashlib.sha256(canonical(meta)).hexdigest()
+assert meta["checksum"] == want_sum, (meta["checksum"], want_sum)
 print("zarr", zarr.__version__, "OK")
 "#;
 
