@@ -76,6 +76,13 @@ pub enum StoreError {
         #[source]
         source: BoxError,
     },
+    /// A brick's samples take a value its metadata says it cannot: the mask would cull the
+    /// brick (or the range would misplace it) for a transfer function that shows those values.
+    /// `field` names the metadata entry (`sortfirst.bricks.bins[12]`, `sortfirst.bricks.ranges[12]`).
+    #[error(
+        "{path}: brick {brick} (grid coordinates {coords:?}): its samples disagree with metadata field `{field}`: {message}; culling by the store's masks cannot be trusted: re-run `sortfirst convert` from the source volume"
+    )]
+    BrickMetadata { path: PathBuf, brick: usize, coords: [usize; 3], field: String, message: String },
     /// A chunk could not be encoded or written during `convert`.
     #[error("{path}: cannot write chunk {chunk:?} (key `{key}`)")]
     WriteChunk {

@@ -5,10 +5,12 @@
 use crate::cache::{CacheStats, ChunkCache};
 use crate::codec::{zarr_data_type, zarr_type_name, StoreScalar};
 use crate::error::StoreError;
-use crate::metadata::StoreMetadata;
+use crate::metadata::{bins_of_range, describe_bins, StoreMetadata};
 use rayon::prelude::*;
 use sortfirst_volume::bricks::{BinMapping, ValueRange};
-use sortfirst_volume::{memory, BinMask, Brick, BrickGrid, BrickedVolume, ScalarType, Volume, VolumeHeader, VoxelData};
+use sortfirst_volume::{
+    memory, with_voxels, BinMask, Brick, BrickGrid, BrickedVolume, Scalar, ScalarType, Volume, VolumeHeader, VoxelData,
+};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use zarrs::array::{Array, ArrayCreateError};
@@ -179,6 +181,16 @@ impl BrickStore {
     ///
     /// A chunk that is missing or cannot be decoded gives [`StoreError::MissingChunk`] or
     /// [`StoreError::CorruptChunk`], naming the brick, its coordinates and the chunk.
+    ///
+    /// The samples are checked against the brick's metadata: their minimum and maximum must lie
+    /// in its stored range and every bin they span in its mask, else
+    /// [`StoreError::BrickMetadata`]. A mask missing a bin the samples take means culling by the
+    /// masks drops visible samples; this catches it even when the attributes were edited
+    /// consistently (and their checksum with them) or carry none (version 1). The samples'
+    /// range spans exactly the bins their cells do (see [`crate::metadata`]), so the check is
+    /// the one [`Brick::from_stored`]'s recomputed mask would give, at the cost of one min/max
+    /// pass. Every path from a store to a renderer reads bricks through here (render units'
+    /// loaders, [`BrickStore::read_bricked`]).
     pub fn read_brick(&self, brick_idx: usize) -> Result<VoxelData, StoreError> {
         let n = self.grid.n_bricks();
         if brick_idx >= n {
@@ -186,16 +198,57 @@ impl BrickStore {
         }
         let coords = self.grid.coords(brick_idx);
         let (first, ext) = self.grid.stored(coords);
-        Ok(match self.meta.header.scalar_type {
+        let data = match self.meta.header.scalar_type {
             ScalarType::U8 => VoxelData::U8(self.read_region(first, ext, Some(brick_idx))?),
             ScalarType::U16 => VoxelData::U16(self.read_region(first, ext, Some(brick_idx))?),
             ScalarType::I16 => VoxelData::I16(self.read_region(first, ext, Some(brick_idx))?),
             ScalarType::F32 => VoxelData::F32(self.read_region(first, ext, Some(brick_idx))?),
-        })
+        };
+        self.check_brick(brick_idx, &data)?;
+        Ok(data)
+    }
+
+    /// The check of [`BrickStore::read_brick`]: brick `brick_idx`'s samples `data` against its
+    /// stored range and mask.
+    fn check_brick(&self, brick_idx: usize, data: &VoxelData) -> Result<(), StoreError> {
+        let err = |field: String, message: String| StoreError::BrickMetadata {
+            path: self.path.clone(),
+            brick: brick_idx,
+            coords: self.grid.coords(brick_idx),
+            field,
+            message,
+        };
+        let Some([lo, hi]) = with_voxels!(data, |v| finite_min_max(v)) else {
+            let field = format!("sortfirst.bricks.ranges[{brick_idx}]");
+            return Err(err(field, "a sample is NaN or infinite".into()));
+        };
+        let range = self.meta.ranges[brick_idx];
+        let mapping = self.meta.mapping();
+        let took = bins_of_range([lo, hi], &mapping);
+        let stored = self.meta.bins[brick_idx];
+        let missing = BinMask(std::array::from_fn(|w| took.0[w] & !stored.0[w]));
+        if !missing.is_empty() {
+            return Err(err(
+                format!("sortfirst.bricks.bins[{brick_idx}]"),
+                format!(
+                    "the samples span [{lo}, {hi}], bins {}, but the mask lacks bins {}",
+                    describe_bins(&took),
+                    describe_bins(&missing)
+                ),
+            ));
+        }
+        if lo < range[0] || hi > range[1] {
+            return Err(err(
+                format!("sortfirst.bricks.ranges[{brick_idx}]"),
+                format!("the samples span [{lo}, {hi}], outside the stored range {range:?}"),
+            ));
+        }
+        Ok(())
     }
 
     /// Reads the whole volume into memory, after checking it fits the memory limit. For small
-    /// stores and tests; a renderer reads bricks. Chunks bypass the cache.
+    /// stores and tests; a renderer reads bricks. Chunks bypass the cache, and the samples are
+    /// not checked against the masks (nothing culls by them on this path).
     pub fn read_volume(&self) -> Result<Volume, StoreError> {
         let header = &self.meta.header;
         memory::check_fits(
@@ -329,6 +382,19 @@ impl BrickStore {
         }
         Ok(data)
     }
+}
+
+/// The minimum and maximum of `v`, `None` when a sample is not finite (or `v` is empty).
+fn finite_min_max<T: Scalar>(v: &[T]) -> Option<[f32; 2]> {
+    let mut r = [f32::INFINITY, f32::NEG_INFINITY];
+    for x in v {
+        let x = x.to_f32();
+        if !x.is_finite() {
+            return None;
+        }
+        r = [r[0].min(x), r[1].max(x)];
+    }
+    (r[0] <= r[1]).then_some(r)
 }
 
 #[cfg(test)]

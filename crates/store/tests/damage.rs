@@ -240,3 +240,36 @@ fn a_consistent_edit_fails_the_checksum() {
     edit_metadata(&s, |v| v["attributes"]["sortfirst"]["spacing"][0] = serde_json::json!(3.0));
     assert_eq!(open_error_field(&s), "sortfirst.checksum");
 }
+
+/// A store of format 1 (before the checksum) still opens; a mask edited consistently with its
+/// range is caught when the brick is read, by every reader.
+#[test]
+fn a_version_1_store_opens_and_its_masks_are_checked_on_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = make(dir.path(), Codec::Zstd);
+    let b = inner_brick(&s);
+    edit_metadata(&s, |v| {
+        let a = v["attributes"]["sortfirst"].as_object_mut().unwrap();
+        a.insert("format_version".into(), serde_json::json!(1));
+        a.remove("checksum");
+    });
+    let store = BrickStore::open(&s).unwrap();
+    assert_eq!((store.format_version(), store.is_checksummed()), (1, false));
+    assert!(store.read_bricked().is_ok(), "an unedited version 1 store reads");
+
+    edit_metadata(&s, |v| narrow_brick(v, b));
+    let store = BrickStore::open(&s).expect("consistent fields, no checksum: opens");
+    let coords = store.grid().coords(b);
+    let err = store.read_brick(b).unwrap_err();
+    match &err {
+        StoreError::BrickMetadata { brick, coords: c, field, .. } => {
+            assert_eq!((*brick, *c, field.as_str()), (b, coords, format!("sortfirst.bricks.bins[{b}]").as_str()));
+        }
+        other => panic!("expected a brick metadata error, got {other:?}"),
+    }
+    let text = err.to_string();
+    assert!(text.contains(&format!("brick {b} (grid coordinates {coords:?})")), "{text}");
+    assert!(text.contains("lacks bins") && text.contains("re-run `sortfirst convert`"), "{text}");
+    assert!(matches!(store.read_bricked(), Err(StoreError::BrickMetadata { brick, .. }) if brick == b));
+    assert!(store.read_brick(if b == 0 { 1 } else { 0 }).is_ok(), "other bricks still read");
+}
