@@ -20,7 +20,13 @@
 //! `zarr.json` (the one file that makes it an array, and the one holding the sortfirst
 //! attributes) last, and the directory is renamed into place only then. An error or a panic
 //! removes the temporary directory; a killed process leaves it behind under its temporary name
-//! (`.NAME.partial-PID-N`), without `zarr.json`, so it never looks like a store. zarrs syncs
+//! (`.NAME.partial-HOST-PID-N`), without `zarr.json`, so it never looks like a store. The next
+//! convert to the same destination removes such leftovers whose process is gone: written on
+//! this host (the host name is in the name, so on a file system shared by several nodes a live
+//! convert of another node is never touched) by a process that no longer exists
+//! (`kill(pid, 0)` fails with `ESRCH`); it reports each one it removes or leaves
+//! ([`StoreSummary::stale_partials`]). Leftovers of other hosts, of older versions (named
+//! `.NAME.partial-PID-N`, no host) and of live processes are left, and reported. zarrs syncs
 //! every file it writes (`fsync`) before returning, and the parent directory is synced after
 //! the rename, so a finished convert survives a power failure too; the per-chunk syncs are
 //! also what bounds the write speed of small chunks.
@@ -60,6 +66,19 @@ pub struct StoreSummary {
     pub sample_bytes: u64,
     /// Bytes of the store's files on disk (chunks and metadata).
     pub stored_bytes: u64,
+    /// Temporary directories of earlier converts to the same destination found beside it:
+    /// removed when their process is gone, else left (see the module documentation).
+    pub stale_partials: Vec<StalePartial>,
+}
+
+/// A temporary directory of another convert to the same destination, found before writing.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct StalePartial {
+    pub path: PathBuf,
+    /// Whether this convert removed it (its process, on this host, is gone).
+    pub removed: bool,
+    /// Why it was removed or left, for the user.
+    pub why: String,
 }
 
 /// Converts the volume file `input` (any format [`formats::read_volume`] reads) into a store at
@@ -296,16 +315,98 @@ fn check_dims(out: &Path, dims: [usize; 3]) -> Result<(), StoreError> {
     })
 }
 
-/// A fresh temporary directory beside `out`.
-fn temp_dir_for(out: &Path) -> Result<TempDir, StoreError> {
-    static COUNTER: AtomicUsize = AtomicUsize::new(0);
+/// The directory `out` is written in, and the prefix of its temporary directories' names.
+fn partial_prefix(out: &Path) -> (PathBuf, String) {
     let parent = match out.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    (parent, format!(".{name}.partial-"))
+}
+
+/// This host's name as temporary names carry it: characters other than ASCII letters, digits,
+/// `.`, `_` and `-` become `_` (so it is one path component); `unknown-host` when the system
+/// gives none.
+fn host_name() -> String {
+    let mut buf = [0u8; 256];
+    // SAFETY: the buffer is valid for its length; gethostname writes at most that many bytes.
+    let ok = unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) } == 0;
+    let len = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
+    let name: String = String::from_utf8_lossy(&buf[..len])
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-') { c } else { '_' })
+        .collect();
+    if ok && !name.is_empty() {
+        name
+    } else {
+        "unknown-host".into()
+    }
+}
+
+/// Whether process `pid` exists on this host: `kill(pid, 0)` succeeds, or fails for another
+/// reason than `ESRCH` (`EPERM`: it exists, under another user).
+fn process_exists(pid: u32) -> bool {
+    let Ok(pid) = libc::pid_t::try_from(pid) else { return false };
+    if pid <= 0 {
+        // 0 and negative pids name process groups, never a convert.
+        return true;
+    }
+    // SAFETY: signal 0 only checks that the process exists; nothing is sent.
+    if unsafe { libc::kill(pid, 0) } == 0 {
+        return true;
+    }
+    std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH)
+}
+
+/// Removes the temporary directories of earlier converts to `out` whose process, on this host,
+/// is gone, and reports every such directory found (removed or left, and why).
+fn remove_stale_partials(out: &Path) -> Vec<StalePartial> {
+    let (parent, prefix) = partial_prefix(out);
+    let host = host_name();
+    let Ok(entries) = std::fs::read_dir(&parent) else { return Vec::new() };
+    let mut found = Vec::new();
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix(&prefix) else { continue };
+        let path = entry.path();
+        if !entry.file_type().is_ok_and(|t| t.is_dir()) {
+            continue;
+        }
+        // HOST-PID-N (HOST may hold '-'), or PID-N from versions before the host was named.
+        let parts: Vec<&str> = rest.rsplitn(3, '-').collect();
+        let pid = parts.get(1).and_then(|p| p.parse::<u32>().ok());
+        let (removed, why) = match (parts.as_slice(), pid) {
+            ([n, _, h], Some(pid)) if n.parse::<u64>().is_ok() => {
+                if *h != host {
+                    (false, format!("written on host {h}; remove it there when no convert runs"))
+                } else if process_exists(pid) {
+                    (false, format!("process {pid} on this host is running"))
+                } else {
+                    match std::fs::remove_dir_all(&path) {
+                        Ok(()) => (true, format!("process {pid} on this host is gone")),
+                        Err(e) => (false, format!("process {pid} is gone, but it cannot be removed: {e}")),
+                    }
+                }
+            }
+            ([n, _], Some(pid)) if n.parse::<u64>().is_ok() => (
+                false,
+                format!("no host in its name (an older sortfirst, process {pid}); remove it if no convert writes it"),
+            ),
+            _ => continue,
+        };
+        found.push(StalePartial { path, removed, why });
+    }
+    found.sort_by(|a, b| a.path.cmp(&b.path));
+    found
+}
+
+/// A fresh temporary directory beside `out`: `.NAME.partial-HOST-PID-N`.
+fn temp_dir_for(out: &Path) -> Result<TempDir, StoreError> {
+    static COUNTER: AtomicUsize = AtomicUsize::new(0);
+    let (parent, prefix) = partial_prefix(out);
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    let path = parent.join(format!(".{name}.partial-{}-{n}", std::process::id()));
+    let path = parent.join(format!("{prefix}{}-{}-{n}", host_name(), std::process::id()));
     std::fs::create_dir(&path).map_err(|e| StoreError::io(&path, "create the temporary store directory", e))?;
     Ok(TempDir { path, keep: false })
 }
@@ -338,6 +439,7 @@ fn write_store<'s, T: StoreScalar>(
     memory::check_fits(&format!("a slab of {b} planes of {dims:?} {}", T::TYPE), need as u64)
         .map_err(|e| StoreError::volume(out, "writing slab by slab", e))?;
 
+    let stale_partials = remove_stale_partials(out);
     let tmp = temp_dir_for(out)?;
     let store = FilesystemStore::new(&tmp.path).map_err(|e| StoreError::zarr(&tmp.path, "create the store", e))?;
     let chain = codec.bytes_to_bytes(type_size).map_err(|m| StoreError::InvalidArgument {
@@ -417,6 +519,7 @@ fn write_store<'s, T: StoreScalar>(
         value_range,
         sample_bytes: header.data_bytes(),
         stored_bytes,
+        stale_partials,
     })
 }
 

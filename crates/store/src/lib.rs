@@ -23,6 +23,6 @@ mod store;
 
 pub use cache::CacheStats;
 pub use codec::Codec;
-pub use convert::{convert, convert_generated, convert_volume, MirrorAxis, StoreSummary};
+pub use convert::{convert, convert_generated, convert_volume, MirrorAxis, StalePartial, StoreSummary};
 pub use error::{BoxError, StoreError};
 pub use store::{BrickStore, DEFAULT_CACHE_BYTES};

@@ -106,4 +106,70 @@ fn a_killed_convert_leaves_no_valid_store() {
     assert!(left[0].join("c/0/0/0").is_file(), "the first chunk layer was written");
     assert!(!left[0].join("zarr.json").exists());
     assert!(BrickStore::open(&left[0]).is_err());
+
+    // The next convert to the same destination removes it (its process is gone) and says so.
+    let summary =
+        convert_generated(GeneratorKind::Cloud, [9, 9, 9], ScalarType::U8, None, &out, 8, Codec::Zstd, &mut |_, _| {})
+            .unwrap();
+    assert_eq!(summary.stale_partials.len(), 1, "{:?}", summary.stale_partials);
+    let p = &summary.stale_partials[0];
+    assert!(p.removed && p.path == left[0], "{p:?}");
+    assert!(p.why.contains(&format!("process {} on this host is gone", child.id())), "{p:?}");
+    assert_eq!(leftovers(dir.path()), vec![out]);
+}
+
+/// This host's name as the store crate writes it into temporary names.
+fn host_name() -> String {
+    let mut buf = [0u8; 256];
+    // SAFETY: the buffer is valid for its length.
+    assert_eq!(unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) }, 0);
+    let len = buf.iter().position(|&b| b == 0).unwrap();
+    let name = String::from_utf8(buf[..len].to_vec()).unwrap();
+    assert!(name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-')), "{name}");
+    name
+}
+
+/// A pid no process can have: above the kernel's limit.
+fn dead_pid() -> u64 {
+    let max: u64 = std::fs::read_to_string("/proc/sys/kernel/pid_max").unwrap().trim().parse().unwrap();
+    max + 1
+}
+
+/// Leftovers of dead processes on this host are removed; those of other hosts, of live
+/// processes, of older versions (no host in the name) and of other destinations are left.
+#[test]
+fn convert_removes_the_partials_of_dead_processes_on_this_host_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("vol.zarr");
+    let host = host_name();
+    let dead = dir.path().join(format!(".vol.zarr.partial-{host}-{}-3", dead_pid()));
+    let live = dir.path().join(format!(".vol.zarr.partial-{host}-{}-0", std::process::id()));
+    let other_host = dir.path().join(format!(".vol.zarr.partial-other-node-7-{}-0", dead_pid()));
+    let old_style = dir.path().join(format!(".vol.zarr.partial-{}-0", dead_pid()));
+    let other_dest = dir.path().join(format!(".other.zarr.partial-{host}-{}-0", dead_pid()));
+    for d in [&dead, &live, &other_host, &old_style, &other_dest] {
+        std::fs::create_dir_all(d.join("c/0/0")).unwrap();
+        std::fs::write(d.join("c/0/0/0"), b"chunk").unwrap();
+    }
+    let summary =
+        convert_generated(GeneratorKind::Shells, [9, 9, 9], ScalarType::U8, None, &out, 4, Codec::Zstd, &mut |_, _| {})
+            .unwrap();
+    let report: Vec<(&Path, bool)> = summary.stale_partials.iter().map(|p| (p.path.as_path(), p.removed)).collect();
+    let mut want = vec![
+        (dead.as_path(), true),
+        (live.as_path(), false),
+        (other_host.as_path(), false),
+        (old_style.as_path(), false),
+    ];
+    want.sort();
+    assert_eq!(report, want, "{:?}", summary.stale_partials);
+    assert!(!dead.exists());
+    for d in [&live, &other_host, &old_style, &other_dest] {
+        assert!(d.join("c/0/0/0").is_file(), "{} is left", d.display());
+    }
+    let why = |p: &Path| summary.stale_partials.iter().find(|s| s.path == p).unwrap().why.clone();
+    assert!(why(&other_host).contains("host other-node-7"), "{}", why(&other_host));
+    assert!(why(&live).contains("running"), "{}", why(&live));
+    assert!(why(&old_style).contains("no host"), "{}", why(&old_style));
+    assert!(BrickStore::open(&out).is_ok());
 }
