@@ -34,11 +34,12 @@
 use crate::codec::{zarr_data_type, zero_fill, Codec, StoreScalar};
 use crate::error::StoreError;
 use crate::metadata::{bins_of_range, StoreMetadata, ATTRIBUTE, FORMAT_VERSION};
+use crate::zarr_input::ZarrInput;
 use rayon::prelude::*;
 use sortfirst_volume::bricks::{BinMapping, ValueRange, DEFAULT_GHOST};
 use sortfirst_volume::generate::{self, GeneratorKind};
 use sortfirst_volume::volume::MAX_DIM;
-use sortfirst_volume::{formats, memory, BrickGrid, Scalar, ScalarType, Volume, VolumeHeader};
+use sortfirst_volume::{formats, memory, BrickGrid, Scalar, ScalarType, Volume, VolumeHeader, VoxelData};
 use std::borrow::Cow;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -88,6 +89,10 @@ pub struct StalePartial {
 /// The input is read whole, so it must fit the memory limit ([`memory::check_fits`]); a larger
 /// file gives [`StoreError::TooLarge`] before anything is read or written. (Generated volumes of
 /// any size stream through [`convert_generated`].) `out` must not exist.
+///
+/// A directory `input` is a Zarr v3 array: a store (rebricked, e.g. to another brick size or
+/// codec, its metadata recomputed from the samples) or a plain array another tool wrote (see
+/// [`crate::ZarrInput`]). It is streamed a slab at a time, never whole in memory.
 pub fn convert(
     input: &Path,
     out: &Path,
@@ -95,6 +100,16 @@ pub fn convert(
     codec: Codec,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<StoreSummary, StoreError> {
+    if input.is_dir() {
+        check_output(out)?;
+        let src = ZarrInput::open(input)?;
+        return match src.header().scalar_type {
+            ScalarType::U8 => from_zarr::<u8>(&src, out, brick_size, codec, progress),
+            ScalarType::U16 => from_zarr::<u16>(&src, out, brick_size, codec, progress),
+            ScalarType::I16 => from_zarr::<i16>(&src, out, brick_size, codec, progress),
+            ScalarType::F32 => from_zarr::<f32>(&src, out, brick_size, codec, progress),
+        };
+    }
     let header = formats::read_header(input).map_err(|e| StoreError::volume(input, "reading the header", e))?;
     let what = format!(
         "convert reads the input whole before bricking it; a {:?} {} volume ({}) does not fit in memory \
@@ -273,6 +288,81 @@ fn generated<T: StoreScalar>(
             .collect::<Vec<T>>();
         Ok(Cow::Owned(samples))
     })
+}
+
+fn from_zarr<T: StoreScalar>(
+    src: &ZarrInput,
+    out: &Path,
+    brick_size: usize,
+    codec: Codec,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<StoreSummary, StoreError> {
+    let header = src.header();
+    let mut planes = PlaneBuffer::new(src)?;
+    write_store::<T>(&header, out, brick_size, codec, progress, |z| {
+        let data = planes.get(z)?;
+        Ok(Cow::Owned(T::slice(&data).expect("slab in the array's type").to_vec()))
+    })
+}
+
+/// Writes the Zarr array `input` (a store or a plain array, see [`crate::ZarrInput`]) as the
+/// volume file `out`, in the format its name says ([`formats::create_writer`]), a slab of
+/// whole chunk layers at a time: the volume is never whole in memory. `progress(done, total)`
+/// is told the z-planes written. Returns the header written.
+pub fn export(input: &Path, out: &Path, progress: &mut dyn FnMut(usize, usize)) -> Result<VolumeHeader, StoreError> {
+    let src = ZarrInput::open(input)?;
+    let header = src.header();
+    let mut planes = PlaneBuffer::new(&src)?;
+    let step = planes.depth;
+    let mut writer = formats::create_writer(out, &header).map_err(|e| StoreError::output(out, e))?;
+    let nz = header.dims[2];
+    for z0 in (0..nz).step_by(step) {
+        let z = z0..(z0 + step).min(nz);
+        writer.write_slab(&planes.get(z.clone())?).map_err(|e| StoreError::output(out, e))?;
+        progress(z.end, nz);
+    }
+    writer.finish().map_err(|e| StoreError::output(out, e))?;
+    Ok(header)
+}
+
+/// The z-planes of a Zarr input, read a whole chunk layer at a time (so that a plain array
+/// whose chunks are deeper than the slabs asked for decodes each chunk about once) and kept
+/// until a later plane is asked for.
+struct PlaneBuffer<'a> {
+    src: &'a ZarrInput,
+    /// Planes per chunk layer of the input.
+    depth: usize,
+    /// The planes held, and their samples.
+    held: Range<usize>,
+    data: Option<VoxelData>,
+}
+
+impl<'a> PlaneBuffer<'a> {
+    /// Checks that two chunk layers of planes (what a read holds at most) fit the memory limit.
+    fn new(src: &'a ZarrInput) -> Result<Self, StoreError> {
+        let h = src.header();
+        let depth = src.slab_planes().clamp(1, h.dims[2]);
+        let bytes = (2 * depth * h.dims[0] * h.dims[1] * h.scalar_type.size_bytes()) as u64;
+        memory::check_fits(&format!("reading {depth} planes at a time of {:?} {}", h.dims, h.scalar_type), bytes)
+            .map_err(|e| StoreError::volume(src.path(), "reading slab by slab", e))?;
+        Ok(Self { src, depth, held: 0..0, data: None })
+    }
+
+    /// The samples of planes `z` (ascending requests reuse what is held).
+    fn get(&mut self, z: Range<usize>) -> Result<VoxelData, StoreError> {
+        if z.start < self.held.start || z.end > self.held.end {
+            let nz = self.src.header().dims[2];
+            let lo = z.start / self.depth * self.depth;
+            let hi = (z.end.div_ceil(self.depth) * self.depth).min(nz);
+            self.data = Some(self.src.read_slab(lo..hi)?);
+            self.held = lo..hi;
+        }
+        let data = self.data.as_ref().expect("planes held");
+        let h = self.src.header();
+        let plane = h.dims[0] * h.dims[1];
+        let (a, b) = ((z.start - self.held.start) * plane, (z.end - self.held.start) * plane);
+        Ok(sortfirst_volume::with_voxels!(data, |v| Scalar::wrap(v[a..b].to_vec())))
+    }
 }
 
 /// Removes the temporary directory unless the store was renamed into place.

@@ -35,6 +35,16 @@ pub enum StoreError {
         #[source]
         source: std::io::Error,
     },
+    /// The output volume file could not be written (an export of a Zarr array).
+    #[error("{path}: cannot write the volume file")]
+    Output {
+        path: PathBuf,
+        #[source]
+        source: Box<VolumeError>,
+    },
+    /// A Zarr array sortfirst cannot read as a volume (its shape, type, axis order or samples).
+    #[error("{path}: {message}")]
+    Unsupported { path: PathBuf, message: String },
     /// `convert` never replaces an existing file or directory.
     #[error("{path}: already exists; remove it first (convert never overwrites a store)")]
     Exists { path: PathBuf },
@@ -105,6 +115,10 @@ impl StoreError {
 
     pub(crate) fn zarr(path: impl Into<PathBuf>, action: impl Into<String>, source: impl Into<BoxError>) -> Self {
         Self::Zarr { path: path.into(), action: action.into(), source: source.into() }
+    }
+
+    pub(crate) fn output(path: impl Into<PathBuf>, source: VolumeError) -> Self {
+        Self::Output { path: path.into(), source: Box::new(source) }
     }
 
     /// Maps a volume-crate error about `path`: memory-limit errors become [`StoreError::TooLarge`].

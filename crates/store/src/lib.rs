@@ -20,9 +20,11 @@ mod convert;
 mod error;
 pub mod metadata;
 mod store;
+mod zarr_input;
 
 pub use cache::CacheStats;
 pub use codec::Codec;
-pub use convert::{convert, convert_generated, convert_volume, MirrorAxis, StalePartial, StoreSummary};
+pub use convert::{convert, convert_generated, convert_volume, export, MirrorAxis, StalePartial, StoreSummary};
 pub use error::{BoxError, StoreError};
 pub use store::{BrickStore, DEFAULT_CACHE_BYTES};
+pub use zarr_input::{PlainArray, ZarrInput};

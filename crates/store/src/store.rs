@@ -248,7 +248,7 @@ impl BrickStore {
 
     /// Reads the whole volume into memory, after checking it fits the memory limit. For small
     /// stores and tests; a renderer reads bricks. Chunks bypass the cache, and the samples are
-    /// not checked against the masks (nothing culls by them on this path).
+    /// not checked against the masks (see [`BrickStore::read_slab`]).
     pub fn read_volume(&self) -> Result<Volume, StoreError> {
         let header = &self.meta.header;
         memory::check_fits(
@@ -264,6 +264,20 @@ impl BrickStore {
             ScalarType::F32 => VoxelData::F32(self.read_region([0; 3], dims, None)?),
         };
         Volume::new(header, data).map_err(|e| StoreError::volume(&self.path, "the stored samples", e))
+    }
+
+    /// The z-planes `z` (whole planes, x fastest), read from their chunk layers without the
+    /// cache: what a convert of the store streams. Not checked against the masks (nothing
+    /// culls by them on this path; a convert recomputes them).
+    pub fn read_slab(&self, z: std::ops::Range<usize>) -> Result<VoxelData, StoreError> {
+        let [nx, ny, _] = self.meta.header.dims;
+        let (first, ext) = ([0, 0, z.start], [nx, ny, z.len()]);
+        Ok(match self.meta.header.scalar_type {
+            ScalarType::U8 => VoxelData::U8(self.read_region(first, ext, None)?),
+            ScalarType::U16 => VoxelData::U16(self.read_region(first, ext, None)?),
+            ScalarType::I16 => VoxelData::I16(self.read_region(first, ext, None)?),
+            ScalarType::F32 => VoxelData::F32(self.read_region(first, ext, None)?),
+        })
     }
 
     /// Reads every brick into memory, after checking the bricks fit the memory limit: the

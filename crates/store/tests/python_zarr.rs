@@ -4,8 +4,12 @@
 //! Needs python3 with zarr >= 3 (`pip install "zarr>=3"`); the test fails, not skips, without
 //! it, so CI cannot pass while the store is unreadable by other tools.
 
-use sortfirst_store::{convert_volume, Codec};
-use sortfirst_volume::{ScalarType, Volume};
+mod common;
+
+use common::assert_store_matches;
+use sortfirst_store::{convert, convert_volume, export, BrickStore, Codec, StoreError};
+use sortfirst_volume::{formats, ScalarType, Volume, VolumeHeader, VoxelData};
+use std::path::Path;
 use std::process::Command;
 
 const INSTALL: &str = r#"pip install "zarr>=3""#;
@@ -59,6 +63,97 @@ want_sum = "sha256:" + hashlib.sha256(canonical(meta)).hexdigest()
 assert meta["checksum"] == want_sum, (meta["checksum"], want_sum)
 print("zarr", zarr.__version__, "OK")
 "#;
+
+/// Writes plain Zarr v3 arrays (no sortfirst attributes) with zarr-python: one per type with
+/// chunks unlike any brick (and, for u8, an all-zero chunk zarr-python does not write), the
+/// samples beside each as raw little-endian bytes; and arrays sortfirst cannot read.
+const WRITE_PLAIN: &str = r#"
+import sys
+try:
+    import numpy as np
+    import zarr
+except ImportError as e:
+    sys.exit(f"cannot import zarr ({e}): run: pip install \"zarr>=3\"")
+d, (nx, ny, nz) = sys.argv[1], map(int, sys.argv[2:5])
+k, j, i = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
+base = (i * 7 + j * 13 + k * 29) % 50 + np.where((i * 5 + j * 3 + k) % 17 == 0, 150, 0)
+for name, dtype, vals in [("u8", "uint8", base), ("u16", "uint16", base * 200 + 3),
+                          ("i16", "int16", base * 100 - 1024), ("f32", "float32", base * 0.013 - 0.4)]:
+    vals = vals.astype(dtype)
+    if name == "u8":
+        vals[:4, :3, :5] = 0
+    a = zarr.create_array(f"{d}/{name}.zarr", shape=(nz, ny, nx), chunks=(4, 3, 5), dtype=dtype)
+    a[:] = vals
+    vals.astype("<" + vals.dtype.str[1:]).tofile(f"{d}/{name}.bin")
+zarr.create_array(f"{d}/flat.zarr", shape=(4, 5), dtype="uint8")[:] = 1
+zarr.create_array(f"{d}/i32.zarr", shape=(3, 3, 3), dtype="int32")[:] = 1
+g = zarr.open_group(f"{d}/group.zarr", mode="w")
+g.create_array("head", shape=(3, 3, 3), dtype="uint8")[:] = 1
+nan = np.zeros((3, 3, 3), "float32")
+nan[2, 1, 0] = np.nan
+zarr.create_array(f"{d}/nan.zarr", shape=(3, 3, 3), dtype="float32")[:] = nan
+print("OK")
+"#;
+
+/// The samples of `file` (raw little-endian `t`) as a volume with unit spacing.
+fn raw_volume(file: &Path, dims: [usize; 3], t: ScalarType) -> Volume {
+    let bytes = std::fs::read(file).unwrap();
+    let header =
+        VolumeHeader { dims, spacing: [1.0; 3], origin: [0.0; 3], scalar_type: t, value_scale: Default::default() };
+    Volume::new(&header, VoxelData::from_bytes(t, &bytes, false)).unwrap()
+}
+
+/// A Zarr v3 array another tool wrote is refused as a store (naming the convert that makes one)
+/// and converts, streamed, to a store that serves exactly the bricks of its samples, and to a
+/// volume file; arrays sortfirst cannot read are refused with what is wrong.
+#[test]
+fn a_plain_zarr_array_from_zarr_python_converts_to_a_store() {
+    let dir = tempfile::tempdir().unwrap();
+    let dims = [11usize, 7, 6];
+    let result = Command::new("python3")
+        .arg("-c")
+        .arg(WRITE_PLAIN)
+        .arg(dir.path())
+        .args(dims.map(|d| d.to_string()))
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run python3 ({e}): install Python 3.11+ and run: {INSTALL}"));
+    assert!(
+        result.status.success(),
+        "zarr-python could not write the arrays (needs: {INSTALL}):\n{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
+    for t in ScalarType::ALL {
+        let plain = dir.path().join(format!("{}.zarr", t.name()));
+        let vol = raw_volume(&dir.path().join(format!("{}.bin", t.name())), dims, t);
+        let err = BrickStore::open(&plain).unwrap_err();
+        assert!(matches!(&err, StoreError::Metadata { field, .. } if field == "sortfirst"), "{err}");
+        assert!(err.to_string().contains("sortfirst convert"), "{err}");
+
+        let out = dir.path().join(format!("{}-bricks.zarr", t.name()));
+        let summary = convert(&plain, &out, 4, Codec::Zstd, &mut |_, _| {}).unwrap();
+        assert_eq!(summary.header, vol.header(), "{t}");
+        assert_store_matches(&BrickStore::open(&out).unwrap(), &vol, 4, &format!("plain {t}"));
+
+        let file = dir.path().join(format!("{}.nrrd", t.name()));
+        export(&plain, &file, &mut |_, _| {}).unwrap();
+        assert!(formats::read_volume(&file).unwrap().data() == vol.data(), "{t}: exported samples differ");
+    }
+    let refused = |name: &str| {
+        convert(&dir.path().join(name), &dir.path().join("refused.zarr"), 4, Codec::Zstd, &mut |_, _| {})
+            .unwrap_err()
+            .to_string()
+    };
+    for (name, needle) in [
+        ("flat.zarr", "a 2-D array"),
+        ("i32.zarr", "sortfirst reads uint8, uint16, int16, float32"),
+        ("group.zarr", "a Zarr group, not an array: give the path of one array inside it (its arrays: head)"),
+        ("nan.zarr", "sample (0, 1, 2) is NaN"),
+    ] {
+        let err = refused(name);
+        assert!(err.contains(name) && err.contains(needle), "{name}: `{needle}` not in: {err}");
+    }
+    assert!(!dir.path().join("refused.zarr").exists());
+}
 
 #[test]
 fn zarr_python_reads_the_store() {

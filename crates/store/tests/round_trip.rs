@@ -4,7 +4,7 @@
 mod common;
 
 use common::{assert_store_matches, quiet, test_volume};
-use sortfirst_store::{convert, convert_generated, convert_volume, BrickStore, Codec, MirrorAxis, StoreError};
+use sortfirst_store::{convert, convert_generated, convert_volume, export, BrickStore, Codec, MirrorAxis, StoreError};
 use sortfirst_volume::generate::{self, GeneratorKind};
 use sortfirst_volume::{formats, Scalar, ScalarType, Volume};
 
@@ -215,4 +215,39 @@ fn bricks_read_from_many_threads_equal_bricks_read_in_order() {
             });
         }
     });
+}
+
+/// A store converts again, read slab by slab: to another brick size and codec (the metadata
+/// recomputed from the samples), and back to a volume file, with header and samples kept.
+#[test]
+fn a_store_converts_to_another_store_and_to_a_volume_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = test_volume([37, 20, 13], ScalarType::I16);
+    let mut header = vol.header();
+    header.origin = [1.5, -2.0, 0.25];
+    header.value_scale = sortfirst_volume::ValueScale { slope: 0.5, inter: -3.0 };
+    let vol = Volume::new(&header, vol.data().clone()).unwrap();
+    let first = dir.path().join("first.zarr");
+    convert_volume(&vol, &first, 8, Codec::Zstd, &mut quiet()).unwrap();
+
+    let again = dir.path().join("again.zarr");
+    let summary = convert(&first, &again, 5, Codec::BloscLz4, &mut quiet()).unwrap();
+    assert_eq!((summary.header, summary.brick_size), (vol.header(), 5));
+    assert_store_matches(&BrickStore::open(&again).unwrap(), &vol, 5, "store to store");
+
+    // Raw + sidecar keeps the origin and the value scale (NIfTI drops the origin).
+    let file = dir.path().join("back.raw");
+    let mut planes = Vec::new();
+    let written = export(&first, &file, &mut |done, _| planes.push(done)).unwrap();
+    assert_eq!(written, vol.header());
+    assert_eq!(planes, [8, 13], "one chunk layer at a time");
+    let back = formats::read_volume(&file).unwrap();
+    assert_eq!(back.header(), vol.header());
+    assert!(back.data() == vol.data(), "samples differ after store -> raw");
+
+    // Not a Zarr array: says what is missing, never "Is a directory".
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let err = convert(&empty, &dir.path().join("x.zarr"), 8, Codec::Zstd, &mut quiet()).unwrap_err();
+    assert!(err.to_string().contains("no zarr.json in it"), "{err}");
 }
