@@ -7,7 +7,7 @@ use sortfirst_cluster::VolumeSource;
 use sortfirst_render::{Classifier, Visibility};
 use sortfirst_render::{RenderParams, Shading};
 use sortfirst_scene::{Camera, TransferFunction};
-use sortfirst_store::BrickStore;
+use sortfirst_store::{BrickStore, ZarrInput};
 use sortfirst_volume::bricks::BinMapping;
 use sortfirst_volume::{formats, BrickSource, BrickedVolume, Volume, VolumeHeader};
 use std::path::Path;
@@ -175,9 +175,20 @@ impl Default for PrepareOptions {
     }
 }
 
-/// Whether `path` is a brick store (a Zarr array directory, as `sortfirst convert` writes).
+/// Whether `path` is a brick store (a Zarr array directory, as `sortfirst convert` writes), or
+/// meant as one: any directory (volume files are files), so that opening it says what is
+/// missing rather than "Is a directory".
 pub fn is_store(path: &Path) -> bool {
-    path.join("zarr.json").is_file() || path.extension().is_some_and(|e| e.eq_ignore_ascii_case("zarr"))
+    path.is_dir() || path.extension().is_some_and(|e| e.eq_ignore_ascii_case("zarr"))
+}
+
+/// The header of a volume file, a brick store or a plain Zarr v3 array, reading no sample.
+pub fn read_header(path: &Path) -> Result<VolumeHeader> {
+    if is_store(path) {
+        let input = ZarrInput::open(path).with_context(|| format!("opening the Zarr array {}", path.display()))?;
+        return Ok(input.header());
+    }
+    formats::read_header(path).with_context(|| format!("reading {}", path.display()))
 }
 
 /// Opens `path` (a volume file, read whole, or a brick store, opened) and prepares it for `tf`.

@@ -205,3 +205,90 @@ fn bad_input_gives_a_clear_error_not_a_panic() {
         assert!(err.to_lowercase().contains(&needle.to_lowercase()), "{args:?}: `{needle}` not in: {err}");
     }
 }
+
+/// The "non-empty:" line's "N of M bricks".
+fn nonempty_counts(info: &str) -> String {
+    let line =
+        info.lines().find(|l| l.starts_with("non-empty:")).unwrap_or_else(|| panic!("no non-empty line:\n{info}"));
+    line.split(" bricks").next().unwrap().trim_start_matches("non-empty:").trim().to_string()
+}
+
+/// `info`, `path` and `convert` take a store as `render` does (they said "Is a directory").
+#[test]
+fn info_path_and_convert_accept_a_store() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = small_volume(dir.path());
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    run_ok(&["convert", &vol, "-o", &p("s.zarr"), "--brick-size", "8"]);
+
+    let info = run_ok(&["info", &p("s.zarr"), "--tf", "cloud"]);
+    assert!(info.contains("40 x 36 x 32") && info.contains("brick store, format 2"), "{info}");
+    assert!(info.contains("(5 x 5 x 4) of 8 cells"), "{info}");
+    let of_file = run_ok(&["info", &vol, "--tf", "cloud", "--brick-size", "8"]);
+    assert_eq!(nonempty_counts(&info), nonempty_counts(&of_file), "the masks cull as the bricked file does");
+    let verified = run_ok(&["info", &p("s.zarr"), "--verify"]);
+    assert!(verified.contains("verified:    100 bricks"), "{verified}");
+    let out = sortfirst().args(["info", &p("s.zarr"), "--brick-size", "16"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("fixed at 8 cells"), "{err}");
+
+    run_ok(&["path", &p("s.zarr"), "--orbit", "10,4", "-o", &p("from-store.json")]);
+    run_ok(&["path", &vol, "--orbit", "10,4", "-o", &p("from-file.json")]);
+    assert_eq!(std::fs::read(p("from-store.json")).unwrap(), std::fs::read(p("from-file.json")).unwrap());
+
+    // Rebricked, then back to a volume file: the same samples render the same image.
+    run_ok(&["convert", &p("s.zarr"), "-o", &p("t.zarr"), "--brick-size", "16", "--codec", "none"]);
+    assert!(run_ok(&["info", &p("t.zarr")]).contains("of 16 cells"));
+    run_ok(&["convert", &p("t.zarr"), "-o", &p("back.nrrd")]);
+    let render = |input: &str, png: &str| {
+        run_ok(&["render", input, "--tf", "cloud", "--size", "48x40", "-o", &p(png)]);
+        png_pixels(Path::new(&p(png))).2
+    };
+    assert_eq!(render(&p("back.nrrd"), "back.png"), render(&vol, "vol.png"));
+    let out = sortfirst().args(["convert", &p("s.zarr"), "-o", &p("x.nii"), "--brick-size", "8"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--brick-size applies to a store output"), "{err}");
+}
+
+/// Zeroed masks in zarr.json rendered a black image with exit 0; now the store is refused
+/// with the field and the fix.
+#[test]
+fn a_store_with_zeroed_masks_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = small_volume(dir.path());
+    let store = dir.path().join("z.zarr");
+    run_ok(&["convert", &vol, "-o", store.to_str().unwrap(), "--brick-size", "8"]);
+    let file = store.join("zarr.json");
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    for m in v["attributes"]["sortfirst"]["bricks"]["bins"].as_array_mut().unwrap() {
+        *m = serde_json::json!("0".repeat(64));
+    }
+    std::fs::write(&file, serde_json::to_string(&v).unwrap()).unwrap();
+    let png = dir.path().join("z.png");
+    let out = sortfirst()
+        .args(["render", store.to_str().unwrap(), "--tf", "cloud", "--size", "48x40", "-o", png.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a store with zeroed masks rendered:\n{err}");
+    assert!(err.contains("sortfirst.bricks.bins[0]") && err.contains("re-run `sortfirst convert`"), "{err}");
+    assert!(!png.exists());
+}
+
+/// `convert` removes the temporary directory a killed convert to the same destination left,
+/// when its process is gone, and prints it.
+#[test]
+fn convert_removes_and_prints_stale_partials() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = small_volume(dir.path());
+    let mut buf = [0u8; 256];
+    // SAFETY: the buffer is valid for its length.
+    assert_eq!(unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) }, 0);
+    let host = String::from_utf8_lossy(&buf[..buf.iter().position(|&b| b == 0).unwrap()]).into_owned();
+    let pid_max: u64 = std::fs::read_to_string("/proc/sys/kernel/pid_max").unwrap().trim().parse().unwrap();
+    let stale = dir.path().join(format!(".v.zarr.partial-{host}-{}-0", pid_max + 1));
+    std::fs::create_dir_all(stale.join("c/0/0")).unwrap();
+    let out = run_ok(&["convert", &vol, "-o", dir.path().join("v.zarr").to_str().unwrap()]);
+    assert!(out.contains(&format!("removed stale partial store {}", stale.display())), "{out}");
+    assert!(!stale.exists());
+}

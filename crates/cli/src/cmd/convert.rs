@@ -1,32 +1,37 @@
 //! `sortfirst convert INPUT -o OUT.zarr [--brick-size N] [--codec zstd|blosc-lz4|none]`: a volume
-//! file (or a generated volume of any size, optionally doubled by its mirror image) to the
-//! bricked Zarr store, with a progress bar.
+//! file, a brick store (rebricked) or a plain Zarr v3 array (or a generated volume of any size,
+//! optionally doubled by its mirror image) to the bricked Zarr store, with a progress bar; and
+//! `convert STORE -o VOLUME.nii` (any name `sortfirst generate` writes): a store or Zarr array
+//! back to a volume file, streamed.
 
 use crate::cmd::generate::{parse_dims, parse_type};
-use crate::pipeline::DEFAULT_BRICK_SIZE;
+use crate::pipeline::{self, DEFAULT_BRICK_SIZE};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use sortfirst_store::{Codec, MirrorAxis};
+use sortfirst_volume::formats::{self, Format};
 use sortfirst_volume::generate::GeneratorKind;
 use sortfirst_volume::memory::human_bytes;
-use sortfirst_volume::ScalarType;
+use sortfirst_volume::{ScalarType, VolumeHeader};
 use std::path::PathBuf;
 use std::time::Instant;
 
 #[derive(Args)]
 pub struct ConvertArgs {
-    /// The volume file to convert (omit with --generate).
+    /// The volume file, brick store or Zarr v3 array to convert (omit with --generate).
     #[arg(required_unless_present = "generate")]
     pub input: Option<PathBuf>,
-    /// The store to write (a directory, e.g. head.zarr).
+    /// The store to write (a directory, e.g. head.zarr), or a volume file (.nii, .nii.gz,
+    /// .nrrd, .nhdr, .mha, .mhd, .raw) to write the volume in.
     #[arg(short, long)]
     pub output: PathBuf,
-    #[arg(long, default_value_t = DEFAULT_BRICK_SIZE)]
-    pub brick_size: usize,
-    /// zstd, blosc-lz4 or none.
-    #[arg(long, default_value = "zstd")]
-    pub codec: Codec,
+    /// Brick edge in cells of the store written (default 32).
+    #[arg(long)]
+    pub brick_size: Option<usize>,
+    /// Chunk compression of the store written: zstd (default), blosc-lz4 or none.
+    #[arg(long)]
+    pub codec: Option<Codec>,
     /// Stream a generated volume instead of reading a file (never whole in memory).
     #[arg(long, requires = "dims", conflicts_with = "input")]
     pub generate: Option<GeneratorKind>,
@@ -52,25 +57,36 @@ pub fn run(args: ConvertArgs) -> Result<()> {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     };
+    if Format::from_path(&args.output).is_some() {
+        let header = to_volume_file(&args, &mut progress);
+        bar.finish_and_clear();
+        let header = header?;
+        let (out, secs) = (args.output.display(), t.elapsed().as_secs_f64());
+        println!("wrote {out}: {:?} {}, {secs:.1} s", header.dims, header.scalar_type);
+        return Ok(());
+    }
+    let (brick_size, codec) = (args.brick_size.unwrap_or(DEFAULT_BRICK_SIZE), args.codec.unwrap_or_default());
     let summary = match (&args.input, args.generate, args.dims) {
-        (Some(input), None, _) => {
-            sortfirst_store::convert(input, &args.output, args.brick_size, args.codec, &mut progress)
-                .with_context(|| format!("converting {} to {}", input.display(), args.output.display()))?
-        }
+        (Some(input), None, _) => sortfirst_store::convert(input, &args.output, brick_size, codec, &mut progress)
+            .with_context(|| format!("converting {} to {}", input.display(), args.output.display()))?,
         (None, Some(kind), Some(dims)) => sortfirst_store::convert_generated(
             kind,
             dims,
             args.scalar_type,
             args.mirror,
             &args.output,
-            args.brick_size,
-            args.codec,
+            brick_size,
+            codec,
             &mut progress,
         )
         .with_context(|| format!("writing a generated {kind} to {}", args.output.display()))?,
         _ => bail!("give an INPUT file, or --generate KIND with --dims X,Y,Z"),
     };
     bar.finish_and_clear();
+    for p in &summary.stale_partials {
+        let what = if p.removed { "removed stale partial store" } else { "left partial store" };
+        println!("{what} {} ({})", p.path.display(), p.why);
+    }
     println!(
         "wrote {}: {:?} {}, {} bricks of {} ({} x {} x {}), {} of samples in {} on disk ({}), {:.1} s",
         args.output.display(),
@@ -87,4 +103,28 @@ pub fn run(args: ConvertArgs) -> Result<()> {
         t.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+/// `convert INPUT -o VOLUME.ext`: a store or Zarr array streamed into a volume file, or a volume
+/// file read whole and written in another format. The store-only flags are refused, not dropped.
+fn to_volume_file(args: &ConvertArgs, progress: &mut dyn FnMut(usize, usize)) -> Result<VolumeHeader> {
+    let out = &args.output;
+    if args.generate.is_some() {
+        bail!("-o {}: --generate writes a store; `sortfirst generate` writes a volume file", out.display());
+    }
+    for (flag, given) in [("--brick-size", args.brick_size.is_some()), ("--codec", args.codec.is_some())] {
+        if given {
+            bail!("{flag} applies to a store output; -o {} is a volume file", out.display());
+        }
+    }
+    let Some(input) = &args.input else { bail!("give an INPUT file or store") };
+    let header = if pipeline::is_store(input) {
+        sortfirst_store::export(input, out, progress)
+            .with_context(|| format!("converting {} to {}", input.display(), out.display()))?
+    } else {
+        let vol = formats::read_volume(input).with_context(|| format!("reading {}", input.display()))?;
+        formats::write_volume(out, &vol).with_context(|| format!("writing {}", out.display()))?;
+        vol.header()
+    };
+    Ok(header)
 }

@@ -1,14 +1,20 @@
-//! `sortfirst info FILE [--tf TF] [--brick-size N]`: what a volume holds, and how it bricks.
+//! `sortfirst info FILE|STORE [--tf TF] [--brick-size N] [--verify]`: what a volume holds, and
+//! how it bricks. A brick store is described from its metadata alone (no chunk is read unless
+//! `--verify` asks); a plain Zarr v3 array by its header.
 
 use crate::pipeline::{self, PrepareOptions, DEFAULT_BRICK_SIZE};
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args;
+use rayon::prelude::*;
+use sortfirst_render::Visibility;
+use sortfirst_store::{BrickStore, ZarrInput};
 use sortfirst_volume::memory::human_bytes;
-use sortfirst_volume::{formats, with_voxels, BrickSource, Scalar, Volume};
-use std::path::PathBuf;
+use sortfirst_volume::{formats, with_voxels, BrickSource, Scalar, ValueScale, Volume, VolumeHeader};
+use std::path::{Path, PathBuf};
 
 #[derive(Args)]
 pub struct InfoArgs {
+    /// A volume file, a brick store or a Zarr v3 array.
     pub file: PathBuf,
     /// Transfer function (file or built-in name) for the non-empty brick count.
     #[arg(long)]
@@ -16,40 +22,34 @@ pub struct InfoArgs {
     /// Preset name inside the --tf file.
     #[arg(long)]
     pub preset: Option<String>,
-    #[arg(long, default_value_t = DEFAULT_BRICK_SIZE)]
-    pub brick_size: usize,
+    /// Brick edge in cells for a volume file (default 32); a store's bricks are fixed.
+    #[arg(long)]
+    pub brick_size: Option<usize>,
+    /// For a store: read every brick once and check its samples against its metadata (the
+    /// masks culling relies on). A volume file is always read whole and checked.
+    #[arg(long)]
+    pub verify: bool,
 }
 
 /// Bins of the histogram summary.
 const HIST_BINS: usize = 16;
 
 pub fn run(args: InfoArgs) -> Result<()> {
+    if pipeline::is_store(&args.file) {
+        return run_zarr(&args);
+    }
+    let brick_size = args.brick_size.unwrap_or(DEFAULT_BRICK_SIZE);
     let vol = formats::read_volume(&args.file).with_context(|| format!("reading {}", args.file.display()))?;
     println!("file:        {}", args.file.display());
-    println!("dims:        {} x {} x {}", vol.dims()[0], vol.dims()[1], vol.dims()[2]);
-    println!("type:        {}", vol.scalar_type());
-    println!("spacing:     {:?}", vol.spacing());
-    println!("origin:      {:?}", vol.origin());
-    let [lo, hi] = vol.value_range();
-    let vs = vol.value_scale();
-    println!("value range: {lo} .. {hi} (stored)");
-    if vs.slope != 1.0 || vs.inter != 0.0 {
-        println!(
-            "             {} .. {} (data units: slope {}, intercept {})",
-            vs.to_data(lo as f64),
-            vs.to_data(hi as f64),
-            vs.slope,
-            vs.inter
-        );
-    }
+    print_header(&vol.header(), vol.value_range());
     println!("memory:      {}", human_bytes(vol.data().size_bytes() as u64));
     if vol.nonfinite_replaced() > 0 {
         println!("non-finite:  {} NaN/Inf samples replaced by the finite extremes", vol.nonfinite_replaced());
     }
     print_histogram(&vol);
     let tf = args.tf.as_deref().map(|t| pipeline::transfer_function(t, args.preset.as_deref())).transpose()?;
-    let opts = PrepareOptions { brick_size: args.brick_size, ..PrepareOptions::default() };
-    let bricked = sortfirst_volume::BrickedVolume::from_volume(&vol, args.brick_size).context("bricking")?;
+    let opts = PrepareOptions { brick_size, ..PrepareOptions::default() };
+    let bricked = sortfirst_volume::BrickedVolume::from_volume(&vol, brick_size).context("bricking")?;
     let g = bricked.grid();
     println!(
         "bricks:      {} ({} x {} x {}) of {} cells, {} ghost layer(s), {} stored",
@@ -80,6 +80,111 @@ pub fn run(args: InfoArgs) -> Result<()> {
             cls.bins().count()
         );
     }
+    Ok(())
+}
+
+/// Dims, type, spacing, origin and the stored value range (with data units when scaled).
+fn print_header(h: &VolumeHeader, [lo, hi]: [f32; 2]) {
+    println!("dims:        {} x {} x {}", h.dims[0], h.dims[1], h.dims[2]);
+    println!("type:        {}", h.scalar_type);
+    println!("spacing:     {:?}", h.spacing);
+    println!("origin:      {:?}", h.origin);
+    println!("value range: {lo} .. {hi} (stored)");
+    let vs = h.value_scale;
+    if vs != ValueScale::default() {
+        println!(
+            "             {} .. {} (data units: slope {}, intercept {})",
+            vs.to_data(lo as f64),
+            vs.to_data(hi as f64),
+            vs.slope,
+            vs.inter
+        );
+    }
+}
+
+/// `info` of a directory: a brick store from its metadata, or a plain Zarr array's header.
+fn run_zarr(args: &InfoArgs) -> Result<()> {
+    let path = &args.file;
+    let input = ZarrInput::open(path).with_context(|| format!("opening the Zarr array {}", path.display()))?;
+    let store = match input {
+        ZarrInput::Store(s) => s,
+        plain @ ZarrInput::Plain(_) => {
+            let h = plain.header();
+            println!("zarr array:  {} (plain Zarr v3, no sortfirst attributes)", path.display());
+            println!("dims:        {} x {} x {}", h.dims[0], h.dims[1], h.dims[2]);
+            println!("type:        {}", h.scalar_type);
+            println!("spacing:     {:?} (Zarr has no spacing field)", h.spacing);
+            println!("memory:      {}", human_bytes(h.data_bytes()));
+            println!(
+                "not a brick store (no masks to cull by): `sortfirst convert {} -o NEW.zarr` makes one",
+                path.display()
+            );
+            return Ok(());
+        }
+    };
+    let grid = store.grid();
+    if let Some(b) = args.brick_size.filter(|&b| b != grid.brick_size()) {
+        bail!(
+            "--brick-size {b}: the bricks of {} are fixed at {} cells; `sortfirst convert {} -o NEW.zarr --brick-size {b}` rebricks it",
+            path.display(),
+            grid.brick_size(),
+            path.display()
+        );
+    }
+    let h = store.header();
+    let checked = if store.is_checksummed() {
+        "attributes checksummed".to_string()
+    } else {
+        "no checksum: masks are checked as bricks are read; re-run `sortfirst convert` for one".to_string()
+    };
+    println!("store:       {} (brick store, format {}, {checked})", path.display(), store.format_version());
+    print_header(&h, store.value_range());
+    println!("memory:      {} of samples (chunks not read)", human_bytes(h.data_bytes()));
+    let counts = grid.counts();
+    let bytes = |bricks: &mut dyn Iterator<Item = usize>| -> u64 {
+        bricks.map(|b| grid.stored(grid.coords(b)).1.iter().product::<usize>() as u64).sum::<u64>()
+            * h.scalar_type.size_bytes() as u64
+    };
+    println!(
+        "bricks:      {} ({} x {} x {}) of {} cells, {} ghost layer(s), {} stored",
+        grid.n_bricks(),
+        counts[0],
+        counts[1],
+        counts[2],
+        grid.brick_size(),
+        grid.ghost(),
+        human_bytes(bytes(&mut (0..grid.n_bricks())))
+    );
+    if let Some(tf) = &args.tf {
+        let tf = pipeline::transfer_function(tf, args.preset.as_deref())?;
+        let mapping = store.bin_mapping();
+        let cls = pipeline::classifier_for(&h, store.value_range(), &mapping, &tf, &PrepareOptions::default())?;
+        let bins: Vec<_> = (0..grid.n_bricks()).map(|b| store.brick_bins(b)).collect();
+        let vis = Visibility::from_bins(bins, &cls);
+        let nonempty = bytes(&mut (0..grid.n_bricks()).filter(|&b| vis.brick_nonempty[b]));
+        println!(
+            "non-empty:   {} of {} bricks for `{}` ({}), {} bins of 256 visible (from the masks)",
+            vis.n_nonempty(),
+            grid.n_bricks(),
+            tf.name,
+            human_bytes(nonempty),
+            cls.bins().count()
+        );
+    }
+    if args.verify {
+        verify(&store, path)?;
+    }
+    Ok(())
+}
+
+/// Reads every brick of `store` once (checking its samples against its mask and range).
+fn verify(store: &BrickStore, path: &Path) -> Result<()> {
+    let n = store.grid().n_bricks();
+    (0..n)
+        .into_par_iter()
+        .try_for_each(|b| store.read_brick(b).map(drop))
+        .with_context(|| format!("verifying the bricks of {}", path.display()))?;
+    println!("verified:    {n} bricks read, every mask holds the bins its samples take");
     Ok(())
 }
 

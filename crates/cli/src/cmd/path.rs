@@ -1,16 +1,17 @@
-//! `sortfirst path VOLUME (--explore N | --orbit DEG,N) -o PATH.json`: writes a camera path
+//! `sortfirst path VOLUME|STORE (--explore N | --orbit DEG,N) -o PATH.json`: writes a camera path
 //! (keyframe times are frame numbers) that `animate --path` replays.
 
 use crate::cmd::animate;
+use crate::pipeline;
 use anyhow::{Context, Result};
 use clap::Args;
 use sortfirst_scene::camera_path::{CameraPath, Keyframe};
-use sortfirst_volume::formats;
 use std::path::PathBuf;
 
 #[derive(Args)]
 pub struct PathArgs {
-    /// The volume the path looks at (only its header is read).
+    /// The volume the path looks at: a volume file, a brick store or a Zarr array (only its
+    /// header is read).
     pub volume: PathBuf,
     /// An exploration of N frames: rotation, panning, zooming in and out.
     #[arg(long, conflicts_with = "orbit")]
@@ -25,7 +26,7 @@ pub struct PathArgs {
 }
 
 pub fn run(args: PathArgs) -> Result<()> {
-    let header = formats::read_header(&args.volume).with_context(|| format!("reading {}", args.volume.display()))?;
+    let header = pipeline::read_header(&args.volume)?;
     let cams = animate::cameras(&header, None, args.orbit, args.explore, args.camera.as_deref())?;
     let n = cams.len();
     let keyframes = cams.into_iter().enumerate().map(|(i, camera)| Keyframe { time: i as f64, camera }).collect();
