@@ -90,6 +90,8 @@ impl CameraPath {
             if !k.time.is_finite() {
                 return Err(SceneError::field(path, field(), format!("{} is not finite", k.time)));
             }
+            // Bounded, the times also span a finite interval (-1e308 to 1e308 made the
+            // position within a segment NaN).
             if k.time.abs() > MAX_FRAMES as f64 {
                 return Err(SceneError::field(
                     path,
@@ -106,16 +108,6 @@ impl CameraPath {
                 ));
             }
             k.camera.validate_as(path, &format!("keyframes[{i}].camera."))?;
-        }
-        // Finite times can still span an infinite interval (-1e308 to 1e308), which made the
-        // position within a segment NaN.
-        let (first, last) = (keyframes[0].time, keyframes[keyframes.len() - 1].time);
-        if !(last - first).is_finite() {
-            return Err(SceneError::field(
-                path,
-                format!("keyframes[{}].time", keyframes.len() - 1),
-                format!("{last} is too far from the first keyframe's {first}: the times must span a finite interval"),
-            ));
         }
         Ok(CameraPath { keyframes })
     }

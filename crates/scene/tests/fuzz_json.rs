@@ -3,7 +3,7 @@
 //! paths ([`CameraPath::from_json_file`]).
 //!
 //! Seeds: the built-in preset file and single presets in every colour space; cameras and
-//! paths written by [`Camera::to_json_file`] and [`CameraPath::to_json_file`] (perspective and
+//! paths written by [`Camera::to_json`] and [`CameraPath::to_json`] (perspective and
 //! parallel cameras, an orbit, a user exploration, unevenly spaced keyframes). A case applies 1
 //! to 4 mutations ([`sortfirst_fuzz::mutate`], mostly field-level: a number replaced by a
 //! huge, negative, NaN or empty value, a line dropped or duplicated) and reads the file from a
@@ -171,16 +171,8 @@ fn cameras() -> Vec<Camera> {
     vec![c, parallel, odd]
 }
 
-/// Text the project's writer writes, read back from a temporary file.
-fn written(write: impl FnOnce(&Path)) -> Vec<u8> {
-    let dir = tempfile::tempdir().expect("temporary directory");
-    let path = dir.path().join("seed.json");
-    write(&path);
-    std::fs::read(&path).expect("seed file")
-}
-
 fn camera_seeds() -> Vec<Vec<u8>> {
-    cameras().iter().map(|c| written(|p| c.to_json_file(p).expect("camera written"))).collect()
+    cameras().iter().map(|c| c.to_json().into_bytes()).collect()
 }
 
 fn path_seeds() -> Vec<Vec<u8>> {
@@ -199,7 +191,7 @@ fn path_seeds() -> Vec<Vec<u8>> {
         CameraPath::orbit(&cams[1], -30.0, 1),
         uneven,
     ];
-    paths.iter().map(|p| written(|f| p.to_json_file(f).expect("path written"))).collect()
+    paths.iter().map(|p| p.to_json().into_bytes()).collect()
 }
 
 #[test]
@@ -263,11 +255,24 @@ fn finding_infinite_parallel_scale_of_a_perspective_camera() {
         camera("1e308"),
         camera("2")
     );
-    assert_bad_field(CameraPath::from_json_str(&text, Path::new("path.json")), "keyframes[0].camera.parallel_scale");
+    assert_scale_refused(
+        CameraPath::from_json_str(&text, Path::new("path.json")),
+        "keyframes[0].camera.parallel_scale",
+    );
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("camera.json");
     std::fs::write(&file, camera("1e308")).unwrap();
-    assert_bad_field(Camera::from_json_file(&file), "parallel_scale");
+    assert_scale_refused(Camera::from_json_file(&file), "parallel_scale");
+}
+
+/// `1e308` for an f32 reads as infinity (then refused as `field`), or, where the workspace
+/// builds serde_json with `float_roundtrip` (a feature zarrs turns on), is refused by the
+/// JSON parser as out of range. Either way the file is refused.
+fn assert_scale_refused<T: std::fmt::Debug>(r: Result<T, SceneError>, field: &str) {
+    match r {
+        Err(SceneError::Json { source, .. }) if source.to_string().contains("out of range") => {}
+        other => assert_bad_field(other, field),
+    }
 }
 
 /// `{"keyframes": [...]}` with the cameras `positions` (looking at the origin) at `times`.
@@ -297,11 +302,11 @@ fn finding_keyframes_a_subnormal_time_apart() {
 }
 
 /// Finite keyframe times spanning an infinite interval (`-1e308` to `1e308`) made every
-/// camera between them NaN.
+/// camera between them NaN; times are now bounded by `MAX_FRAMES`, the first refused.
 #[test]
 fn finding_keyframe_times_spanning_an_infinite_interval() {
     let text = path_text(&["-1e308", "1e308"], &[[10, 0, 0], [0, 10, 0]]);
-    assert_bad_field(CameraPath::from_json_str(&text, Path::new("path.json")), "keyframes[1].time");
+    assert_bad_field(CameraPath::from_json_str(&text, Path::new("path.json")), "keyframes[0].time");
 }
 
 /// Nodes at -1e308 and 1e308 (finite, ascending, so accepted) gave NaN opacity and colour at

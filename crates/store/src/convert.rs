@@ -20,20 +20,27 @@
 //! `zarr.json` (the one file that makes it an array, and the one holding the sortfirst
 //! attributes) last, and the directory is renamed into place only then. An error or a panic
 //! removes the temporary directory; a killed process leaves it behind under its temporary name
-//! (`.NAME.partial-PID-N`), without `zarr.json`, so it never looks like a store. zarrs syncs
+//! (`.NAME.partial-HOST-PID-N`), without `zarr.json`, so it never looks like a store. The next
+//! convert to the same destination removes such leftovers whose process is gone: written on
+//! this host (the host name is in the name, so on a file system shared by several nodes a live
+//! convert of another node is never touched) by a process that no longer exists
+//! (`kill(pid, 0)` fails with `ESRCH`); it reports each one it removes or leaves
+//! ([`StoreSummary::stale_partials`]). Leftovers of other hosts, of older versions (named
+//! `.NAME.partial-PID-N`, no host) and of live processes are left, and reported. zarrs syncs
 //! every file it writes (`fsync`) before returning, and the parent directory is synced after
 //! the rename, so a finished convert survives a power failure too; the per-chunk syncs are
 //! also what bounds the write speed of small chunks.
 
 use crate::codec::{zarr_data_type, zero_fill, Codec, StoreScalar};
 use crate::error::StoreError;
-use crate::metadata::{bins_of_range, StoreMetadata, ATTRIBUTE};
+use crate::metadata::{bins_of_range, StoreMetadata, ATTRIBUTE, FORMAT_VERSION};
+use crate::zarr_input::ZarrInput;
 use rayon::prelude::*;
 use sortfirst_volume::bricks::{BinMapping, ValueRange, DEFAULT_GHOST};
 use sortfirst_volume::generate::{self, GeneratorKind};
 use sortfirst_volume::output::{temporary_sibling, Temporary};
 use sortfirst_volume::volume::MAX_DIM;
-use sortfirst_volume::{formats, memory, BrickGrid, Scalar, ScalarType, Volume, VolumeHeader};
+use sortfirst_volume::{formats, memory, BrickGrid, Scalar, ScalarType, Volume, VolumeHeader, VoxelData};
 use std::borrow::Cow;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -60,6 +67,19 @@ pub struct StoreSummary {
     pub sample_bytes: u64,
     /// Bytes of the store's files on disk (chunks and metadata).
     pub stored_bytes: u64,
+    /// Temporary directories of earlier converts to the same destination found beside it:
+    /// removed when their process is gone, else left (see the module documentation).
+    pub stale_partials: Vec<StalePartial>,
+}
+
+/// A temporary directory of another convert to the same destination, found before writing.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct StalePartial {
+    pub path: PathBuf,
+    /// Whether this convert removed it (its process, on this host, is gone).
+    pub removed: bool,
+    /// Why it was removed or left, for the user.
+    pub why: String,
 }
 
 /// Converts the volume file `input` (any format [`formats::read_volume`] reads) into a store at
@@ -69,6 +89,10 @@ pub struct StoreSummary {
 /// The input is read whole, so it must fit the memory limit ([`memory::check_fits`]); a larger
 /// file gives [`StoreError::TooLarge`] before anything is read or written. (Generated volumes of
 /// any size stream through [`convert_generated`].) `out` must not exist.
+///
+/// A directory `input` is a Zarr v3 array: a store (rebricked, e.g. to another brick size or
+/// codec, its metadata recomputed from the samples) or a plain array another tool wrote (see
+/// [`crate::ZarrInput`]). It is streamed a slab at a time, never whole in memory.
 pub fn convert(
     input: &Path,
     out: &Path,
@@ -76,6 +100,16 @@ pub fn convert(
     codec: Codec,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<StoreSummary, StoreError> {
+    if input.is_dir() {
+        check_output(out)?;
+        let src = ZarrInput::open(input)?;
+        return match src.header().scalar_type {
+            ScalarType::U8 => from_zarr::<u8>(&src, out, brick_size, codec, progress),
+            ScalarType::U16 => from_zarr::<u16>(&src, out, brick_size, codec, progress),
+            ScalarType::I16 => from_zarr::<i16>(&src, out, brick_size, codec, progress),
+            ScalarType::F32 => from_zarr::<f32>(&src, out, brick_size, codec, progress),
+        };
+    }
     let header = formats::read_header(input).map_err(|e| StoreError::volume(input, "reading the header", e))?;
     let what = format!(
         "convert reads the input whole before bricking it; a {:?} {} volume ({}) does not fit in memory \
@@ -256,6 +290,81 @@ fn generated<T: StoreScalar>(
     })
 }
 
+fn from_zarr<T: StoreScalar>(
+    src: &ZarrInput,
+    out: &Path,
+    brick_size: usize,
+    codec: Codec,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<StoreSummary, StoreError> {
+    let header = src.header();
+    let mut planes = PlaneBuffer::new(src)?;
+    write_store::<T>(&header, out, brick_size, codec, progress, |z| {
+        let data = planes.get(z)?;
+        Ok(Cow::Owned(T::slice(&data).expect("slab in the array's type").to_vec()))
+    })
+}
+
+/// Writes the Zarr array `input` (a store or a plain array, see [`crate::ZarrInput`]) as the
+/// volume file `out`, in the format its name says ([`formats::create_writer`]), a slab of
+/// whole chunk layers at a time: the volume is never whole in memory. `progress(done, total)`
+/// is told the z-planes written. Returns the header written.
+pub fn export(input: &Path, out: &Path, progress: &mut dyn FnMut(usize, usize)) -> Result<VolumeHeader, StoreError> {
+    let src = ZarrInput::open(input)?;
+    let header = src.header();
+    let mut planes = PlaneBuffer::new(&src)?;
+    let step = planes.depth;
+    let mut writer = formats::create_writer(out, &header).map_err(|e| StoreError::output(out, e))?;
+    let nz = header.dims[2];
+    for z0 in (0..nz).step_by(step) {
+        let z = z0..(z0 + step).min(nz);
+        writer.write_slab(&planes.get(z.clone())?).map_err(|e| StoreError::output(out, e))?;
+        progress(z.end, nz);
+    }
+    writer.finish().map_err(|e| StoreError::output(out, e))?;
+    Ok(header)
+}
+
+/// The z-planes of a Zarr input, read a whole chunk layer at a time (so that a plain array
+/// whose chunks are deeper than the slabs asked for decodes each chunk about once) and kept
+/// until a later plane is asked for.
+struct PlaneBuffer<'a> {
+    src: &'a ZarrInput,
+    /// Planes per chunk layer of the input.
+    depth: usize,
+    /// The planes held, and their samples.
+    held: Range<usize>,
+    data: Option<VoxelData>,
+}
+
+impl<'a> PlaneBuffer<'a> {
+    /// Checks that two chunk layers of planes (what a read holds at most) fit the memory limit.
+    fn new(src: &'a ZarrInput) -> Result<Self, StoreError> {
+        let h = src.header();
+        let depth = src.slab_planes().clamp(1, h.dims[2]);
+        let bytes = (2 * depth * h.dims[0] * h.dims[1] * h.scalar_type.size_bytes()) as u64;
+        memory::check_fits(&format!("reading {depth} planes at a time of {:?} {}", h.dims, h.scalar_type), bytes)
+            .map_err(|e| StoreError::volume(src.path(), "reading slab by slab", e))?;
+        Ok(Self { src, depth, held: 0..0, data: None })
+    }
+
+    /// The samples of planes `z` (ascending requests reuse what is held).
+    fn get(&mut self, z: Range<usize>) -> Result<VoxelData, StoreError> {
+        if z.start < self.held.start || z.end > self.held.end {
+            let nz = self.src.header().dims[2];
+            let lo = z.start / self.depth * self.depth;
+            let hi = (z.end.div_ceil(self.depth) * self.depth).min(nz);
+            self.data = Some(self.src.read_slab(lo..hi)?);
+            self.held = lo..hi;
+        }
+        let data = self.data.as_ref().expect("planes held");
+        let h = self.src.header();
+        let plane = h.dims[0] * h.dims[1];
+        let (a, b) = ((z.start - self.held.start) * plane, (z.end - self.held.start) * plane);
+        Ok(sortfirst_volume::with_voxels!(data, |v| Scalar::wrap(v[a..b].to_vec())))
+    }
+}
+
 /// `out` must not exist and must have a name.
 fn check_output(out: &Path) -> Result<(), StoreError> {
     if out.file_name().is_none() {
@@ -282,7 +391,74 @@ fn check_dims(out: &Path, dims: [usize; 3]) -> Result<(), StoreError> {
     })
 }
 
-/// A fresh temporary directory `.NAME.partial-PID-N` beside `out`, registered so that a signal
+/// The directory `out` is written in, and the prefix of its temporary directories' names.
+fn partial_prefix(out: &Path) -> (PathBuf, String) {
+    let parent = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    (parent, format!(".{name}.partial-"))
+}
+
+/// Whether process `pid` exists on this host: `kill(pid, 0)` succeeds, or fails for another
+/// reason than `ESRCH` (`EPERM`: it exists, under another user).
+fn process_exists(pid: u32) -> bool {
+    let Ok(pid) = libc::pid_t::try_from(pid) else { return false };
+    if pid <= 0 {
+        // 0 and negative pids name process groups, never a convert.
+        return true;
+    }
+    // SAFETY: signal 0 only checks that the process exists; nothing is sent.
+    if unsafe { libc::kill(pid, 0) } == 0 {
+        return true;
+    }
+    std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH)
+}
+
+/// Removes the temporary directories of earlier converts to `out` whose process, on this host,
+/// is gone, and reports every such directory found (removed or left, and why).
+fn remove_stale_partials(out: &Path) -> Vec<StalePartial> {
+    let (parent, prefix) = partial_prefix(out);
+    let host = sortfirst_volume::output::host_name();
+    let Ok(entries) = std::fs::read_dir(&parent) else { return Vec::new() };
+    let mut found = Vec::new();
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix(&prefix) else { continue };
+        let path = entry.path();
+        if !entry.file_type().is_ok_and(|t| t.is_dir()) {
+            continue;
+        }
+        // HOST-PID-N (HOST may hold '-'), or PID-N from versions before the host was named.
+        let parts: Vec<&str> = rest.rsplitn(3, '-').collect();
+        let pid = parts.get(1).and_then(|p| p.parse::<u32>().ok());
+        let (removed, why) = match (parts.as_slice(), pid) {
+            ([n, _, h], Some(pid)) if n.parse::<u64>().is_ok() => {
+                if *h != host {
+                    (false, format!("written on host {h}; remove it there when no convert runs"))
+                } else if process_exists(pid) {
+                    (false, format!("process {pid} on this host is running"))
+                } else {
+                    match std::fs::remove_dir_all(&path) {
+                        Ok(()) => (true, format!("process {pid} on this host is gone")),
+                        Err(e) => (false, format!("process {pid} is gone, but it cannot be removed: {e}")),
+                    }
+                }
+            }
+            ([n, _], Some(pid)) if n.parse::<u64>().is_ok() => (
+                false,
+                format!("no host in its name (an older sortfirst, process {pid}); remove it if no convert writes it"),
+            ),
+            _ => continue,
+        };
+        found.push(StalePartial { path, removed, why });
+    }
+    found.sort_by(|a, b| a.path.cmp(&b.path));
+    found
+}
+
+/// A fresh temporary directory `.NAME.partial-HOST-PID-N` beside `out`, registered so that a signal
 /// removes it ([`Temporary`]).
 fn temp_dir_for(out: &Path) -> Result<Temporary, StoreError> {
     let dir = match out.parent() {
@@ -324,6 +500,7 @@ fn write_store<'s, T: StoreScalar>(
     memory::check_fits(&format!("a slab of {b} planes of {dims:?} {}", T::TYPE), need as u64)
         .map_err(|e| StoreError::volume(out, "writing slab by slab", e))?;
 
+    let stale_partials = remove_stale_partials(out);
     let tmp = temp_dir_for(out)?;
     let store = FilesystemStore::new(tmp.path()).map_err(|e| StoreError::zarr(tmp.path(), "create the store", e))?;
     let chain = codec.bytes_to_bytes(type_size).map_err(|m| StoreError::InvalidArgument {
@@ -368,7 +545,16 @@ fn write_store<'s, T: StoreScalar>(
     let value_range = ranges.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |a, r| [a[0].min(r[0]), a[1].max(r[1])]);
     let mapping = BinMapping { min: value_range[0], max: value_range[1] };
     let bins = ranges.iter().map(|r| bins_of_range(*r, &mapping)).collect();
-    let meta = StoreMetadata { header: header.clone(), value_range, brick_size: b, ghost: DEFAULT_GHOST, bins, ranges };
+    let meta = StoreMetadata {
+        format_version: FORMAT_VERSION,
+        checksummed: true,
+        header: header.clone(),
+        value_range,
+        brick_size: b,
+        ghost: DEFAULT_GHOST,
+        bins,
+        ranges,
+    };
     array.attributes_mut().insert(ATTRIBUTE.to_string(), meta.to_json());
     array.store_metadata().map_err(|e| StoreError::zarr(tmp.path(), "write zarr.json", e))?;
     drop(array);
@@ -393,6 +579,7 @@ fn write_store<'s, T: StoreScalar>(
         value_range,
         sample_bytes: header.data_bytes(),
         stored_bytes,
+        stale_partials,
     })
 }
 

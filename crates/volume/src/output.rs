@@ -152,34 +152,41 @@ pub fn claim_stdout() -> Result<(), VolumeError> {
 }
 
 fn stdout_data() -> Result<&'static File, VolumeError> {
+    static CLAIM: Mutex<()> = Mutex::new(());
+    let _once = CLAIM.lock().unwrap_or_else(|e| e.into_inner());
     if let Some(f) = STDOUT_DATA.get() {
         return Ok(f);
     }
+    let file = take_stdout()?;
+    Ok(STDOUT_DATA.get_or_init(|| file))
+}
+
+/// A new descriptor of standard output, with standard error put in its place as descriptor 1.
+#[cfg(unix)]
+fn take_stdout() -> Result<File, VolumeError> {
+    use std::os::fd::{AsFd, AsRawFd};
     let err = |e| VolumeError::io("-", e);
-    #[cfg(unix)]
-    let file = {
-        use std::os::fd::{AsFd, AsRawFd, FromRawFd, OwnedFd};
-        std::io::stdout().flush().map_err(err)?;
-        let data: OwnedFd = std::io::stdout().as_fd().try_clone_to_owned().map_err(err)?;
-        // SAFETY: dup2 on descriptors this process owns: standard error onto standard output.
-        if unsafe { libc::dup2(std::io::stderr().as_fd().as_raw_fd(), 1) } < 0 {
-            return Err(err(std::io::Error::last_os_error()));
-        }
-        // SAFETY: `data` is an owned descriptor, moved into the File.
-        unsafe { File::from_raw_fd(std::os::fd::IntoRawFd::into_raw_fd(data)) }
-    };
-    #[cfg(not(unix))]
-    let file: File = return Err(VolumeError::Output {
+    std::io::stdout().flush().map_err(err)?;
+    let data = std::io::stdout().as_fd().try_clone_to_owned().map_err(err)?;
+    // SAFETY: dup2 on descriptors this process owns: standard error onto standard output.
+    if unsafe { libc::dup2(std::io::stderr().as_fd().as_raw_fd(), 1) } < 0 {
+        return Err(err(std::io::Error::last_os_error()));
+    }
+    Ok(File::from(data))
+}
+
+#[cfg(not(unix))]
+fn take_stdout() -> Result<File, VolumeError> {
+    Err(VolumeError::Output {
         path: "-".into(),
         message: "writing to standard output is supported on Unix only; give a file path".into(),
-    });
-    Ok(STDOUT_DATA.get_or_init(|| file))
+    })
 }
 
 /// Temporary files and directories that exist now, removed by [`remove_temporaries`].
 static TEMPORARIES: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 
-/// A temporary file or directory (`.NAME.tmp-PID-N`, a store's `.NAME.partial-…`) that exists
+/// A temporary file or directory (`.NAME.tmp-HOST-PID-N`, a store's `.NAME.partial-…`) that exists
 /// until its work is renamed into place. Dropped before [`Temporary::keep`], it removes the
 /// path; while it lives, [`remove_temporaries`] removes it on a signal.
 #[derive(Debug)]
@@ -243,13 +250,40 @@ pub fn remove_temporaries(hold: bool) {
     }
 }
 
-/// The temporary sibling `.NAME.tmp-PID-N` of `dest`.
+/// The temporary sibling `.NAME.KIND-HOST-PID-N` of `dest` (`KIND`: `tmp` for files, `partial`
+/// for stores). The host and process name the writer, so a later run can tell a leftover of a
+/// dead process on this host from the work of a live one, even on a shared file system.
 pub fn temporary_sibling(dest: &Path, kind: &str) -> PathBuf {
     static COUNTER: AtomicU64 = AtomicU64::new(0);
     let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);
     let dir = dest.parent().unwrap_or(Path::new(""));
-    dir.join(format!(".{name}.{kind}-{}-{n}", std::process::id()))
+    dir.join(format!(".{name}.{kind}-{}-{}-{n}", host_name(), std::process::id()))
+}
+
+/// This host's name as temporary names carry it: characters other than ASCII letters, digits,
+/// `.`, `_` and `-` become `_` (so it is one path component); `unknown-host` when the system
+/// gives none.
+pub fn host_name() -> String {
+    static NAME: OnceLock<String> = OnceLock::new();
+    NAME.get_or_init(|| {
+        #[cfg(unix)]
+        {
+            let mut buf = [0u8; 256];
+            // SAFETY: the buffer is valid for its length; gethostname writes at most that many bytes.
+            let ok = unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) } == 0;
+            let len = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
+            let name: String = String::from_utf8_lossy(&buf[..len])
+                .chars()
+                .map(|c| if c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-') { c } else { '_' })
+                .collect();
+            if ok && !name.is_empty() {
+                return name;
+            }
+        }
+        "unknown-host".into()
+    })
+    .clone()
 }
 
 impl Write for OutputFile {

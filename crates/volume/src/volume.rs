@@ -74,6 +74,13 @@ impl VolumeHeader {
     /// dimension in `1..=MAX_DIM`, spacing in [`SPACING_RANGE`], a box within
     /// [`MAX_COORDINATE`] (and [`MAX_COORDINATE_IN_SPACINGS`]), a usable value scale.
     pub fn validate(&self, path: &Path, dims_field: &str, spacing_field: &str) -> Result<(), VolumeError> {
+        self.validate_shape(path, dims_field, spacing_field)?;
+        memory::check_fits(&format!("{} ({:?} {})", path.display(), self.dims, self.scalar_type), self.data_bytes())
+    }
+
+    /// [`VolumeHeader::validate`] without the memory limit: for volumes that are never whole in
+    /// memory (a header of a file to stream or brick, a brick store).
+    pub fn validate_shape(&self, path: &Path, dims_field: &str, spacing_field: &str) -> Result<(), VolumeError> {
         for (axis, &d) in self.dims.iter().enumerate() {
             if d == 0 || d as u64 > MAX_DIM {
                 return Err(VolumeError::field(
@@ -131,7 +138,7 @@ impl VolumeHeader {
                 format!("slope {} / intercept {} must be finite, slope non-zero", vs.slope, vs.inter),
             ));
         }
-        memory::check_fits(&format!("{} ({:?} {})", path.display(), self.dims, self.scalar_type), self.data_bytes())
+        Ok(())
     }
 }
 

@@ -157,19 +157,16 @@ pub(crate) struct Layout {
     pub payload: payload::Payload,
 }
 
-/// Checks a header's shape, spacing, origin and value scale with
-/// [`VolumeHeader::validate`], but not the memory limit: a header may describe a volume larger
-/// than memory (to be bricked or streamed); only allocating it in memory must fit.
+/// Checks a header's shape, spacing, origin and value scale ([`VolumeHeader::validate_shape`]),
+/// but not the memory limit: a header may describe a volume larger than memory (to be bricked
+/// or streamed); only allocating it in memory must fit.
 pub(crate) fn check_shape(
     header: &VolumeHeader,
     path: &Path,
     dims_field: &str,
     spacing_field: &str,
 ) -> Result<(), VolumeError> {
-    match header.validate(path, dims_field, spacing_field) {
-        Err(VolumeError::TooLarge { .. }) => Ok(()),
-        other => other,
-    }
+    header.validate_shape(path, dims_field, spacing_field)
 }
 
 /// Dimensions from signed header values: a negative extent is reported as such (and zero or
