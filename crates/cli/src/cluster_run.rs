@@ -33,8 +33,8 @@ pub struct ClusterArgs {
     /// frame's unit times), or static (uniform mesh).
     #[arg(long, default_value = "cost")]
     pub balance: Balancer,
-    /// Pixels per cost cell along each axis.
-    #[arg(long, default_value_t = DEFAULT_COST_FACTOR)]
+    /// Pixels per cost cell along each axis (at least 1).
+    #[arg(long, default_value_t = DEFAULT_COST_FACTOR, value_parser = parse_cost_factor)]
     pub cost_factor: usize,
     /// Network to price communication with: gigabit, sdr, ddr, or measured.
     #[arg(long, default_value = "gigabit")]
@@ -75,6 +75,16 @@ pub struct ClusterArgs {
     /// Sort-last: run-length encode empty pixels on every transfer (as IceT does).
     #[arg(long)]
     pub rle: bool,
+}
+
+/// A `--cost-factor` value: pixels per cost cell, at least 1.
+pub fn parse_cost_factor(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(f) if f >= 1 => Ok(f),
+        _ => Err(format!(
+            "`{s}`: expected a whole number of pixels per cost cell, at least 1 (default {DEFAULT_COST_FACTOR})"
+        )),
+    }
 }
 
 /// A `--unit-memory` value: a positive size such as 850MiB or 2GiB.

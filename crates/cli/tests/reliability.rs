@@ -392,6 +392,10 @@ fn flags_out_of_their_range_are_refused_with_the_range() {
         refused(&["render", &vol, "--tf", "grey-ramp", &flag, "-o", s(&out)], &["(0, 1]"]);
     }
     refused(&["render", &vol, "--tf", "grey-ramp", "--preset", "nope", "-o", s(&out)], &["--preset nope", "built-in"]);
+    refused(
+        &["render", &vol, "--tf", "grey-ramp", "--units", "2", "--cost-factor", "0", "-o", s(&out)],
+        &["at least 1"],
+    );
     refused(&["info", &vol, "--tf", "cloud", "--preset", "nope"], &["--preset nope"]);
     for size in ["100000", "1"] {
         refused(&["render", &vol, "--tf", "grey-ramp", "--brick-size", size, "-o", s(&out)], &["between 2 and 512"]);
