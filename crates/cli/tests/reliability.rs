@@ -81,8 +81,8 @@ fn an_output_fifo_is_written_in_place_and_stays_a_fifo() {
 
 #[test]
 fn a_character_device_is_written_in_place() {
-    // /dev/null is only opened for writing (the rule keeps it a device; without it the PNG
-    // was renamed over it, as root).
+    // /dev/null and /dev/full are only opened for writing (the rule keeps them devices; without
+    // it the PNG was renamed over them, as root).
     let dir = tempfile::tempdir().unwrap();
     let vol = small_volume(dir.path());
     let mut args = vec!["render", &vol];
@@ -92,6 +92,12 @@ fn a_character_device_is_written_in_place() {
     common::assert_ok(&out, &args);
     assert!(std::fs::metadata("/dev/null").unwrap().file_type().is_char_device());
     assert!(String::from_utf8_lossy(&out.stderr).contains("\"render_ms\""), "the stats went to /dev/stderr");
+    // A device that refuses the bytes is an error, and stays the device.
+    let mut args = vec!["render", &vol];
+    args.extend(RENDER_SMALL);
+    args.extend(["-o", "/dev/full"]);
+    refused(&args, &["/dev/full", "no space left"]);
+    assert!(std::fs::metadata("/dev/full").unwrap().file_type().is_char_device());
 }
 
 #[test]
