@@ -84,11 +84,6 @@ impl Target {
         Err(refuse(&format!("it is not a regular file{through}")))
     }
 
-    /// Whether the bytes can be patched after writing (only regular files).
-    pub fn is_seekable(&self) -> bool {
-        matches!(self, Target::File(_))
-    }
-
     /// An identity of the file this target writes, to tell whether two output paths name the
     /// same file: the device and inode of an existing file, else the path of a file still to
     /// be created with its directory resolved.
@@ -345,11 +340,6 @@ impl OutputFile {
     /// Whether the file can be patched after writing.
     pub fn is_seekable(&self) -> bool {
         self.replace.is_some()
-    }
-
-    /// The path as given.
-    pub fn path(&self) -> &Path {
-        &self.named
     }
 
     /// Flushes the file to disk and, for a replaced file, renames it into place.
