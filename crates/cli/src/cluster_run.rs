@@ -3,22 +3,15 @@
 //! `--unit-memory`, `--cache`, `--precache`, `--loader-threads`; `--occlusion-culling`,
 //! `--chunks`), the run itself, and the per-unit table of the stages.
 
-use crate::pipeline::{check_frame_memory, Prepared};
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::Args;
+use sortfirst::{CacheChoice, SortFirst, SortLastOptions, Units};
 use sortfirst_balance::{Balancer, DEFAULT_COST_FACTOR};
-use sortfirst_cache::{Budget, CacheConfig, Policy};
-use sortfirst_cluster::image_gather::draw_partition;
-use sortfirst_cluster::{
-    frame_bytes, render_frame, run_units, Backend, FrameOptions, FrameOutput, FrameReport, Scene, UnitState,
-};
+use sortfirst_cache::Policy;
+use sortfirst_cluster::{Backend, FrameOptions, FrameReport};
 use sortfirst_comm::NetworkChoice;
-use sortfirst_render::RenderParams;
-use sortfirst_scene::Camera;
 use sortfirst_sortlast::CompositeMethod;
 use sortfirst_volume::memory::human_bytes;
-use sortfirst_volume::BrickSource;
-use std::sync::Mutex;
 
 #[derive(Args, Clone)]
 pub struct ClusterArgs {
@@ -110,111 +103,42 @@ impl ClusterArgs {
         self.units.is_some() || self.unit_memory.is_some() || self.occlusion_culling == "on" || self.sort_last()
     }
 
-    /// How many of `n` units run in this process (one per rank under MPI).
-    pub fn units_here(&self, n: usize) -> usize {
-        if self.cluster == Backend::Mpi {
-            1
-        } else {
-            n
-        }
-    }
-
     pub fn sort_last(&self) -> bool {
         self.distribution == "sort-last"
     }
 
-    pub fn frame_options(&self) -> Result<FrameOptions> {
+    /// `n` units on the chosen backend.
+    pub fn units(&self, n: usize) -> Units {
+        Units::new(self.cluster, n)
+    }
+
+    /// The sort-first settings of the flags.
+    pub fn sort_first(&self) -> Result<SortFirst> {
         if self.chunks == 0 {
             bail!("--chunks must be at least 1");
         }
-        Ok(FrameOptions {
+        let frame = FrameOptions {
             balancer: self.balance,
             cost_factor: self.cost_factor,
             occlusion_chunks: (self.occlusion_culling == "on").then_some(self.chunks),
-        })
-    }
-
-    /// Each unit's cache, if it has one: with `--unit-memory`, or for a brick store (then the
-    /// memory limit divided among the `n` units).
-    pub fn cache_config(&self, prep: &Prepared, n: usize) -> Option<CacheConfig> {
-        let budget = match self.unit_memory {
-            Some(b) => b,
-            None if prep.is_store() => sortfirst_volume::memory::limit_bytes() / n.max(1) as u64,
-            None => return None,
         };
         let policy = match self.cache.as_str() {
             "lru" => Policy::Lru,
             _ => Policy::Proximity { precache: self.precache },
         };
-        let budget = Budget::bytes(usize::try_from(budget).unwrap_or(usize::MAX));
-        Some(CacheConfig::new(budget, policy).with_threads(self.loader_threads))
+        let cache = CacheChoice { unit_memory: self.unit_memory, policy, loader_threads: self.loader_threads };
+        Ok(SortFirst { frame, cache, show_partition: self.show_partition })
+    }
+
+    /// The sort-last settings of the flags.
+    pub fn sort_last_options(&self) -> SortLastOptions {
+        SortLastOptions { method: self.composite, rle: self.rle }
     }
 }
 
 /// Whether this process shows results: always, except MPI ranks other than 0.
 pub fn is_display_rank() -> bool {
     sortfirst_comm::mpi_rank_and_size().is_none_or(|(rank, _)| rank == 0)
-}
-
-/// Renders `cameras` on `n` units; `sink` receives each frame's output at the display unit,
-/// with the partition drawn when asked.
-pub fn run_frames(
-    prep: &Prepared,
-    params: RenderParams,
-    (width, height): (usize, usize),
-    cameras: &[Camera],
-    args: &ClusterArgs,
-    n: usize,
-    sink: impl FnMut(FrameOutput) -> Result<()> + Send,
-) -> Result<()> {
-    let scene = Scene {
-        volume: &prep.source,
-        visibility: &prep.visibility,
-        classifier: &prep.classifier,
-        params,
-        width,
-        height,
-    };
-    let opts = args.frame_options()?;
-    let cache = args.cache_config(prep, n);
-    if let Some(c) = &cache {
-        check_budget(prep, c.budget.get())?;
-    }
-    let resumable = cache.is_some() || opts.occlusion_chunks.is_some();
-    check_frame_memory((width, height), n, "sort-first", frame_bytes(width, height, resumable))?;
-    let sink = Mutex::new(sink);
-    let show = args.show_partition;
-    run_units(args.cluster, n, |comm| {
-        let mut state = match cache {
-            Some(c) => UnitState::with_cache(comm.size(), width, height, &prep.source, c),
-            None => UnitState::new(comm.size(), width, height),
-        };
-        for cam in cameras {
-            if let Some(mut out) = render_frame(comm, &scene, cam, &mut state, &opts)? {
-                if show {
-                    draw_partition(&mut out.image, width, &out.partition);
-                }
-                let mut sink = sink.lock().expect("sink lock");
-                (*sink)(out).map_err(|e| sortfirst_cluster::ClusterError::Sink(format!("{e:#}")))?;
-            }
-        }
-        Ok(())
-    })
-    .with_context(|| format!("running {n} units on the {} backend", args.cluster))
-}
-
-/// A budget must hold the largest brick, or nothing can be loaded.
-fn check_budget(prep: &Prepared, budget: usize) -> Result<()> {
-    let source = &prep.source;
-    let largest = (0..source.grid().n_bricks()).map(|b| source.brick_bytes(b)).max().unwrap_or(0);
-    if budget < largest {
-        bail!(
-            "--unit-memory {}: smaller than one brick ({}); give at least that, or use smaller bricks",
-            human_bytes(budget as u64),
-            human_bytes(largest as u64)
-        );
-    }
-    Ok(())
 }
 
 /// Prints the per-unit table of one frame's stages.

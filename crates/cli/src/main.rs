@@ -2,12 +2,13 @@
 
 mod cluster_run;
 mod cmd;
+mod mode;
 mod output;
 mod pipeline;
 mod shadow_run;
 mod sortlast_run;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -51,8 +52,12 @@ fn main() -> ExitCode {
     }
     #[cfg(unix)]
     remove_temporaries_on_signals();
-    let cli = Cli::parse();
-    let result = run(cli);
+    let matches = Cli::command().get_matches();
+    let cli = match Cli::from_arg_matches(&matches) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
+    let result = run(cli, &matches);
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -65,7 +70,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: Cli) -> anyhow::Result<()> {
+fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
     if let Some(n) = cli.threads {
         if n == 0 {
             anyhow::bail!("--threads must be at least 1");
@@ -81,8 +86,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Generate(a) => cmd::generate::run(a),
         Command::Convert(a) => cmd::convert::run(a),
         Command::Info(a) => cmd::info::run(a),
-        Command::Render(a) => cmd::render::run(a),
-        Command::Animate(a) => cmd::animate::run(a),
+        Command::Render(a) => cmd::render::run(a, command_matches(matches, "render")),
+        Command::Animate(a) => cmd::animate::run(a, command_matches(matches, "animate")),
         Command::Path(a) => cmd::path::run(a),
         Command::Bench(b) => cmd::bench::run(b),
     }
@@ -122,4 +127,9 @@ fn remove_temporaries_on_signals() {
             libc::raise(sig);
         }
     });
+}
+
+/// The matches of subcommand `name` (the one that runs).
+fn command_matches<'a>(matches: &'a clap::ArgMatches, name: &str) -> &'a clap::ArgMatches {
+    matches.subcommand_matches(name).expect("the subcommand that runs has matches")
 }

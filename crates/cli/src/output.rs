@@ -43,31 +43,21 @@ fn has_extension(path: &Path, ext: &str) -> bool {
 
 /// Writes an image as an 8-bit RGB PNG (opaque: the background is composited in).
 pub fn write_png(path: &Path, image: &Image) -> Result<()> {
-    write_png_rgb(path, image.width, image.height, &image.to_rgb8())
+    Ok(sortfirst::write_png_rgb(path, image.width, image.height, &image.to_rgb8())?)
 }
 
-/// Writes an RGBA8 image (as the cluster gathers it) as an 8-bit RGB PNG, dropping alpha.
+/// Writes an RGBA8 image (as every distribution gives it) as an 8-bit RGB PNG, dropping alpha.
 pub fn write_png_rgba8(path: &Path, width: usize, height: usize, rgba: &[u8]) -> Result<()> {
-    let rgb: Vec<u8> = rgba.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect();
-    write_png_rgb(path, width, height, &rgb)
-}
-
-fn write_png_rgb(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<()> {
-    (|| -> Result<()> {
-        let mut out = OutputFile::create(path)?;
-        let mut enc = png::Encoder::new(std::io::BufWriter::new(&mut out), width as u32, height as u32);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut w = enc.write_header()?;
-        w.write_image_data(rgb)?;
-        w.finish()?;
-        out.commit()?;
-        Ok(())
-    })()
-    .with_context(|| format!("writing {}", path.display()))
+    Ok(sortfirst::write_png_rgb(path, width, height, &sortfirst::rgb_of(rgba))?)
 }
 
 /// Writes text (JSON, Markdown, CSV).
 pub fn write_text(path: &Path, text: &str) -> Result<()> {
     OutputFile::write_all(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+}
+
+/// A frame sink of the library from one of the tool's closures: its error, with every cause,
+/// becomes the library's sink error.
+pub fn sink<T>(mut f: impl FnMut(T) -> Result<()>) -> impl FnMut(T) -> Result<(), sortfirst::SinkError> {
+    move |frame| f(frame).map_err(|e| format!("{e:#}").into())
 }

@@ -1,19 +1,9 @@
-//! Shadowed frames from the command line (`--shadows`, `--light`, ...): half-angle slicing on
+//! Shadowed frames on the command line (`--shadows`, `--light`, ...): half-angle slicing on
 //! one unit, or on the hybrid light-space partition of `--units N`.
 
-use crate::cluster_run::ClusterArgs;
-use crate::pipeline::{check_frame_memory, Prepared};
-use anyhow::{Context, Result};
 use clap::Args;
-use glam::Vec3;
-use serde::{Deserialize, Serialize};
-use sortfirst_cluster::{run_units, ClusterError};
-use sortfirst_render::Image;
-use sortfirst_scene::Camera;
-use sortfirst_shadows::{
-    render_shadowed_unit, shadow_frame_bytes, HybridParams, Light, LightKind, ShadowError, ShadowParams, UnitStats,
-};
-use std::sync::Mutex;
+use sortfirst::{ShadowReport, Shadows};
+use sortfirst_shadows::{HybridParams, LightKind, ShadowParams};
 
 #[derive(Args, Clone)]
 pub struct ShadowArgs {
@@ -76,116 +66,21 @@ impl SliceArgs {
 }
 
 impl ShadowArgs {
-    /// The light of a frame seen by `camera`.
-    fn light(&self, camera: &Camera) -> Light {
-        let kind = self.light.unwrap_or_else(|| {
-            let f = camera.frame(1, 1);
-            let dir: Vec3 = (f.forward - 0.6 * f.up + 0.5 * f.right).normalize();
-            LightKind::Directional { dir: dir.into() }
-        });
-        Light { kind, color: self.light_color, intensity: self.light_intensity, ambient: self.slicing.ambient }
-    }
-}
-
-/// One shadowed frame at the display unit: the image and every unit's record.
-pub struct ShadowFrame {
-    pub index: usize,
-    pub image: Image,
-    pub units: Vec<UnitRecord>,
-}
-
-/// What a unit of a shadowed frame reports to the display unit.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct UnitRecord {
-    pub rank: usize,
-    /// Its light-buffer region: x0, y0, width, height.
-    pub light_region: [usize; 4],
-    pub pieces: usize,
-    pub slices: usize,
-    pub back_to_front: bool,
-    pub eye_samples: u64,
-    pub balance_ms: f64,
-    pub render_ms: f64,
-    pub composite_ms: f64,
-    pub composite_bytes_sent: u64,
-}
-
-impl From<&UnitStats> for UnitRecord {
-    fn from(u: &UnitStats) -> Self {
-        let r = u.light_region;
-        UnitRecord {
-            rank: u.rank,
-            light_region: [r.x0, r.y0, r.width, r.height],
-            pieces: u.pieces,
-            slices: u.slicing.slices,
-            back_to_front: u.slicing.back_to_front,
-            eye_samples: u.slicing.eye_samples,
-            balance_ms: u.balance_ms,
-            render_ms: u.render_ms,
-            composite_ms: u.composite_ms,
-            composite_bytes_sent: u.composite_bytes_sent,
+    /// The light and slicing of the flags; `cost_factor`: light texels per cost cell.
+    pub fn shadows(&self, cost_factor: usize) -> Shadows {
+        Shadows {
+            light: self.light,
+            light_color: self.light_color,
+            light_intensity: self.light_intensity,
+            ambient: self.slicing.ambient,
+            params: self.slicing.params(),
+            hybrid: HybridParams { cost_factor, piece_weight: self.piece_weight },
         }
-    }
-}
-
-/// Renders `cameras` with shadows on `n` units of `--cluster` (the hybrid partition; one unit is
-/// the plain single-unit renderer); `sink` receives each frame at the display unit. `prep`
-/// holds the volume in memory ([`crate::pipeline::open_in_memory`]).
-pub fn run_shadowed(
-    prep: &Prepared,
-    (width, height): (usize, usize),
-    cameras: &[Camera],
-    args: &ShadowArgs,
-    cluster: &ClusterArgs,
-    n: usize,
-    sink: impl FnMut(ShadowFrame) -> Result<()> + Send,
-) -> Result<()> {
-    let hybrid = HybridParams { piece_weight: args.piece_weight, ..HybridParams::default() };
-    let params = args.slicing.params();
-    let bytes = shadow_frame_bytes(width, height, cluster.units_here(n), params.light_resolution);
-    check_frame_memory((width, height), n, "shadows", bytes)?;
-    let sink = Mutex::new(sink);
-    run_units(cluster.cluster, n, |comm| {
-        for (index, cam) in cameras.iter().enumerate() {
-            let frame = cam.frame(width, height);
-            let light = args.light(cam);
-            let out = render_shadowed_unit(
-                comm,
-                prep.bricked(),
-                &prep.visibility,
-                &prep.classifier,
-                &frame,
-                &light,
-                &params,
-                &hybrid,
-            )
-            .map_err(shadow_error)?;
-            let records =
-                comm.gather(&serde_json::to_vec(&UnitRecord::from(&out.stats)).expect("stats serialise"), 0)?;
-            if let (Some(image), Some(records)) = (out.image, records) {
-                let units = records
-                    .iter()
-                    .map(|r| serde_json::from_slice(r))
-                    .collect::<Result<Vec<UnitRecord>, _>>()
-                    .map_err(|e| ClusterError::Config(format!("a unit sent malformed statistics: {e}")))?;
-                let mut sink = sink.lock().expect("sink lock");
-                (*sink)(ShadowFrame { index, image, units }).map_err(|e| ClusterError::Sink(format!("{e:#}")))?;
-            }
-        }
-        Ok(())
-    })
-    .with_context(|| format!("shadowed frames on {n} units ({} backend)", cluster.cluster))
-}
-
-fn shadow_error(e: ShadowError) -> ClusterError {
-    match e {
-        ShadowError::Comm(c) => ClusterError::Comm(c),
-        e => ClusterError::Config(format!("shadowed frame: {e}")),
     }
 }
 
 /// Prints the units of a shadowed frame.
-pub fn print_shadow_table(f: &ShadowFrame) {
+pub fn print_shadow_table(f: &ShadowReport) {
     println!(
         "{:>4} {:>22} {:>7} {:>9} {:>10} {:>9} {:>12}",
         "unit", "light region", "pieces", "bal ms", "render ms", "comp ms", "comp bytes"

@@ -31,7 +31,7 @@ pub struct Scene<'a> {
 }
 
 /// How frames are balanced.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FrameOptions {
     pub balancer: Balancer,
     /// Pixels per cost cell along each axis (the paper: a quarter of the resolution, 4).

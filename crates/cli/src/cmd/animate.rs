@@ -1,15 +1,19 @@
 //! `sortfirst animate VOLUME --tf TF (--path P.json | --orbit DEG,N | --explore N) --units N -o DIR`:
-//! an animation on sort-first units, one PNG per frame and one CSV row per unit per frame.
+//! an animation on units (sort-first by default, sort-last or shadowed), one PNG per frame
+//! and one CSV row per unit per frame.
 
 use crate::cluster_run::{self, ClusterArgs};
-use crate::output::{check_outputs, write_png, write_png_rgba8, write_text, Kind};
-use crate::pipeline::{self, world_bounds, LookArgs};
-use crate::shadow_run::{self, ShadowArgs};
-use crate::sortlast_run;
+use crate::mode::{mode, Fallback};
+use crate::output::{check_outputs, sink, write_png_rgba8, write_text, Kind};
+use crate::pipeline::{self, LookArgs};
+use crate::shadow_run::ShadowArgs;
 use anyhow::{bail, Context, Result};
-use clap::Args;
+use clap::{ArgMatches, Args};
 use indicatif::{ProgressBar, ProgressStyle};
+use sortfirst::prepare::{self, world_bounds};
+use sortfirst::{run_frames, Distribution, Frame, Report, View};
 use sortfirst_cluster::FrameReport;
+use sortfirst_comm::NetworkChoice;
 use sortfirst_scene::camera_path::{check_frame_count, CameraPath};
 use sortfirst_scene::Camera;
 use sortfirst_volume::VolumeHeader;
@@ -100,7 +104,7 @@ fn exploration_path((lo, hi): ([f32; 3], [f32; 3]), n: usize) -> CameraPath {
     CameraPath::exploration(centre, radius, n)
 }
 
-pub fn run(args: AnimateArgs) -> Result<()> {
+pub fn run(args: AnimateArgs, matches: &ArgMatches) -> Result<()> {
     if args.skip == 0 {
         bail!("--skip must be at least 1");
     }
@@ -114,10 +118,11 @@ pub fn run(args: AnimateArgs) -> Result<()> {
     check_outputs(&Vec::from_iter(stats))?;
     let size = pipeline::parse_size(&args.size)?;
     let tf = args.look.transfer_function()?;
+    let is_store = sortfirst::prepare::is_store(&args.volume);
+    let mode = mode(matches, &args.look, &args.cluster, &args.shadow, (is_store, Fallback::SortFirst), size)?;
     // Sort-last and the shadowed renderer hold the whole volume; sort-first units read a
     // store brick by brick.
-    let whole = args.shadow.shadows || args.cluster.sort_last();
-    let open = if whole { pipeline::open_in_memory } else { pipeline::open };
+    let open = if mode.distribution.holds_every_brick() { prepare::open_in_memory } else { prepare::open };
     let prep = open(&args.volume, &tf, &args.look.prepare_options())?;
     let cams: Vec<Camera> =
         cameras(&prep.header, args.path.as_deref(), args.orbit, args.explore, args.camera.as_deref())?
@@ -128,8 +133,8 @@ pub fn run(args: AnimateArgs) -> Result<()> {
     let mut outputs: Vec<_> = frames.iter().map(|p| ("-o", p.as_path(), Kind::Png)).collect();
     outputs.extend(stats);
     check_outputs(&outputs)?;
-    let params = args.look.render_params();
-    let n = args.cluster.unit_count(1, size)?;
+    let view = View { width: size.0, height: size.1, params: args.look.render_params() };
+    let n = mode.units.count;
     let display = cluster_run::is_display_rank();
     let bar = if display { ProgressBar::new(cams.len() as u64) } else { ProgressBar::hidden() };
     bar.set_style(
@@ -137,73 +142,120 @@ pub fn run(args: AnimateArgs) -> Result<()> {
             .expect("static template")
             .progress_chars("=> "),
     );
-    if args.shadow.shadows {
-        let mut done = 0;
-        shadow_run::run_shadowed(&prep, size, &cams, &args.shadow, &args.cluster, n, |f| {
-            write_png(&frame_path(&args.output, f.index), &f.image)?;
-            done += 1;
-            bar.inc(1);
-            Ok(())
-        })?;
-        bar.finish_and_clear();
-        if display {
-            println!("{done} shadowed frames on {n} unit(s) into {}", args.output.display());
-        }
-        return Ok(());
-    }
-    if args.cluster.sort_last() {
-        let mut walls = Vec::new();
-        sortlast_run::run_sort_last(&prep, params, size, &cams, &args.cluster, n, |i, out| {
-            write_png_rgba8(&frame_path(&args.output, i), size.0, size.1, &out.image)?;
-            walls.push(out.report.wall_ms);
-            bar.inc(1);
-            Ok(())
-        })?;
-        bar.finish_and_clear();
-        if display {
-            println!(
-                "{} sort-last frames on {n} units ({}, {}) into {}: median frame {:.1} ms at the display unit",
-                walls.len(),
-                args.cluster.cluster,
-                args.cluster.composite,
-                args.output.display(),
-                super::bench::median(walls)
-            );
-        }
-        return Ok(());
-    }
-    let mut csv = String::from(CSV_HEADER);
+    let mut csv = String::new();
     let mut walls = Vec::new();
-    cluster_run::run_frames(&prep, params, size, &cams, &args.cluster, n, |out| {
-        write_png_rgba8(&frame_path(&args.output, out.report.frame), size.0, size.1, &out.image)?;
-        csv_rows(&mut csv, &out.report, &args.cluster);
-        walls.push(out.report.wall_ms);
-        bar.inc(1);
-        Ok(())
-    })?;
+    run_frames(
+        &prep,
+        &view,
+        &cams,
+        &mode.distribution,
+        mode.units,
+        sink(|frame: Frame| {
+            write_png_rgba8(&frame_path(&args.output, frame.index), size.0, size.1, &frame.rgba)?;
+            csv_rows(&mut csv, frame.index, &frame.report, &args.cluster.network)?;
+            walls.push(frame.report.wall_ms());
+            bar.inc(1);
+            Ok(())
+        }),
+    )?;
     bar.finish_and_clear();
-    if display {
-        let frames = walls.len();
-        let median = super::bench::median(walls);
-        println!(
-            "{} frames on {n} units ({}, {} balancing) into {}: median frame {median:.1} ms at the display unit",
-            frames,
-            args.cluster.cluster,
-            args.cluster.balance,
-            args.output.display()
-        );
-        if let Some(p) = &args.stats {
-            write_text(p, &csv)?;
-            println!("wrote {}", p.display());
+    if !display {
+        return Ok(());
+    }
+    let how = match &mode.distribution {
+        Distribution::SortLast(o) => format!("sort-last frames on {n} units ({}, {})", args.cluster.cluster, o.method),
+        Distribution::Shadows(_) => format!("shadowed frames on {n} unit(s) ({})", args.cluster.cluster),
+        _ => format!("frames on {n} units ({}, {} balancing)", args.cluster.cluster, args.cluster.balance),
+    };
+    println!(
+        "{} {how} into {}: median frame {:.1} ms at the display unit",
+        walls.len(),
+        args.output.display(),
+        super::bench::median(walls)
+    );
+    if let Some(p) = &args.stats {
+        write_text(p, &(csv_header(&mode.distribution).to_string() + &csv))?;
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// The CSV header of `--stats` for frames of `distribution`: one row per unit per frame.
+fn csv_header(distribution: &Distribution) -> &'static str {
+    match distribution {
+        Distribution::SortLast(_) => SORT_LAST_CSV_HEADER,
+        Distribution::Shadows(_) => SHADOWS_CSV_HEADER,
+        _ => CSV_HEADER,
+    }
+}
+
+const SORT_LAST_CSV_HEADER: &str = "frame,unit,x0,y0,width,height,bricks_held,bytes_held,render_ms,samples,composite_ms,composite_comm_ms,composite_messages_sent,composite_bytes_sent,gather_bytes,gather_ms,frame_wall_ms,frame_modelled_ms\n";
+
+const SHADOWS_CSV_HEADER: &str = "frame,unit,light_x0,light_y0,light_width,light_height,pieces,slices,back_to_front,eye_samples,balance_ms,render_ms,composite_ms,composite_bytes_sent,frame_wall_ms\n";
+
+/// The rows of one frame's units.
+fn csv_rows(csv: &mut String, frame: usize, report: &Report, network: &NetworkChoice) -> Result<()> {
+    match report {
+        Report::SortFirst(r) => sort_first_rows(csv, r, network),
+        Report::SortLast(r) => {
+            let modelled = network.model().map(|m| r.modelled_ms(m)).unwrap_or(r.wall_ms);
+            for u in &r.units {
+                let b = u.bbox;
+                let _ = writeln!(
+                    csv,
+                    "{frame},{},{},{},{},{},{},{},{:.4},{},{:.4},{:.4},{},{},{},{:.4},{:.4},{:.4}",
+                    u.rank,
+                    b[0],
+                    b[1],
+                    b[2],
+                    b[3],
+                    u.bricks_held,
+                    u.bytes_held,
+                    u.render_ms,
+                    u.samples,
+                    u.composite_ms,
+                    u.composite_comm_ms,
+                    u.composite_messages_sent,
+                    u.composite_bytes_sent,
+                    u.gather_bytes,
+                    u.gather_ms,
+                    r.wall_ms,
+                    modelled
+                );
+            }
         }
+        Report::Shadows(r) => {
+            for u in &r.units {
+                let l = u.light_region;
+                let _ = writeln!(
+                    csv,
+                    "{frame},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{},{:.4}",
+                    u.rank,
+                    l[0],
+                    l[1],
+                    l[2],
+                    l[3],
+                    u.pieces,
+                    u.slices,
+                    u.back_to_front,
+                    u.eye_samples,
+                    u.balance_ms,
+                    u.render_ms,
+                    u.composite_ms,
+                    u.composite_bytes_sent,
+                    r.wall_ms
+                );
+            }
+        }
+        Report::Single(_) => bail!("animate renders on units, but frame {frame} came from one process"),
     }
     Ok(())
 }
 
 const CSV_HEADER: &str = "frame,unit,x0,y0,width,height,balance_ms,balance_comm_ms,balance_stage1_bytes,balance_stage2_bytes,bricks_needed,bricks_loaded,bytes_loaded,load_ms,render_ms,samples,gather_bytes,gather_ms,frame_wall_ms,frame_modelled_ms,bricks_culled,loads_skipped,cache_hits,cache_misses,cache_precached,cache_evictions,cache_load_ms,cache_wait_ms,cache_high_water_bytes,cache_streamed\n";
 
-fn csv_rows(csv: &mut String, r: &FrameReport, cluster: &ClusterArgs) {
-    let modelled = cluster.network.model().map(|m| r.modelled_ms(m)).unwrap_or(r.wall_ms);
+fn sort_first_rows(csv: &mut String, r: &FrameReport, network: &NetworkChoice) {
+    let modelled = network.model().map(|m| r.modelled_ms(m)).unwrap_or(r.wall_ms);
     for u in &r.units {
         let c = u.cache.clone().unwrap_or_default();
         let _ = writeln!(

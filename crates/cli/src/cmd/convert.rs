@@ -5,10 +5,10 @@
 //! back to a volume file, streamed.
 
 use crate::cmd::generate::{parse_dims, parse_type};
-use crate::pipeline::{self, DEFAULT_BRICK_SIZE};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use sortfirst::DEFAULT_BRICK_SIZE;
 use sortfirst_store::{Codec, MirrorAxis};
 use sortfirst_volume::formats::{self, Format};
 use sortfirst_volume::generate::GeneratorKind;
@@ -118,7 +118,7 @@ fn to_volume_file(args: &ConvertArgs, progress: &mut dyn FnMut(usize, usize)) ->
         }
     }
     let Some(input) = &args.input else { bail!("give an INPUT file or store") };
-    let header = if pipeline::is_store(input) {
+    let header = if sortfirst::prepare::is_store(input) {
         sortfirst_store::export(input, out, progress)
             .with_context(|| format!("converting {} to {}", input.display(), out.display()))?
     } else {

@@ -2,10 +2,11 @@
 //! Shepp–Logan phantom, a fractal cloud and nested shells, renders each and writes PNGs.
 
 use crate::cluster_run::{self, ClusterArgs};
-use crate::output::write_png_rgba8;
-use crate::pipeline::{self, ms, PrepareOptions};
-use anyhow::{Context, Result};
+use crate::output::{sink, write_png_rgba8};
+use crate::pipeline::{self, ms};
+use anyhow::{bail, Context, Result};
 use clap::Args;
+use sortfirst::{run_frames, Distribution, Frame, PrepareOptions, Report, View};
 use sortfirst_cluster::image_gather::draw_partition;
 use sortfirst_render::{RenderParams, Shading};
 use sortfirst_scene::{Camera, TransferFunction};
@@ -67,26 +68,38 @@ pub fn run(args: DemoArgs) -> Result<()> {
         let vol = generate::generate(kind, [n_side, n_side, n_side], ScalarType::U8)
             .with_context(|| format!("generating {kind}"))?;
         let gen_time = t.elapsed();
-        let prep = pipeline::prepare(&vol, &tf, &PrepareOptions::default())?;
+        let prep = sortfirst::prepare::prepare(&vol, &tf, &PrepareOptions::default())?;
         let (lo, hi) = vol.world_bounds();
         let camera = Camera::looking_at_box(lo, hi, dir, [0.0, 0.0, 1.0], 30.0);
         let params = RenderParams { shading: shade.then(Shading::default), ..RenderParams::default() };
-        cluster_run::run_frames(&prep, params, (w, h), std::slice::from_ref(&camera), &args.cluster, n, |mut out| {
-            write_png_rgba8(&args.output.join(format!("{kind}.png")), w, h, &out.image)?;
-            draw_partition(&mut out.image, w, &out.partition);
-            write_png_rgba8(&args.output.join(format!("{kind}-partition.png")), w, h, &out.image)?;
-            let samples: u64 = out.report.units.iter().map(|u| u.samples).sum();
-            println!(
-                "\n{kind}: generated in {:.0} ms, bricked in {:.0} ms ({} of {} bricks non-empty), {:.1} M samples",
-                ms(gen_time),
-                ms(prep.brick_time + prep.classify_time),
-                prep.visibility.n_nonempty(),
-                prep.bricked().bricks().len(),
-                samples as f64 / 1e6
-            );
-            cluster_run::print_unit_table(&out.report, &args.cluster.network);
-            Ok(())
-        })?;
+        let view = View { width: w, height: h, params };
+        let mode = Distribution::SortFirst(args.cluster.sort_first()?);
+        run_frames(
+            &prep,
+            &view,
+            std::slice::from_ref(&camera),
+            &mode,
+            args.cluster.units(n),
+            sink(|mut frame: Frame| {
+                let Report::SortFirst(report) = &frame.report else { bail!("a sort-first run gave another report") };
+                write_png_rgba8(&args.output.join(format!("{kind}.png")), w, h, &frame.rgba)?;
+                if let Some(partition) = &frame.partition {
+                    draw_partition(&mut frame.rgba, w, partition);
+                }
+                write_png_rgba8(&args.output.join(format!("{kind}-partition.png")), w, h, &frame.rgba)?;
+                let samples: u64 = report.units.iter().map(|u| u.samples).sum();
+                println!(
+                    "\n{kind}: generated in {:.0} ms, bricked in {:.0} ms ({} of {} bricks non-empty), {:.1} M samples",
+                    ms(gen_time),
+                    ms(prep.brick_time + prep.classify_time),
+                    prep.visibility.n_nonempty(),
+                    prep.bricked().bricks().len(),
+                    samples as f64 / 1e6
+                );
+                cluster_run::print_unit_table(report, &args.cluster.network);
+                Ok(())
+            }),
+        )?;
     }
     if display {
         println!("\nimages (and the partitions drawn over them) in {}", args.output.display());

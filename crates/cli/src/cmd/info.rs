@@ -2,10 +2,12 @@
 //! how it bricks. A brick store is described from its metadata alone (no chunk is read unless
 //! `--verify` asks); a plain Zarr v3 array by its header.
 
-use crate::pipeline::{self, PrepareOptions, DEFAULT_BRICK_SIZE};
+use crate::pipeline;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use rayon::prelude::*;
+use sortfirst::prepare::{classifier_for, is_store};
+use sortfirst::{PrepareOptions, DEFAULT_BRICK_SIZE};
 use sortfirst_render::Visibility;
 use sortfirst_store::{BrickStore, ZarrInput};
 use sortfirst_volume::memory::human_bytes;
@@ -35,7 +37,7 @@ pub struct InfoArgs {
 const HIST_BINS: usize = 16;
 
 pub fn run(args: InfoArgs) -> Result<()> {
-    if pipeline::is_store(&args.file) {
+    if is_store(&args.file) {
         return run_zarr(&args);
     }
     let brick_size = args.brick_size.unwrap_or(DEFAULT_BRICK_SIZE);
@@ -66,7 +68,7 @@ pub fn run(args: InfoArgs) -> Result<()> {
         human_bytes(bricked.size_bytes())
     );
     if let Some(tf) = tf {
-        let cls = pipeline::classifier_for(&vol.header(), vol.value_range(), bricked.mapping(), &tf, &opts)?;
+        let cls = classifier_for(&vol.header(), vol.value_range(), bricked.mapping(), &tf, &opts)?;
         let vis = sortfirst_render::Visibility::classify(&bricked, &cls);
         let bytes: u64 = bricked
             .bricks()
@@ -162,7 +164,7 @@ fn run_zarr(args: &InfoArgs) -> Result<()> {
     if let Some(tf) = &args.tf {
         let tf = pipeline::transfer_function(tf, args.preset.as_deref())?;
         let mapping = store.bin_mapping();
-        let cls = pipeline::classifier_for(&h, store.value_range(), &mapping, &tf, &PrepareOptions::default())?;
+        let cls = classifier_for(&h, store.value_range(), &mapping, &tf, &PrepareOptions::default())?;
         let bins: Vec<_> = (0..grid.n_bricks()).map(|b| store.brick_bins(b)).collect();
         let vis = Visibility::from_bins(bins, &cls);
         let nonempty = bytes(&mut (0..grid.n_bricks()).filter(|&b| vis.brick_nonempty[b]));

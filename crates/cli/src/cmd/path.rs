@@ -3,7 +3,6 @@
 
 use crate::cmd::animate;
 use crate::output::{check_outputs, write_text, Kind};
-use crate::pipeline;
 use anyhow::{Context, Result};
 use clap::Args;
 use sortfirst_scene::camera_path::{CameraPath, Keyframe};
@@ -28,7 +27,7 @@ pub struct PathArgs {
 
 pub fn run(args: PathArgs) -> Result<()> {
     check_outputs(&[("-o", &args.output, Kind::Text)])?;
-    let header = pipeline::read_header(&args.volume)?;
+    let header = sortfirst::prepare::read_header(&args.volume)?;
     let cams = animate::cameras(&header, None, args.orbit, args.explore, args.camera.as_deref())?;
     let n = cams.len();
     let keyframes = cams.into_iter().enumerate().map(|(i, camera)| Keyframe { time: i as f64, camera }).collect();

@@ -117,17 +117,39 @@ impl TransferFunction {
                 "missing (a categorical preset with only `IndexedColors` cannot colour a volume)",
             )
         })?;
-        let colors = quadruples(rgb, "RGBPoints", "x, r, g, b", path)?
-            .map(|[x, r, g, b]| ColorNode { x, rgb: [r, g, b] })
-            .collect();
         let pts = p
             .points
             .as_deref()
             .ok_or_else(|| SceneError::field(path, "Points", "missing: a volume preset needs opacity points"))?;
+        Self::from_lists(p.name.as_deref().unwrap_or_default(), color_space, rgb, pts, path)
+    }
+
+    /// A transfer function from ParaView's flat lists given in code: `rgb_points` as
+    /// `x, r, g, b, ...` and `points` as `x, opacity, midpoint, sharpness, ...` (data units),
+    /// checked as a preset file is.
+    pub fn from_points(
+        name: &str,
+        color_space: ColorSpace,
+        rgb_points: &[f64],
+        points: &[f64],
+    ) -> Result<Self, SceneError> {
+        Self::from_lists(name, color_space, rgb_points, points, Path::new("the transfer function"))
+    }
+
+    fn from_lists(
+        name: &str,
+        color_space: ColorSpace,
+        rgb: &[f64],
+        pts: &[f64],
+        path: &Path,
+    ) -> Result<Self, SceneError> {
+        let colors = quadruples(rgb, "RGBPoints", "x, r, g, b", path)?
+            .map(|[x, r, g, b]| ColorNode { x, rgb: [r, g, b] })
+            .collect();
         let opacities = quadruples(pts, "Points", "x, opacity, midpoint, sharpness", path)?
             .map(|[x, opacity, midpoint, sharpness]| OpacityNode { x, opacity, midpoint, sharpness })
             .collect();
-        let tf = TransferFunction { name: p.name.clone().unwrap_or_default(), color_space, colors, opacities };
+        let tf = TransferFunction { name: name.to_string(), color_space, colors, opacities };
         tf.validate(path)?;
         Ok(tf)
     }

@@ -11,9 +11,10 @@ use super::{machine, median};
 use crate::cmd::animate::exploration;
 use crate::cmd::bench::render::upsampled_head;
 use crate::output::write_text;
-use crate::pipeline::{self, PrepareOptions, Prepared};
+use crate::pipeline;
 use anyhow::{Context, Result};
 use clap::Args;
+use sortfirst::{PrepareOptions, Prepared};
 use sortfirst_balance::{Balancer, DEFAULT_COST_FACTOR};
 use sortfirst_cluster::{render_frame, run_units, Backend, FrameOptions, FrameReport, Scene, UnitState};
 use sortfirst_comm::NetworkModel;
@@ -117,7 +118,7 @@ pub fn run_bench(args: BenchBalanceArgs) -> Result<()> {
     let mut quality = Vec::new();
     let mut overhead = Vec::new();
     for (vi, (name, vol)) in volumes.iter().enumerate() {
-        let prep = pipeline::prepare(vol, &tf, &PrepareOptions::default())?;
+        let prep = sortfirst::prepare::prepare(vol, &tf, &PrepareOptions::default())?;
         let path = exploration(vol.world_bounds(), args.frames);
         for &skip in &args.skips {
             let cams: Vec<Camera> = path.iter().step_by(skip + 1).cloned().collect();
@@ -213,7 +214,7 @@ fn report(
         size.1,
         args.frames,
         args.skips.iter().map(|k| k.to_string()).collect::<Vec<_>>().join(","),
-        pipeline::DEFAULT_BRICK_SIZE
+        sortfirst::DEFAULT_BRICK_SIZE
     );
     let _ = writeln!(s, "## Slowest minus fastest unit render time (Table 2)\n");
     let _ = writeln!(s, "| volume | frames skipped | balancer | ms (mean ± sd) | of the mean unit time | frames |\n|---|---:|---|---:|---:|---:|");

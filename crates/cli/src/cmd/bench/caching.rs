@@ -13,9 +13,10 @@ use super::plot::{line_plot, Series};
 use crate::cmd::animate::exploration;
 use crate::cmd::bench::render::upsampled_head;
 use crate::output::write_text;
-use crate::pipeline::{self, PrepareOptions, Prepared};
+use crate::pipeline;
 use anyhow::{Context, Result};
 use clap::Args;
+use sortfirst::{PrepareOptions, Prepared};
 use sortfirst_balance::{cost_partition_full, mesh_shape, CostGrid, GridDims, DEFAULT_COST_FACTOR};
 use sortfirst_cache::{percent_frames_above, simulate, Budget, FrameRequest, FrameStats, Policy};
 use sortfirst_cluster::view_bound;
@@ -93,8 +94,11 @@ pub fn run(args: BenchCachingArgs) -> Result<()> {
     let (w, h) = pipeline::parse_size(&args.size)?;
     let head = upsampled_head(args.head.as_deref(), args.head_dims)?;
     let tf = TransferFunction::builtin("grey-ramp").context("built-in grey-ramp")?;
-    let prep =
-        pipeline::prepare(&head, &tf, &PrepareOptions { brick_size: args.brick_size, ..PrepareOptions::default() })?;
+    let prep = sortfirst::prepare::prepare(
+        &head,
+        &tf,
+        &PrepareOptions { brick_size: args.brick_size, ..PrepareOptions::default() },
+    )?;
     let sizes: Vec<usize> = prep.bricked().bricks().iter().map(|b| b.size_bytes()).collect();
     let nonempty: usize = sizes.iter().zip(&prep.visibility.brick_nonempty).filter(|(_, &ne)| ne).map(|(s, _)| s).sum();
     let budget = Budget::bytes((nonempty as f64 * args.budget_fraction) as usize);

@@ -26,9 +26,10 @@ use super::scaling::{check_units, pick_tfs, rotation, sort_first_reports};
 use super::{machine, median};
 use crate::cluster_run::parse_memory;
 use crate::output::write_text;
-use crate::pipeline::{self, PrepareOptions, Prepared, DEFAULT_BRICK_SIZE};
+use crate::pipeline;
 use anyhow::{bail, Result};
 use clap::Args;
+use sortfirst::{PrepareOptions, Prepared, DEFAULT_BRICK_SIZE};
 use sortfirst_cluster::{FrameReport, UnitFrameStats};
 use sortfirst_render::RenderParams;
 use sortfirst_scene::Camera;
@@ -171,7 +172,7 @@ pub fn run(args: BenchCullingArgs) -> Result<()> {
     let mut rows = Vec::new();
     let mut budgets = Vec::new();
     for (tf_name, tf) in &tfs {
-        let prep = pipeline::prepare(&head, tf, &PrepareOptions::default())?;
+        let prep = sortfirst::prepare::prepare(&head, tf, &PrepareOptions::default())?;
         let budget = budget(&prep, &args);
         budgets.push((*tf_name, budget, prep.visibility.n_nonempty(), prep.source.grid().n_bricks()));
         let mut configs: Vec<Config> = chunks.iter().map(|&c| Config { chunks: c, ert: true }).collect();

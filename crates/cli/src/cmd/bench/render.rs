@@ -4,9 +4,10 @@
 
 use super::{machine, median};
 use crate::output::write_text;
-use crate::pipeline::{self, ms, PrepareOptions, DEFAULT_BRICK_SIZE};
+use crate::pipeline::ms;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use sortfirst::{PrepareOptions, DEFAULT_BRICK_SIZE};
 use sortfirst_render::reference::{self, ReferenceParams};
 use sortfirst_render::{render, RenderParams, Visibility};
 use sortfirst_scene::{Camera, TransferFunction};
@@ -123,7 +124,7 @@ pub fn run(args: BenchRenderArgs) -> Result<()> {
     for (vname, vol) in [("MRI head 197x233x189 u8".to_string(), &head), (format!("Shepp-Logan {n}^3 u8"), &phantom)] {
         let cam = bench_camera(vol);
         for (tname, tf) in &tfs {
-            let prep = pipeline::prepare(vol, tf, &PrepareOptions::default())?;
+            let prep = sortfirst::prepare::prepare(vol, tf, &PrepareOptions::default())?;
             let all = Visibility::all(prep.bricked().bricks().len());
             // The reference marcher, once, with early ray termination like the fast path.
             let rs = args.reference_size.min(args.size);
@@ -185,7 +186,8 @@ pub fn run(args: BenchRenderArgs) -> Result<()> {
     let cam = bench_camera(&head);
     let mut brick_rows = Vec::new();
     for &bs in &args.brick_sizes {
-        let prep = pipeline::prepare(&head, high, &PrepareOptions { brick_size: bs, ..PrepareOptions::default() })?;
+        let prep =
+            sortfirst::prepare::prepare(&head, high, &PrepareOptions { brick_size: bs, ..PrepareOptions::default() })?;
         let frame = cam.frame(args.size, args.size);
         let times: Vec<f64> = (0..args.repeats)
             .map(|_| {

@@ -21,12 +21,16 @@
 use super::plot::{line_plot, Series};
 use super::render::{bench_tfs, upsampled_head};
 use super::{machine, median};
-use crate::cluster_run::{parse_memory, run_frames, ClusterArgs};
+use crate::cluster_run::{parse_memory, ClusterArgs};
 use crate::output::write_text;
-use crate::pipeline::{self, PrepareOptions, Prepared, DEFAULT_BRICK_SIZE};
-use crate::sortlast_run::run_sort_last;
+use crate::pipeline;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Parser};
+use sortfirst::prepare::{self, world_bounds};
+use sortfirst::{
+    run_frames, Backend, Distribution, PrepareOptions, Prepared, Report, SortLastOptions, Units, View,
+    DEFAULT_BRICK_SIZE,
+};
 use sortfirst_balance::DEFAULT_COST_FACTOR;
 use sortfirst_cluster::FrameReport;
 use sortfirst_comm::NetworkModel;
@@ -154,8 +158,12 @@ pub(super) fn sort_first_reports(
 ) -> Result<Vec<FrameReport>> {
     let args = cluster_args(flags)?;
     let mut reports = Vec::with_capacity(cameras.len());
-    run_frames(prep, params, size, cameras, &args, n, |out| {
-        reports.push(out.report);
+    let view = View { width: size.0, height: size.1, params };
+    let distribution = Distribution::SortFirst(args.sort_first()?);
+    run_frames(prep, &view, cameras, &distribution, args.units(n), |frame| {
+        if let Report::SortFirst(r) = frame.report {
+            reports.push(r);
+        }
         Ok(())
     })?;
     Ok(reports)
@@ -387,7 +395,7 @@ struct Subject {
     note: Option<String>,
 }
 
-/// `volume` bricked once and classified for each of `tfs` (what [`pipeline::prepare`] does,
+/// `volume` bricked once and classified for each of `tfs` (what [`prepare::prepare`] does,
 /// without bricking a large volume again per transfer function).
 /// The bricks of one volume (its header, bricked in `brick_time`), classified for each TF.
 fn prepare_each(
@@ -398,7 +406,7 @@ fn prepare_each(
 ) -> Result<Vec<Prepared>> {
     let opts = PrepareOptions::default();
     tfs.iter()
-        .map(|(_, tf)| pipeline::prepare_bricked(bricked.clone(), header.clone(), tf, &opts, brick_time))
+        .map(|(_, tf)| Ok(prepare::prepare_bricked(bricked.clone(), header.clone(), tf, &opts, brick_time)?))
         .collect()
 }
 
@@ -527,7 +535,7 @@ fn big_subject(path: &Path, args: &BenchScalingArgs) -> Result<Subject> {
     let tfs = pick_tfs(&args.big_tfs, "--big-tfs")?;
     let mut sf = Vec::new();
     for (_, tf) in &tfs {
-        sf.push(pipeline::prepare_store(path, tf, &PrepareOptions::default())?);
+        sf.push(prepare::prepare_store(path, tf, &PrepareOptions::default())?);
     }
     let h = sf[0].header.clone();
     let name = format!("store {}x{}x{}", h.dims[0], h.dims[1], h.dims[2]);
@@ -538,7 +546,8 @@ fn big_subject(path: &Path, args: &BenchScalingArgs) -> Result<Subject> {
         // Sort-last runs only if the volume fits in memory (read, then bricked): otherwise the
         // store's sort-first runs go on alone, and the report says why.
         let t = Instant::now();
-        let in_memory = pipeline::read_store_bricked(path)
+        let in_memory = prepare::read_store_bricked(path)
+            .map_err(anyhow::Error::from)
             .and_then(|(bricked, header)| prepare_each(Arc::new(bricked), &header, t.elapsed(), &tfs));
         match in_memory {
             Ok(preps) => sl = preps.into_iter().map(|p| SortLastPrep::Own(Box::new(p))).collect(),
@@ -552,7 +561,7 @@ fn big_subject(path: &Path, args: &BenchScalingArgs) -> Result<Subject> {
         name,
         preps: tfs.iter().zip(sf).zip(sl).map(|(((n, _), f), l)| (*n, f, l)).collect(),
         units: args.big_units.clone(),
-        cameras: rotation(pipeline::world_bounds(&h), args.big_frames, args.big_degrees)?,
+        cameras: rotation(world_bounds(&h), args.big_frames, args.big_degrees)?,
         step_degrees: rotation_step(args.big_frames, args.big_degrees),
         unit_memory: Some(args.unit_memory),
         note,
@@ -567,14 +576,13 @@ fn sort_last_reports(
     method: CompositeMethod,
     n: usize,
 ) -> Result<Vec<SortLastReport>> {
-    let flags: Vec<String> =
-        ["--cluster", "sequential", "--distribution", "sort-last", "--composite", &method.to_string(), "--rle"]
-            .map(String::from)
-            .to_vec();
-    let args = cluster_args(&flags)?;
     let mut reports = Vec::with_capacity(cameras.len());
-    run_sort_last(prep, RenderParams::default(), size, cameras, &args, n, |_, out| {
-        reports.push(out.report);
+    let view = View::new(size.0, size.1);
+    let distribution = Distribution::SortLast(SortLastOptions { method, rle: true });
+    run_frames(prep, &view, cameras, &distribution, Units::new(Backend::Sequential, n), |frame| {
+        if let Report::SortLast(r) = frame.report {
+            reports.push(r);
+        }
         Ok(())
     })?;
     Ok(reports)

@@ -30,10 +30,11 @@ use super::plot::{line_plot, Series};
 use super::{machine, median};
 use crate::cmd::bench::render::{find_head, upsampled_head};
 use crate::output::{write_png, write_text};
-use crate::pipeline::{self, PrepareOptions, Prepared, DEFAULT_BRICK_SIZE};
+use crate::pipeline;
 use crate::shadow_run::{parse_light, SliceArgs};
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use sortfirst::{PrepareOptions, Prepared, DEFAULT_BRICK_SIZE};
 use sortfirst_comm::NetworkModel;
 use sortfirst_render::{render, Image, RenderParams};
 use sortfirst_scene::camera::CameraFrame;
@@ -174,8 +175,9 @@ pub fn run(args: BenchShadowsArgs) -> Result<()> {
 
     let (head, head_name) = load_head(args.head.as_deref(), args.head_dims)?;
     let tf = pipeline::transfer_function(&args.tf, None)?;
-    let prep = pipeline::prepare(&head, &tf, &PrepareOptions { brick_size: args.brick_size, ..Default::default() })
-        .context("preparing the head")?;
+    let prep =
+        sortfirst::prepare::prepare(&head, &tf, &PrepareOptions { brick_size: args.brick_size, ..Default::default() })
+            .context("preparing the head")?;
     let light = Light { kind: args.light, color: [1.0; 3], intensity: 1.0, ambient: args.slicing.ambient };
     let params = args.slicing.params();
     let cameras = cameras(&prep, args.frames, args.degrees)?;
@@ -534,7 +536,7 @@ fn piece_check(
         .iter()
         .map(|&bs| {
             let opts = PrepareOptions { brick_size: bs, culling: false, ..Default::default() };
-            pipeline::prepare(head, tf, &opts).with_context(|| format!("bricking the head by {bs}"))
+            sortfirst::prepare::prepare(head, tf, &opts).with_context(|| format!("bricking the head by {bs}"))
         })
         .collect::<Result<Vec<_>>>()?;
     let mut out: Vec<Option<BrickRow>> = sizes.iter().map(|_| None).collect();

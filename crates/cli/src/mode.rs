@@ -1,0 +1,91 @@
+//! The one validated mode of a `render` or `animate` command: which distribution runs on how
+//! many units, chosen from the flags, and every flag given on the command line that the mode
+//! cannot honour refused with what to do instead (no flag is ever silently ignored).
+
+use crate::cluster_run::ClusterArgs;
+use crate::pipeline::LookArgs;
+use crate::shadow_run::ShadowArgs;
+use anyhow::{bail, Result};
+use clap::parser::ValueSource;
+use clap::ArgMatches;
+use sortfirst::{Distribution, Units};
+
+/// What a command renders with.
+pub struct Mode {
+    pub distribution: Distribution,
+    pub units: Units,
+}
+
+/// Flags (clap ids) that only sort-first units honour.
+const SORT_FIRST_ONLY: &[&str] =
+    &["balance", "show_partition", "unit_memory", "cache", "precache", "loader_threads", "occlusion_culling", "chunks"];
+/// Flags that only sort-last units honour.
+const SORT_LAST_ONLY: &[&str] = &["composite", "rle"];
+/// Flags that only the shadowed renderer honours.
+const SHADOWS_ONLY: &[&str] =
+    &["light", "light_color", "light_intensity", "ambient", "slice_spacing", "light_buffer", "piece_weight"];
+/// Flags that only units honour (any distribution on units).
+const UNITS_ONLY: &[&str] = &["cluster", "network", "cost_factor"];
+
+/// How a command renders when no flag asks for units.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub enum Fallback {
+    /// In one process (`render`).
+    OneProcess,
+    /// On one sort-first unit (`animate`, whose statistics are the units').
+    SortFirst,
+}
+
+/// The mode of the flags of `render` or `animate` (`matches`: the command's own), for a volume
+/// that is a brick store or not, on a `size` image.
+pub fn mode(
+    matches: &ArgMatches,
+    look: &LookArgs,
+    cluster: &ClusterArgs,
+    shadow: &ShadowArgs,
+    (is_store, fallback): (bool, Fallback),
+    size: (usize, usize),
+) -> Result<Mode> {
+    let n = cluster.unit_count(1, size)?;
+    let units = cluster.units(n);
+    let given =
+        |id: &str| matches.try_get_raw(id).is_ok() && matches.value_source(id) == Some(ValueSource::CommandLine);
+    let refuse = |ids: &[&str], why: &str| -> Result<()> {
+        match ids.iter().find(|id| given(id)) {
+            Some(id) => bail!("--{} {why}", id.replace('_', "-")),
+            None => Ok(()),
+        }
+    };
+    if shadow.shadows {
+        if cluster.sort_last() {
+            bail!(
+                "--shadows and --distribution sort-last: the shadowed renderer has its own partition; give one of them"
+            );
+        }
+        refuse(&["shade"], "is for ray casting; --shadows renders by half-angle slicing, lit by its light")?;
+        if given("ert") && look.ert < 1.0 {
+            bail!("--ert {}: --shadows renders by half-angle slicing, which has no early ray termination; give --ert 1 or leave it out", look.ert);
+        }
+        refuse(SORT_FIRST_ONLY, "is for sort-first units; --shadows balances its own light-space partition")?;
+        refuse(SORT_LAST_ONLY, "is for sort-last units (--distribution sort-last), not --shadows")?;
+        refuse(&["network"], "prices sort-first and sort-last traffic; --shadows reports measured times")?;
+        if n == 1 {
+            refuse(&["piece_weight"], "balances the light partition of several units; give --units N")?;
+        }
+        return Ok(Mode { distribution: Distribution::Shadows(shadow.shadows(cluster.cost_factor)), units });
+    }
+    refuse(SHADOWS_ONLY, "is for shadowed frames; add --shadows")?;
+    if cluster.sort_last() {
+        refuse(SORT_FIRST_ONLY, "is for sort-first units, not --distribution sort-last")?;
+        refuse(&["cost_factor"], "is for sort-first units (the cost grid), not --distribution sort-last")?;
+        return Ok(Mode { distribution: Distribution::SortLast(cluster.sort_last_options()), units });
+    }
+    refuse(SORT_LAST_ONLY, "is for sort-last units; add --distribution sort-last")?;
+    if is_store || cluster.needs_units() || fallback == Fallback::SortFirst {
+        return Ok(Mode { distribution: Distribution::SortFirst(cluster.sort_first()?), units });
+    }
+    let why = "is for render units; add --units N (or --unit-memory, --occlusion-culling on)";
+    refuse(SORT_FIRST_ONLY, why)?;
+    refuse(UNITS_ONLY, why)?;
+    Ok(Mode { distribution: Distribution::Single, units })
+}

@@ -1,0 +1,163 @@
+//! [`Renderer`]: a volume prepared once, rendered for any camera and size; the transfer
+//! function changed without bricking again.
+
+use crate::error::{Error, SinkError};
+use crate::prepare::{self, default_camera, PrepareOptions, Prepared};
+use crate::rgba_image::RgbaImage;
+use crate::run::{run_frames, Distribution, Frame, Report, SortFirst, Units, View};
+use sortfirst_cluster::Backend;
+use sortfirst_render::RenderParams;
+use sortfirst_scene::{Camera, TransferFunction};
+use sortfirst_volume::{Volume, VolumeHeader};
+use std::path::Path;
+
+/// Everything a [`Renderer`] is configured with, each part with its documented default.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Options {
+    /// Brick size, sample and opacity unit distances, empty-space skipping.
+    pub prepare: PrepareOptions,
+    /// One process, sort-first, sort-last or shadowed units.
+    pub distribution: Distribution,
+    /// Where units run and how many (ignored by [`Distribution::Single`]).
+    pub units: Units,
+    /// Early ray termination, shading and background.
+    pub params: RenderParams,
+}
+
+impl Default for Options {
+    /// One process, default bricking and sampling, default render parameters.
+    fn default() -> Self {
+        Self {
+            prepare: PrepareOptions::default(),
+            distribution: Distribution::Single,
+            units: Units::new(Backend::Threads, 1),
+            params: RenderParams::default(),
+        }
+    }
+}
+
+impl Options {
+    /// `n` sort-first units as threads of this process, cost-balanced, the rest default.
+    pub fn sort_first(n: usize) -> Self {
+        Self {
+            distribution: Distribution::SortFirst(SortFirst::default()),
+            units: Units::new(Backend::Threads, n),
+            ..Self::default()
+        }
+    }
+}
+
+/// A volume prepared for rendering (bricked and classified), with its transfer function and
+/// options. Each [`Renderer::render`] renders one camera; changing the transfer function
+/// classifies the same bricks again.
+pub struct Renderer {
+    prepared: Prepared,
+    tf: TransferFunction,
+    options: Options,
+    last: Option<Report>,
+}
+
+impl Renderer {
+    /// Opens a volume file (read whole) or a brick store (read brick by brick by sort-first
+    /// units; whole by sort-last and shadows). A store always renders on units: with
+    /// [`Distribution::Single`] it renders on one sort-first unit.
+    pub fn open(path: impl AsRef<Path>, tf: TransferFunction, mut options: Options) -> Result<Self, Error> {
+        let path = path.as_ref();
+        let open = if options.distribution.holds_every_brick() { prepare::open_in_memory } else { prepare::open };
+        let prepared = open(path, &tf, &options.prepare)?;
+        if prepared.is_store() && options.distribution == Distribution::Single {
+            options.distribution = Distribution::SortFirst(SortFirst::default());
+            options.units = Units::new(Backend::Threads, 1);
+        }
+        Ok(Self { prepared, tf, options, last: None })
+    }
+
+    /// Bricks a volume already in memory.
+    pub fn from_volume(volume: &Volume, tf: TransferFunction, options: Options) -> Result<Self, Error> {
+        let prepared = prepare::prepare(volume, &tf, &options.prepare)?;
+        Ok(Self { prepared, tf, options, last: None })
+    }
+
+    /// The volume's dims, spacing, origin and value scale.
+    pub fn header(&self) -> &VolumeHeader {
+        &self.prepared.header
+    }
+
+    /// The bricks, classifier and visibility the frames are rendered from.
+    pub fn prepared(&self) -> &Prepared {
+        &self.prepared
+    }
+
+    /// The options frames are rendered with.
+    pub fn options(&self) -> &Options {
+        &self.options
+    }
+
+    /// Changes the render parameters (early ray termination, shading, background) of later
+    /// frames; the bricks and classification stay.
+    pub fn set_params(&mut self, params: RenderParams) {
+        self.options.params = params;
+    }
+
+    /// The transfer function frames are classified with.
+    pub fn transfer_function(&self) -> &TransferFunction {
+        &self.tf
+    }
+
+    /// Classifies the bricks for `tf`: later frames use it. No brick is read or built again.
+    pub fn set_transfer_function(&mut self, tf: TransferFunction) -> Result<(), Error> {
+        self.prepared.reclassify(&tf, &self.options.prepare)?;
+        self.tf = tf;
+        Ok(())
+    }
+
+    /// The default view: the whole volume from the front right, z up, 30° view angle (what
+    /// `sortfirst render` shows without `--camera`).
+    pub fn default_camera(&self) -> Camera {
+        default_camera(self.prepared.world_bounds())
+    }
+
+    /// Renders `camera` at `width` × `height` pixels.
+    pub fn render(&mut self, camera: &Camera, width: usize, height: usize) -> Result<RgbaImage, Error> {
+        let mut pixels = vec![0u8; width * height * 4];
+        self.render_into(camera, width, height, &mut pixels)?;
+        Ok(RgbaImage { width, height, pixels })
+    }
+
+    /// Renders `camera` at `width` × `height` pixels into `out`, RGBA8 row-major from the top
+    /// (`width * height * 4` bytes).
+    pub fn render_into(&mut self, camera: &Camera, width: usize, height: usize, out: &mut [u8]) -> Result<(), Error> {
+        if out.len() != width * height * 4 {
+            return Err(Error::Buffer { got: out.len(), width, height });
+        }
+        self.render_frames(std::slice::from_ref(camera), width, height, |frame| {
+            out.copy_from_slice(&frame.rgba);
+            Ok(())
+        })
+    }
+
+    /// Renders `cameras` in order at `width` × `height` pixels; `sink` receives each frame
+    /// (under MPI at rank 0 only). Sort-first units keep their brick caches and partitions
+    /// from frame to frame within one call.
+    pub fn render_frames(
+        &mut self,
+        cameras: &[Camera],
+        width: usize,
+        height: usize,
+        mut sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
+    ) -> Result<(), Error> {
+        let view = View { width, height, params: self.options.params };
+        let mut last = None;
+        run_frames(&self.prepared, &view, cameras, &self.options.distribution, self.options.units, |frame| {
+            last = Some(frame.report.clone());
+            sink(frame)
+        })?;
+        self.last = last;
+        Ok(())
+    }
+
+    /// The report of the last frame rendered (its units' stages and times).
+    pub fn last_report(&self) -> Option<&Report> {
+        self.last.as_ref()
+    }
+}

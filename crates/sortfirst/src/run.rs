@@ -1,0 +1,538 @@
+//! The one runner of frames: a prepared volume, a view and a list of cameras, rendered by one
+//! of the distributions (one process, sort-first units, sort-last units, shadowed units) on
+//! one of the backends (threads, sequential turns, MPI ranks). Every distribution gives the
+//! same [`Frame`]: an RGBA8 image with the background composited, and its report.
+
+use crate::error::{Error, SinkError};
+use crate::prepare::Prepared;
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+use sortfirst_balance::Partition;
+use sortfirst_cache::{Budget, CacheConfig, Policy};
+use sortfirst_cluster::image_gather::draw_partition;
+use sortfirst_cluster::{run_units, Backend, ClusterError, FrameOptions, FrameReport, Scene, UnitState};
+use sortfirst_comm::Communicator;
+use sortfirst_render::{render, Image, RenderParams, RenderStats};
+use sortfirst_scene::Camera;
+use sortfirst_shadows::{render_shadowed_unit, HybridParams, Light, LightKind, ShadowError, ShadowParams, UnitStats};
+use sortfirst_sortlast::{
+    render_frame_sort_last, SortLastError, SortLastOptions, SortLastReport, SortLastScene, SortLastState,
+};
+use sortfirst_volume::memory::human_bytes;
+use sortfirst_volume::BrickSource;
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// What every frame of a run shares, whatever the distribution: the image size and how rays
+/// are cast and composited (early termination, shading, background).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct View {
+    /// Image width in pixels.
+    pub width: usize,
+    /// Image height in pixels.
+    pub height: usize,
+    /// Early ray termination, shading and background ([`RenderParams::default`]: ERT at
+    /// 0.99, no shading, black).
+    pub params: RenderParams,
+}
+
+impl View {
+    /// A view of `width` × `height` pixels with the default parameters.
+    pub fn new(width: usize, height: usize) -> Self {
+        Self { width, height, params: RenderParams::default() }
+    }
+}
+
+/// How the work of a frame is split.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Distribution {
+    /// One process, no units: tiles on the thread pool. A volume in memory only.
+    Single,
+    /// Sort-first units (the paper's system): the screen split among them by a balancer.
+    SortFirst(SortFirst),
+    /// Sort-last units (the baseline): a static k-d split of the bricks, partial images
+    /// composited in visibility order. Every brick in memory.
+    SortLast(SortLastOptions),
+    /// Volumetric shadows by half-angle slicing, on the hybrid light-space partition (one
+    /// unit: the single-unit slicer). Every brick in memory.
+    Shadows(Shadows),
+}
+
+impl Distribution {
+    /// Whether the distribution holds every brick in memory (so a store is read whole).
+    pub fn holds_every_brick(&self) -> bool {
+        matches!(self, Distribution::SortLast(_) | Distribution::Shadows(_))
+    }
+
+    /// The name used in reports and messages.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Distribution::Single => "one process",
+            Distribution::SortFirst(_) => "sort-first",
+            Distribution::SortLast(_) => "sort-last",
+            Distribution::Shadows(_) => "shadows",
+        }
+    }
+}
+
+/// Sort-first settings: balancing, each unit's brick cache, and a drawing of the partition.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SortFirst {
+    /// Balancer, cost grid factor and occlusion culling.
+    pub frame: FrameOptions,
+    /// Each unit's brick cache.
+    pub cache: CacheChoice,
+    /// Draw the screen partition over the image.
+    pub show_partition: bool,
+}
+
+/// Each sort-first unit's brick cache.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CacheChoice {
+    /// Each unit's memory budget for bricks. `None`: no cache for a volume in memory (every
+    /// unit holds its frustum's bricks); for a store, the memory limit shared among the units.
+    pub unit_memory: Option<u64>,
+    /// What a full cache evicts and what it loads ahead.
+    pub policy: Policy,
+    /// Background threads loading bricks while the unit renders.
+    pub loader_threads: usize,
+}
+
+impl Default for CacheChoice {
+    fn default() -> Self {
+        Self {
+            unit_memory: None,
+            policy: Policy::Proximity { precache: 8 },
+            loader_threads: sortfirst_cache::DEFAULT_THREADS,
+        }
+    }
+}
+
+/// The light and the slicing of shadowed frames.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Shadows {
+    /// The light; `None`: a directional light from above the camera's left shoulder, moving
+    /// with the camera.
+    pub light: Option<LightKind>,
+    /// Light colour.
+    pub light_color: [f32; 3],
+    /// Light intensity.
+    pub light_intensity: f32,
+    /// Light every sample receives, shadowed or not.
+    pub ambient: f32,
+    /// Slice spacing and light buffer.
+    pub params: ShadowParams,
+    /// How the light plane is balanced among units.
+    pub hybrid: HybridParams,
+}
+
+impl Default for Shadows {
+    fn default() -> Self {
+        Self {
+            light: None,
+            light_color: [1.0; 3],
+            light_intensity: 1.0,
+            ambient: 0.15,
+            params: ShadowParams::default(),
+            hybrid: HybridParams::default(),
+        }
+    }
+}
+
+impl Shadows {
+    /// The light of a frame seen by `camera`.
+    pub fn light(&self, camera: &Camera) -> Light {
+        let kind = self.light.unwrap_or_else(|| {
+            let f = camera.frame(1, 1);
+            let dir: Vec3 = (f.forward - 0.6 * f.up + 0.5 * f.right).normalize();
+            LightKind::Directional { dir: dir.into() }
+        });
+        Light { kind, color: self.light_color, intensity: self.light_intensity, ambient: self.ambient }
+    }
+}
+
+/// Where the units run and how many there are (ignored by [`Distribution::Single`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Units {
+    /// Threads, sequential turns, or MPI ranks.
+    pub backend: Backend,
+    /// How many units (under MPI: the communicator's size).
+    pub count: usize,
+}
+
+impl Units {
+    /// `count` units on `backend`.
+    pub fn new(backend: Backend, count: usize) -> Self {
+        Self { backend, count }
+    }
+
+    /// How many of the units run in this process (one per rank under MPI).
+    pub fn here(&self) -> usize {
+        if self.backend == Backend::Mpi {
+            1
+        } else {
+            self.count
+        }
+    }
+}
+
+/// One frame at the display unit (the only one under MPI: rank 0).
+pub struct Frame {
+    /// The frame's position in the list of cameras.
+    pub index: usize,
+    /// Image width in pixels.
+    pub width: usize,
+    /// Image height in pixels.
+    pub height: usize,
+    /// RGBA8, row-major from the top, the background composited behind the volume.
+    pub rgba: Vec<u8>,
+    /// What the units did.
+    pub report: Report,
+    /// The screen partition of sort-first units.
+    pub partition: Option<Partition>,
+}
+
+/// What a frame's units did: each distribution's own record.
+#[derive(Clone, Debug, Serialize)]
+#[serde(untagged)]
+pub enum Report {
+    /// One process.
+    Single(SingleReport),
+    /// Sort-first: every unit's stages, with modelled times.
+    SortFirst(FrameReport),
+    /// Sort-last: every unit's render and compositing.
+    SortLast(SortLastReport),
+    /// Shadowed: every unit's slicing and compositing.
+    Shadows(ShadowReport),
+}
+
+impl Report {
+    /// The wall time of the frame at the display unit (ms).
+    pub fn wall_ms(&self) -> f64 {
+        match self {
+            Report::Single(r) => r.render_ms,
+            Report::SortFirst(r) => r.wall_ms,
+            Report::SortLast(r) => r.wall_ms,
+            Report::Shadows(r) => r.wall_ms,
+        }
+    }
+}
+
+/// A frame of the one-process path.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct SingleReport {
+    /// The render's wall time.
+    pub render_ms: f64,
+    /// Threads of the pool that rendered it.
+    pub threads: usize,
+    /// Rays, samples and skipping.
+    #[serde(skip)]
+    pub stats: RenderStats,
+}
+
+/// A shadowed frame as the display unit sees it.
+#[derive(Clone, Debug, Serialize)]
+pub struct ShadowReport {
+    /// Every unit's record, in rank order.
+    pub units: Vec<ShadowUnitRecord>,
+    /// Wall time of the frame at the display unit (slicing to assembled image).
+    pub wall_ms: f64,
+}
+
+/// What a unit of a shadowed frame reports to the display unit.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct ShadowUnitRecord {
+    pub rank: usize,
+    /// Its light-buffer region: x0, y0, width, height.
+    pub light_region: [usize; 4],
+    pub pieces: usize,
+    pub slices: usize,
+    pub back_to_front: bool,
+    pub eye_samples: u64,
+    pub balance_ms: f64,
+    pub render_ms: f64,
+    pub composite_ms: f64,
+    pub composite_bytes_sent: u64,
+}
+
+impl From<&UnitStats> for ShadowUnitRecord {
+    fn from(u: &UnitStats) -> Self {
+        let r = u.light_region;
+        ShadowUnitRecord {
+            rank: u.rank,
+            light_region: [r.x0, r.y0, r.width, r.height],
+            pieces: u.pieces,
+            slices: u.slicing.slices,
+            back_to_front: u.slicing.back_to_front,
+            eye_samples: u.slicing.eye_samples,
+            balance_ms: u.balance_ms,
+            render_ms: u.render_ms,
+            composite_ms: u.composite_ms,
+            composite_bytes_sent: u.composite_bytes_sent,
+        }
+    }
+}
+
+/// Renders `cameras` of `view` by `distribution` on `units`; `sink` receives each frame, in
+/// order, at the display unit. Checks the frame's memory and the settings before any unit
+/// starts.
+pub fn run_frames(
+    prep: &Prepared,
+    view: &View,
+    cameras: &[Camera],
+    distribution: &Distribution,
+    units: Units,
+    sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
+) -> Result<(), Error> {
+    sortfirst_cluster::check_units(units.backend, units.count, view.width * view.height)
+        .map_err(|e| Error::Unsupported(e.to_string()))?;
+    if distribution.holds_every_brick() && prep.is_store() {
+        return Err(Error::Unsupported(format!(
+            "{} holds every brick in memory: open the store with `open_in_memory`",
+            distribution.name()
+        )));
+    }
+    match distribution {
+        Distribution::Single => run_single(prep, view, cameras, sink),
+        Distribution::SortFirst(s) => run_sort_first(prep, view, cameras, s, units, sink),
+        Distribution::SortLast(s) => run_sort_last(prep, view, cameras, s, units, sink),
+        Distribution::Shadows(s) => run_shadowed(prep, view, cameras, s, units, sink),
+    }
+}
+
+/// Checks that a frame of `view` on `n` units of `mode`, which takes `bytes` beyond the bricks
+/// (each distribution's `frame_bytes`), fits the memory limit.
+fn check_frame_memory(view: &View, n: usize, mode: &str, bytes: u64) -> Result<(), Error> {
+    let what = format!("a {}x{} frame on {n} unit(s) ({mode})", view.width, view.height);
+    sortfirst_volume::memory::check_fits_or(&what, bytes, "render a smaller --size")
+        .map_err(|e| Error::Memory(e.into()))
+}
+
+fn run_single(
+    prep: &Prepared,
+    view: &View,
+    cameras: &[Camera],
+    mut sink: impl FnMut(Frame) -> Result<(), SinkError>,
+) -> Result<(), Error> {
+    let Some(bricked) = prep.in_memory() else {
+        return Err(Error::Unsupported("a brick store renders on units: use sort-first".into()));
+    };
+    check_frame_memory(view, 1, "one process", Image::frame_bytes(view.width, view.height))?;
+    for (index, camera) in cameras.iter().enumerate() {
+        let t = Instant::now();
+        let frame = camera.frame(view.width, view.height);
+        let (image, stats) = render(bricked, &prep.visibility, &prep.classifier, &frame, &view.params);
+        let render_ms = t.elapsed().as_secs_f64() * 1e3;
+        let report = SingleReport { render_ms, threads: rayon::current_num_threads(), stats };
+        let frame = Frame {
+            index,
+            width: view.width,
+            height: view.height,
+            rgba: image.to_rgba8(),
+            report: Report::Single(report),
+            partition: None,
+        };
+        sink(frame).map_err(Error::Sink)?;
+    }
+    Ok(())
+}
+
+fn run_sort_first(
+    prep: &Prepared,
+    view: &View,
+    cameras: &[Camera],
+    s: &SortFirst,
+    units: Units,
+    sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
+) -> Result<(), Error> {
+    let (width, height) = (view.width, view.height);
+    let scene = Scene {
+        volume: &prep.source,
+        visibility: &prep.visibility,
+        classifier: &prep.classifier,
+        params: view.params,
+        width,
+        height,
+    };
+    if s.frame.occlusion_chunks == Some(0) {
+        return Err(Error::Setting { name: "occlusion culling chunks", message: "0: must be at least 1".into() });
+    }
+    let cache = cache_config(prep, &s.cache, units.count)?;
+    let resumable = cache.is_some() || s.frame.occlusion_chunks.is_some();
+    check_frame_memory(view, units.count, "sort-first", sortfirst_cluster::frame_bytes(width, height, resumable))?;
+    let start = |comm: &dyn Communicator| {
+        Ok(match cache {
+            Some(c) => UnitState::with_cache(comm.size(), width, height, &prep.source, c),
+            None => UnitState::new(comm.size(), width, height),
+        })
+    };
+    let frame = |comm: &dyn Communicator, state: &mut UnitState, camera: &Camera| {
+        let Some(mut out) = sortfirst_cluster::render_frame(comm, &scene, camera, state, &s.frame)? else {
+            return Ok(None);
+        };
+        if s.show_partition {
+            draw_partition(&mut out.image, width, &out.partition);
+        }
+        Ok(Some(Rendered { rgba: out.image, report: Report::SortFirst(out.report), partition: Some(out.partition) }))
+    };
+    on_units(units, "sort-first", view, cameras, start, frame, sink)
+}
+
+/// The display unit's share of a frame on units.
+struct Rendered {
+    rgba: Vec<u8>,
+    report: Report,
+    partition: Option<Partition>,
+}
+
+/// Runs `cameras` on `units`: each unit starts its state with `start`, then renders each
+/// camera with `frame`, which gives the image at the display unit; `sink` receives them.
+fn on_units<S>(
+    units: Units,
+    what: &'static str,
+    view: &View,
+    cameras: &[Camera],
+    start: impl Fn(&dyn Communicator) -> Result<S, ClusterError> + Sync,
+    frame: impl Fn(&dyn Communicator, &mut S, &Camera) -> Result<Option<Rendered>, ClusterError> + Sync,
+    sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
+) -> Result<(), Error> {
+    let sink = Mutex::new(sink);
+    run_units(units.backend, units.count, |comm| {
+        let mut state = start(comm)?;
+        for (index, camera) in cameras.iter().enumerate() {
+            if let Some(r) = frame(comm, &mut state, camera)? {
+                let (width, height) = (view.width, view.height);
+                let frame = Frame { index, width, height, rgba: r.rgba, report: r.report, partition: r.partition };
+                let mut sink = sink.lock().expect("sink lock");
+                (*sink)(frame).map_err(|e| ClusterError::Sink(e.to_string()))?;
+            }
+        }
+        Ok(())
+    })
+    .map_err(|source| Error::Units { what, units: units.count, backend: units.backend, source: source.into() })
+}
+
+/// Each unit's cache, if it has one: with a unit memory budget, or for a brick store (then the
+/// memory limit divided among the `n` units). The budget must hold the largest brick.
+fn cache_config(prep: &Prepared, choice: &CacheChoice, n: usize) -> Result<Option<CacheConfig>, Error> {
+    let budget = match choice.unit_memory {
+        Some(b) => b,
+        None if prep.is_store() => sortfirst_volume::memory::limit_bytes() / n.max(1) as u64,
+        None => return Ok(None),
+    };
+    let source = &prep.source;
+    let largest = (0..source.grid().n_bricks()).map(|b| source.brick_bytes(b)).max().unwrap_or(0);
+    if budget < largest as u64 {
+        return Err(Error::Setting {
+            name: "unit memory",
+            message: format!(
+                "{}: smaller than one brick ({}); give at least that, or use smaller bricks",
+                human_bytes(budget),
+                human_bytes(largest as u64)
+            ),
+        });
+    }
+    let budget = Budget::bytes(usize::try_from(budget).unwrap_or(usize::MAX));
+    Ok(Some(CacheConfig::new(budget, choice.policy).with_threads(choice.loader_threads)))
+}
+
+fn run_sort_last(
+    prep: &Prepared,
+    view: &View,
+    cameras: &[Camera],
+    opts: &SortLastOptions,
+    units: Units,
+    sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
+) -> Result<(), Error> {
+    let (width, height) = (view.width, view.height);
+    let scene = SortLastScene {
+        volume: prep.bricked(),
+        visibility: &prep.visibility,
+        classifier: &prep.classifier,
+        params: view.params,
+        width,
+        height,
+    };
+    let bytes = sortfirst_sortlast::sort_last_frame_bytes(width, height, units.here());
+    check_frame_memory(view, units.count, "sort-last", bytes)?;
+    let start = |comm: &dyn Communicator| SortLastState::new(&scene, comm.size(), comm.rank()).map_err(sort_last_error);
+    let frame = |comm: &dyn Communicator, state: &mut SortLastState, camera: &Camera| {
+        let out = render_frame_sort_last(comm, &scene, state, camera, opts).map_err(sort_last_error)?;
+        Ok(out.map(|out| Rendered { rgba: out.image, report: Report::SortLast(out.report), partition: None }))
+    };
+    on_units(units, "sort-last", view, cameras, start, frame, sink)
+}
+
+fn sort_last_error(e: SortLastError) -> ClusterError {
+    match e {
+        SortLastError::Comm(c) => ClusterError::Comm(c),
+        e => ClusterError::Config(format!("sort-last frame: {e}")),
+    }
+}
+
+fn run_shadowed(
+    prep: &Prepared,
+    view: &View,
+    cameras: &[Camera],
+    s: &Shadows,
+    units: Units,
+    sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
+) -> Result<(), Error> {
+    if view.params.shading.is_some() {
+        return Err(Error::Unsupported(
+            "shadowed frames are lit by their light (half-angle slicing); gradient shading is for ray casting".into(),
+        ));
+    }
+    let (width, height) = (view.width, view.height);
+    let bytes = sortfirst_shadows::shadow_frame_bytes(width, height, units.here(), s.params.light_resolution);
+    check_frame_memory(view, units.count, "shadows", bytes)?;
+    let frame = |comm: &dyn Communicator, _: &mut (), camera: &Camera| {
+        let t = Instant::now();
+        let frame = camera.frame(width, height);
+        let light = s.light(camera);
+        let out = render_shadowed_unit(
+            comm,
+            prep.bricked(),
+            &prep.visibility,
+            &prep.classifier,
+            &frame,
+            &light,
+            &s.params,
+            &s.hybrid,
+        )
+        .map_err(shadow_error)?;
+        let record = serde_json::to_vec(&ShadowUnitRecord::from(&out.stats)).expect("stats serialise");
+        let records = comm.gather(&record, 0)?;
+        let (Some(image), Some(records)) = (out.image, records) else { return Ok(None) };
+        let units = records
+            .iter()
+            .map(|r| serde_json::from_slice(r))
+            .collect::<Result<Vec<ShadowUnitRecord>, _>>()
+            .map_err(|e| ClusterError::Config(format!("a unit sent malformed statistics: {e}")))?;
+        let report = ShadowReport { units, wall_ms: t.elapsed().as_secs_f64() * 1e3 };
+        let rgba = over_background(&image, view.params.background);
+        Ok(Some(Rendered { rgba, report: Report::Shadows(report), partition: None }))
+    };
+    on_units(units, "shadows", view, cameras, |_| Ok(()), frame, sink)
+}
+
+/// The shadowed image (premultiplied, transparent where no volume is) in front of `background`,
+/// as RGBA8: what the ray caster does when a ray ends.
+fn over_background(image: &Image, background: [f32; 3]) -> Vec<u8> {
+    let mut composited = image.clone();
+    for p in &mut composited.pixels {
+        let t = 1.0 - p[3];
+        for c in 0..3 {
+            p[c] += t * background[c];
+        }
+    }
+    composited.to_rgba8()
+}
+
+fn shadow_error(e: ShadowError) -> ClusterError {
+    match e {
+        ShadowError::Comm(c) => ClusterError::Comm(c),
+        e => ClusterError::Config(format!("shadowed frame: {e}")),
+    }
+}
