@@ -8,6 +8,7 @@ use thiserror::Error;
 /// How the screen is split among the units each frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Balancer {
     /// Cost-based (§4.3): the current frame's per-pixel cost estimate, split at equal cost
     /// ([`crate::cost_partition_full`], staged: [`crate::staged`]). The paper's method.

@@ -3,13 +3,14 @@
 //! `--unit-memory`, `--cache`, `--precache`, `--loader-threads`; `--occlusion-culling`,
 //! `--chunks`), the run itself, and the per-unit table of the stages.
 
+use crate::pipeline::Switch;
 use anyhow::{bail, Result};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use sortfirst::{CacheChoice, SortFirst, SortLastOptions, Units};
 use sortfirst_balance::{Balancer, DEFAULT_COST_FACTOR};
 use sortfirst_cache::Policy;
 use sortfirst_cluster::{Backend, FrameOptions, FrameReport};
-use sortfirst_comm::NetworkChoice;
+use sortfirst_comm::{NetworkChoice, NetworkModel};
 use sortfirst_sortlast::CompositeMethod;
 use sortfirst_volume::memory::human_bytes;
 
@@ -20,18 +21,18 @@ pub struct ClusterArgs {
     pub units: Option<usize>,
     /// threads (units run concurrently), sequential (units take turns, each timed alone: a
     /// virtual cluster), or mpi (one unit per rank under mpirun; needs the `mpi` build).
-    #[arg(long, default_value = "threads")]
+    #[arg(long, value_enum, default_value = "threads")]
     pub cluster: Backend,
     /// cost (per-pixel ray length in non-empty bricks, staged SAT), performance (previous
     /// frame's unit times), or static (uniform mesh).
-    #[arg(long, default_value = "cost")]
+    #[arg(long, value_enum, default_value = "cost")]
     pub balance: Balancer,
     /// Pixels per cost cell along each axis (at least 1).
     #[arg(long, default_value_t = DEFAULT_COST_FACTOR, value_parser = parse_cost_factor)]
     pub cost_factor: usize,
-    /// Network to price communication with: gigabit, sdr, ddr, or measured.
-    #[arg(long, default_value = "gigabit")]
-    pub network: NetworkChoice,
+    /// Network to price communication with (or the measured times).
+    #[arg(long, value_enum, default_value = "gigabit")]
+    pub network: Network,
     /// Draw the screen partition over the image.
     #[arg(long)]
     pub show_partition: bool,
@@ -43,8 +44,8 @@ pub struct ClusterArgs {
     pub unit_memory: Option<u64>,
     /// lru (load bricks as they enter the frustum, evict the least recently used) or proximity
     /// (evict the farthest from the frustum's cone, precache the nearest).
-    #[arg(long, default_value = "proximity", value_parser = ["lru", "proximity"])]
-    pub cache: String,
+    #[arg(long, value_enum, default_value = "proximity")]
+    pub cache: CachePolicy,
     /// Proximity: most bricks loaded ahead per frame.
     #[arg(long, default_value_t = 8)]
     pub precache: usize,
@@ -53,21 +54,66 @@ pub struct ClusterArgs {
     pub loader_threads: usize,
     /// Whole-brick occlusion culling: bricks behind finished rays are neither loaded nor
     /// rendered (never changes the image).
-    #[arg(long, default_value = "off", value_parser = ["on", "off"])]
-    pub occlusion_culling: String,
+    #[arg(long, value_enum, default_value = "off")]
+    pub occlusion_culling: Switch,
     /// Occlusion culling: chunks of slabs (front to back) tested, one test before each.
     #[arg(long, default_value_t = 6)]
     pub chunks: usize,
     /// sort-first (split the screen; the paper's system) or sort-last (a static k-d split of
     /// the bricks, partial images composited in visibility order: the baseline).
-    #[arg(long, default_value = "sort-first", value_parser = ["sort-first", "sort-last"])]
-    pub distribution: String,
+    #[arg(long, value_enum, default_value = "sort-first")]
+    pub distribution: DistributionFlag,
     /// Sort-last compositing: direct-send or binary-swap (any number of units).
-    #[arg(long, default_value = "direct-send")]
+    #[arg(long, value_enum, default_value = "direct-send")]
     pub composite: CompositeMethod,
     /// Sort-last: run-length encode empty pixels on every transfer (as IceT does).
     #[arg(long)]
     pub rle: bool,
+}
+
+/// `--network`: a network model to price communication with, or the measured times.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Network {
+    /// Gigabit Ethernet.
+    #[value(alias = "gige", alias = "1g", alias = "ethernet")]
+    Gigabit,
+    /// SDR InfiniBand.
+    #[value(alias = "sdr-infiniband", alias = "sdr-ib")]
+    Sdr,
+    /// DDR InfiniBand.
+    #[value(alias = "ddr-infiniband", alias = "ddr-ib")]
+    Ddr,
+    /// The communication times measured on this machine.
+    Measured,
+}
+
+impl Network {
+    pub fn choice(self) -> NetworkChoice {
+        match self {
+            Network::Gigabit => NetworkChoice::Model(NetworkModel::gigabit()),
+            Network::Sdr => NetworkChoice::Model(NetworkModel::sdr_infiniband()),
+            Network::Ddr => NetworkChoice::Model(NetworkModel::ddr_infiniband()),
+            Network::Measured => NetworkChoice::Measured,
+        }
+    }
+}
+
+/// `--cache`: what a unit's full cache evicts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum CachePolicy {
+    /// Load bricks as they enter the frustum, evict the least recently used.
+    Lru,
+    /// Evict the farthest from the frustum's cone, precache the nearest.
+    Proximity,
+}
+
+/// `--distribution`: how units share the work.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DistributionFlag {
+    /// Split the screen (the paper's system).
+    SortFirst,
+    /// A static k-d split of the bricks, partial images composited (the baseline).
+    SortLast,
 }
 
 /// A `--cost-factor` value: pixels per cost cell, at least 1.
@@ -100,11 +146,11 @@ impl ClusterArgs {
 
     /// Whether the flags ask for anything only units do (so a plain render runs on one unit).
     pub fn needs_units(&self) -> bool {
-        self.units.is_some() || self.unit_memory.is_some() || self.occlusion_culling == "on" || self.sort_last()
+        self.units.is_some() || self.unit_memory.is_some() || self.occlusion_culling.is_on() || self.sort_last()
     }
 
     pub fn sort_last(&self) -> bool {
-        self.distribution == "sort-last"
+        self.distribution == DistributionFlag::SortLast
     }
 
     /// `n` units on the chosen backend.
@@ -120,11 +166,11 @@ impl ClusterArgs {
         let frame = FrameOptions {
             balancer: self.balance,
             cost_factor: self.cost_factor,
-            occlusion_chunks: (self.occlusion_culling == "on").then_some(self.chunks),
+            occlusion_chunks: (self.occlusion_culling.is_on()).then_some(self.chunks),
         };
-        let policy = match self.cache.as_str() {
-            "lru" => Policy::Lru,
-            _ => Policy::Proximity { precache: self.precache },
+        let policy = match self.cache {
+            CachePolicy::Lru => Policy::Lru,
+            CachePolicy::Proximity => Policy::Proximity { precache: self.precache },
         };
         let cache = CacheChoice { unit_memory: self.unit_memory, policy, loader_threads: self.loader_threads };
         Ok(SortFirst { frame, cache, show_partition: self.show_partition })

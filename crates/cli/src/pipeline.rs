@@ -3,7 +3,7 @@
 //! preparing volumes is the library's (`sortfirst::prepare`).
 
 use anyhow::{bail, Context, Result};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use sortfirst::prepare::default_camera;
 use sortfirst::{PrepareOptions, DEFAULT_BRICK_SIZE};
 use sortfirst_render::{RenderParams, Shading};
@@ -80,8 +80,8 @@ pub struct LookArgs {
     #[arg(long, default_value_t = sortfirst_render::DEFAULT_ERT_THRESHOLD, value_parser = parse_ert)]
     pub ert: f32,
     /// Skip empty bricks and macrocells (never changes the image).
-    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
-    pub culling: String,
+    #[arg(long, value_enum, default_value = "on")]
+    pub culling: Switch,
     /// Background colour r,g,b in [0, 1].
     #[arg(long, value_parser = parse_rgb, default_value = "0,0,0")]
     pub background: [f32; 3],
@@ -97,7 +97,7 @@ impl LookArgs {
             brick_size: self.brick_size,
             sample_distance: self.sample_distance,
             unit_distance: self.unit_distance,
-            culling: self.culling == "on",
+            culling: self.culling.is_on(),
         }
     }
 
@@ -108,6 +108,19 @@ impl LookArgs {
             background: self.background,
             ..RenderParams::default()
         }
+    }
+}
+
+/// The value of an on/off flag.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Switch {
+    On,
+    Off,
+}
+
+impl Switch {
+    pub fn is_on(self) -> bool {
+        self == Switch::On
     }
 }
 

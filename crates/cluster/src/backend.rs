@@ -5,6 +5,7 @@ use sortfirst_comm::{Communicator, UnitError, UnitOutcome};
 
 /// An execution backend (`--cluster threads|sequential|mpi`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Backend {
     /// Units run concurrently as threads of one process.
     Threads,

@@ -40,6 +40,7 @@ pub struct SortLastScene<'a> {
 
 /// How the partial images are composited.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum CompositeMethod {
     #[default]
     DirectSend,

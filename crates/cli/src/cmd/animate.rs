@@ -152,7 +152,7 @@ pub fn run(args: AnimateArgs, matches: &ArgMatches) -> Result<()> {
         mode.units,
         sink(|frame: Frame| {
             write_png_rgba8(&frame_path(&args.output, frame.index), size.0, size.1, &frame.rgba)?;
-            csv_rows(&mut csv, frame.index, &frame.report, &args.cluster.network)?;
+            csv_rows(&mut csv, frame.index, &frame.report, &args.cluster.network.choice())?;
             walls.push(frame.report.wall_ms());
             bar.inc(1);
             Ok(())

@@ -96,7 +96,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
                     prep.bricked().bricks().len(),
                     samples as f64 / 1e6
                 );
-                cluster_run::print_unit_table(report, &args.cluster.network);
+                cluster_run::print_unit_table(report, &args.cluster.network.choice());
                 Ok(())
             }),
         )?;

@@ -92,13 +92,13 @@ pub fn run(args: RenderArgs, matches: &ArgMatches) -> Result<()> {
                 }
                 Report::SortFirst(r) => {
                     println!("{n} units, {} backend, {} balancing:", args.cluster.cluster, args.cluster.balance);
-                    cluster_run::print_unit_table(r, &args.cluster.network);
+                    cluster_run::print_unit_table(r, &args.cluster.network.choice());
                     println!("wrote {}", args.output.display());
                     write_stats(args.stats.as_deref(), r)?;
                 }
                 Report::SortLast(r) => {
                     println!("{n} units, {} backend, sort-last:", args.cluster.cluster);
-                    sortlast_run::print_sort_last_table(r, &args.cluster.network);
+                    sortlast_run::print_sort_last_table(r, &args.cluster.network.choice());
                     println!("wrote {}", args.output.display());
                     write_stats(args.stats.as_deref(), r)?;
                 }
