@@ -5,7 +5,7 @@
 # and after a refactoring and diff the outputs: every image must stay byte-identical.
 #   scripts/image-hashes.sh target/release/sortfirst /tmp/images-after > after.txt
 set -u
-BIN=$1; OUT=$2; rm -rf "$OUT"; mkdir -p "$OUT"; cd "$OUT"
+BIN=$(realpath "$1"); OUT=$2; rm -rf "$OUT"; mkdir -p "$OUT"; cd "$OUT"
 $BIN generate shepp-logan --dims 96,96,80 -o sl.nrrd >/dev/null
 $BIN generate cloud --dims 64,64,64 --type f32 -o cl.nii.gz >/dev/null
 $BIN generate marschner-lobb --dims 48,48,48 --type u16 -o ml.mhd >/dev/null
