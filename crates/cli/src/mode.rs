@@ -48,14 +48,9 @@ pub fn mode(
 ) -> Result<Mode> {
     let n = cluster.unit_count(1, size)?;
     let units = cluster.units(n);
-    let given =
-        |id: &str| matches.try_get_raw(id).is_ok() && matches.value_source(id) == Some(ValueSource::CommandLine);
-    let refuse = |ids: &[&str], why: &str| -> Result<()> {
-        match ids.iter().find(|id| given(id)) {
-            Some(id) => bail!("--{} {why}", id.replace('_', "-")),
-            None => Ok(()),
-        }
-    };
+    let flags = Given(matches);
+    let refuse = |ids: &[&str], why: &str| flags.refuse(ids, why);
+    let given = |id: &str| flags.on_command_line(id);
     if shadow.shadows {
         if cluster.sort_last() {
             bail!(
@@ -88,4 +83,29 @@ pub fn mode(
     refuse(SORT_FIRST_ONLY, why)?;
     refuse(UNITS_ONLY, why)?;
     Ok(Mode { distribution: Distribution::Single, units })
+}
+
+/// Checks the cluster flags of a command that renders on sort-first units only (`demo`).
+pub fn sort_first_only(matches: &ArgMatches, cluster: &ClusterArgs, command: &str) -> Result<()> {
+    if cluster.sort_last() {
+        bail!("--distribution sort-last: {command} renders on sort-first units");
+    }
+    Given(matches).refuse(SORT_LAST_ONLY, &format!("is for sort-last units; {command} renders on sort-first units"))
+}
+
+/// The flags of a command's matches given on its command line (not defaults).
+struct Given<'a>(&'a ArgMatches);
+
+impl Given<'_> {
+    fn on_command_line(&self, id: &str) -> bool {
+        self.0.try_get_raw(id).is_ok() && self.0.value_source(id) == Some(ValueSource::CommandLine)
+    }
+
+    /// An error naming the first of `ids` given on the command line, with `why`.
+    fn refuse(&self, ids: &[&str], why: &str) -> Result<()> {
+        match ids.iter().find(|id| self.on_command_line(id)) {
+            Some(id) => bail!("--{} {why}", id.replace('_', "-")),
+            None => Ok(()),
+        }
+    }
 }

@@ -51,6 +51,19 @@ fn flags_a_mode_cannot_honour_are_refused() {
 }
 
 #[test]
+fn demo_refuses_sort_last() {
+    for extra in [&["--distribution", "sort-last"][..], &["--rle"]] {
+        let o = sortfirst()
+            .args(["demo", "--dims", "8", "--size", "8x8", "-o", "/nonexistent/demo"])
+            .args(extra)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains("demo renders on sort-first units"), "{extra:?}: {err}");
+    }
+}
+
+#[test]
 fn what_a_mode_honours_is_accepted() {
     for extra in [
         &["--shadows", "--ert", "1"][..],

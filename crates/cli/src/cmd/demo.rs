@@ -5,7 +5,7 @@ use crate::cluster_run::{self, ClusterArgs};
 use crate::output::{sink, write_png_rgba8};
 use crate::pipeline::{self, ms};
 use anyhow::{bail, Context, Result};
-use clap::Args;
+use clap::{ArgMatches, Args};
 use sortfirst::{run_frames, Distribution, Frame, PrepareOptions, Report, View};
 use sortfirst_cluster::image_gather::draw_partition;
 use sortfirst_render::{RenderParams, Shading};
@@ -39,7 +39,8 @@ const DEMO_TFS: &str = r#"[
   "Points": [0, 0, 0.5, 0,  40, 0, 0.5, 0,  76, 0.15, 0.5, 0,  153, 0.4, 0.5, 0,  230, 0.9, 0.5, 0,  255, 0.9, 0.5, 0]}
 ]"#;
 
-pub fn run(args: DemoArgs) -> Result<()> {
+pub fn run(args: DemoArgs, matches: &ArgMatches) -> Result<()> {
+    crate::mode::sort_first_only(matches, &args.cluster, "demo")?;
     let (w, h) = pipeline::parse_size(&args.size)?;
     let n_side = args.dims;
     let demo_tf = |name: &str| TransferFunction::from_json_str(DEMO_TFS, Some(name), Path::new("demo presets"));
