@@ -2,7 +2,7 @@
 //! "the resolution set to one quarter of the image resolution").
 
 use serde::{Deserialize, Serialize};
-use sortfirst_render::Rect;
+use sortfirst_composite::Rect;
 use thiserror::Error;
 
 /// Pixels per cost cell along each axis by default: a cell covers 4 × 4 pixels, i.e. the grid

@@ -4,7 +4,7 @@ use crate::mesh::{assert_valid_shape, cumulative, equal_parts};
 use crate::split_lines::uniform_bounds;
 use crate::wire::{DecodeError, Reader, Writer, TAG_BYTES, TAG_PARTITION, U32_BYTES};
 use serde::{Deserialize, Serialize};
-use sortfirst_render::Rect;
+use sortfirst_composite::Rect;
 use thiserror::Error;
 
 /// Why a set of split lines is not a partition.

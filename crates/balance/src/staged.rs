@@ -28,7 +28,7 @@ use crate::mesh::assert_valid_shape;
 use crate::partition::Partition;
 use crate::sat::Sat;
 use crate::wire::{DecodeError, Reader, Writer, TAG_BYTES, TAG_STAGE1, TAG_STAGE2, U32_BYTES, U64_BYTES};
-use sortfirst_render::Rect;
+use sortfirst_composite::Rect;
 use thiserror::Error;
 
 /// Why stage payloads cannot be combined (they do not come from one partition of this grid).

@@ -19,9 +19,9 @@ use sortfirst_balance::{
     mesh_shape, partition_from_stage2, rows_from_stage1, stage1_payload, stage2_payload, CostGrid, DecodeError,
     GridDims, Partition, RowSplits, Sat, Stage1, Stage2, StageError,
 };
+use sortfirst_composite::Rect;
 use sortfirst_fuzz::mutate::{apply_all, mutations, At, Mutation};
 use sortfirst_fuzz::{escape, fuzz, Outcome};
-use sortfirst_render::Rect;
 use std::sync::OnceLock;
 
 #[global_allocator]

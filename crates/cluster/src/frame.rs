@@ -10,6 +10,7 @@ use crate::unit_render::render_unit;
 use sortfirst_balance::{mesh_shape, Balancer, Partition, DEFAULT_COST_FACTOR};
 use sortfirst_cache::{BrickCache, CacheConfig};
 use sortfirst_comm::Communicator;
+use sortfirst_composite::{gather_records, GatherError};
 use sortfirst_render::frustum::{frustum_bricks, sort_front_to_back};
 use sortfirst_render::{Classifier, RenderParams, Visibility};
 use sortfirst_scene::Camera;
@@ -95,7 +96,7 @@ pub struct FrameOutput {
 /// against the memory limit before the units start, so an absurd size is refused, not crashed on.
 pub fn frame_bytes(width: usize, height: usize, resumable: bool) -> u64 {
     let ray = if resumable { sortfirst_render::passes::RAY_BYTES } else { 0 };
-    (width as u64 * height as u64) * (std::mem::size_of::<sortfirst_render::image::Rgba>() + 8 + ray) as u64
+    (width as u64 * height as u64) * (std::mem::size_of::<sortfirst_composite::Rgba>() + 8 + ray) as u64
 }
 
 /// Renders one frame on this unit; returns `Some` on rank 0, `None` elsewhere.
@@ -171,22 +172,22 @@ pub fn render_frame(
         gather_ms: gather_comm.comm_time_s * 1e3,
     };
     // Reporting, outside the timed stages.
-    let records = comm.gather(&serde_json::to_vec(&me).expect("stats serialise"), 0)?;
-    comm.take_stats();
+    let records = match gather_records(comm, &me) {
+        Ok(records) => Ok(records),
+        Err(GatherError::Comm(e)) => return Err(e.into()),
+        Err(GatherError::Malformed { why, .. }) => {
+            Err(ClusterError::Config(format!("a unit sent malformed statistics: {why}")))
+        }
+    };
     state.partition = partition.clone();
     needed.sort_unstable();
     state.resident = needed;
     state.last_render_s = render_s;
     let frame_idx = state.frame;
     state.frame += 1;
-    let (Some(image), Some(records)) = (image, records) else {
+    let (Some(image), Some(units)) = (image, records?) else {
         return Ok(None);
     };
-    let units = records
-        .iter()
-        .map(|r| serde_json::from_slice(r))
-        .collect::<Result<Vec<UnitFrameStats>, _>>()
-        .map_err(|e| ClusterError::Config(format!("a unit sent malformed statistics: {e}")))?;
     let report = FrameReport { frame: frame_idx, units, full_sat_bytes: traffic.full_sat_bytes, wall_ms };
     Ok(Some(FrameOutput { image, partition, report }))
 }

@@ -4,33 +4,22 @@
 
 use crate::error::ClusterError;
 use sortfirst_balance::Partition;
-use sortfirst_render::image::Rgba;
-use sortfirst_render::Rect;
+use sortfirst_composite::{decode_runs, encode_runs, to_rgba8, to_u8, Rect, Rgba};
 
 /// A unit's sub-image on the wire: its rectangle (4 × u32), the RGBA8 value of an empty pixel
-/// (the background with alpha 0), then runs: a u32 count of empty pixels, a u32 count of
-/// literal pixels and those pixels (RGBA8), until the rectangle (row-major) is covered. Empty
-/// space, often most of a unit's region, costs 8 bytes a run instead of 4 a pixel.
+/// (the background with alpha 0), then runs (`sortfirst_composite::encode_runs`): a u32 count
+/// of empty pixels, a u32 count of literal pixels and those pixels (RGBA8), until the rectangle
+/// (row-major) is covered. Empty space, often most of a unit's region, costs 8 bytes a run
+/// instead of 4 a pixel.
 pub fn encode(rect: Rect, pixels: &[Rgba], background: [f32; 3]) -> Vec<u8> {
-    let to8 = |c: f32| (c.clamp(0.0, 1.0) * 255.0).round() as u8;
-    let empty = [to8(background[0]), to8(background[1]), to8(background[2]), 0];
+    let empty = [to_u8(background[0]), to_u8(background[1]), to_u8(background[2]), 0];
     let mut out = Vec::with_capacity(28 + pixels.len());
     for v in [rect.x0, rect.y0, rect.width, rect.height] {
         out.extend_from_slice(&(v as u32).to_le_bytes());
     }
     out.extend_from_slice(&empty);
-    let px: Vec<[u8; 4]> = pixels.iter().map(|p| p.map(to8)).collect();
-    let mut i = 0;
-    while i < px.len() {
-        let skip = px[i..].iter().take_while(|&&p| p == empty).count();
-        let count = px[i + skip..].iter().take_while(|&&p| p != empty).count();
-        out.extend_from_slice(&(skip as u32).to_le_bytes());
-        out.extend_from_slice(&(count as u32).to_le_bytes());
-        for p in &px[i + skip..i + skip + count] {
-            out.extend_from_slice(p);
-        }
-        i += skip + count;
-    }
+    let px: Vec<u8> = pixels.iter().flat_map(|&p| to_rgba8(p)).collect();
+    encode_runs(&mut out, &px, 4, &empty);
     out
 }
 
@@ -40,10 +29,7 @@ pub fn paste(image: &mut [u8], width: usize, height: usize, payload: &[u8]) -> R
     if payload.len() < 20 {
         return Err(bad("shorter than its header"));
     }
-    let word = |at: usize| -> Option<usize> {
-        payload.get(at..at + 4).map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize)
-    };
-    let field = |i: usize| word(4 * i).expect("checked length");
+    let field = |i: usize| u32::from_le_bytes(payload[4 * i..4 * i + 4].try_into().expect("4 bytes")) as usize;
     let rect = Rect::new(field(0), field(1), field(2), field(3));
     if rect.x0.checked_add(rect.width).is_none_or(|x| x > width)
         || rect.y0.checked_add(rect.height).is_none_or(|y| y > height)
@@ -51,33 +37,11 @@ pub fn paste(image: &mut [u8], width: usize, height: usize, payload: &[u8]) -> R
         return Err(bad("rectangle outside the screen"));
     }
     let empty: [u8; 4] = payload[16..20].try_into().expect("4 bytes");
-    let (mut at, mut i, n) = (20, 0usize, rect.area());
-    let mut put = |i: usize, p: &[u8]| {
-        let (x, y) = (rect.x0 + i % rect.width, rect.y0 + i / rect.width);
-        let dst = (y * width + x) * 4;
-        image[dst..dst + 4].copy_from_slice(p);
-    };
-    while i < n {
-        let (Some(skip), Some(count)) = (word(at), word(at + 4)) else {
-            return Err(bad("cut off inside a run"));
-        };
-        at += 8;
-        if skip + count == 0 || i + skip + count > n {
-            return Err(bad("runs disagree with its rectangle"));
-        }
-        for k in i..i + skip {
-            put(k, &empty);
-        }
-        i += skip;
-        let Some(lit) = payload.get(at..at + 4 * count) else { return Err(bad("cut off inside its pixels")) };
-        for (k, p) in lit.chunks_exact(4).enumerate() {
-            put(i + k, p);
-        }
-        i += count;
-        at += 4 * count;
-    }
-    if at != payload.len() {
-        return Err(bad("bytes after its last run"));
+    let px = decode_runs(&payload[20..], rect.area(), 4, &empty).map_err(|e| bad(&e.to_string()))?;
+    let row_bytes = rect.width * 4;
+    for (row, src) in px.chunks_exact(row_bytes.max(1)).take(rect.height).enumerate() {
+        let dst = ((rect.y0 + row) * width + rect.x0) * 4;
+        image[dst..dst + row_bytes].copy_from_slice(src);
     }
     Ok(())
 }

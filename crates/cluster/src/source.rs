@@ -4,8 +4,7 @@
 
 use glam::Vec3;
 use sortfirst_cache::{BrickLayout, Cone, Cylinder, Loader, ViewBound};
-use sortfirst_render::cost::ray_at;
-use sortfirst_render::Rect;
+use sortfirst_composite::Rect;
 use sortfirst_scene::camera::CameraFrame;
 use sortfirst_store::{BrickStore, StoreError};
 use sortfirst_volume::bricks::BinMapping;
@@ -78,13 +77,10 @@ impl VolumeSource {
 
     /// Brick centres and bounding radii in world space, for the proximity policy.
     pub fn layout(&self) -> BrickLayout {
-        let s = Vec3::from(self.spacing);
-        let o = Vec3::from(self.origin);
         let (centres, radii) = (0..self.grid.n_bricks())
             .map(|b| {
-                let (lo, hi) = self.grid.owned(self.grid.coords(b));
-                let lo = o + Vec3::new(lo[0] as f32, lo[1] as f32, lo[2] as f32) * s;
-                let hi = o + Vec3::new(hi[0] as f32, hi[1] as f32, hi[2] as f32) * s;
+                let (lo, hi) = self.grid.world_box(self.grid.coords(b), self.origin, self.spacing, 0.0);
+                let (lo, hi) = (Vec3::from(lo), Vec3::from(hi));
                 ((lo + hi) * 0.5, (hi - lo).length() * 0.5)
             })
             .unzip();
@@ -155,7 +151,7 @@ impl Loader<Brick> for SourceLoader {
 pub fn view_bound(frame: &CameraFrame, rect: Rect) -> ViewBound {
     let (x0, y0) = (rect.x0 as f32, rect.y0 as f32);
     let (x1, y1) = ((rect.x0 + rect.width) as f32, (rect.y0 + rect.height) as f32);
-    let corners = [(x0, y0), (x1, y0), (x0, y1), (x1, y1)].map(|(x, y)| ray_at(frame, x, y));
+    let corners = [(x0, y0), (x1, y0), (x0, y1), (x1, y1)].map(|(x, y)| frame.ray_through(x, y));
     if frame.parallel {
         Cylinder::from_parallel(corners.map(|r| r.origin), frame.forward).into()
     } else {

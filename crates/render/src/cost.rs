@@ -15,18 +15,6 @@ pub fn grid_dims(width: usize, height: usize, factor: usize) -> (usize, usize) {
     (width.div_ceil(factor), height.div_ceil(factor))
 }
 
-/// The ray through screen point `(x, y)` in pixels (not necessarily a pixel centre).
-pub fn ray_at(frame: &CameraFrame, x: f32, y: f32) -> Ray {
-    let aspect = frame.width as f32 / frame.height as f32;
-    let sx = (2.0 * x / frame.width as f32 - 1.0) * aspect * frame.half_height;
-    let sy = (1.0 - 2.0 * y / frame.height as f32) * frame.half_height;
-    if frame.parallel {
-        Ray { origin: frame.position + sx * frame.right + sy * frame.up, dir: frame.forward }
-    } else {
-        Ray { origin: frame.position, dir: (frame.forward + sx * frame.right + sy * frame.up).normalize() }
-    }
-}
-
 /// Costs of the cost cells `cells` (a rectangle in cost-grid coordinates), row by row.
 pub fn cell_costs<S: BrickSource + ?Sized>(
     source: &S,
@@ -43,7 +31,7 @@ pub fn cell_costs<S: BrickSource + ?Sized>(
             let y0 = cy * factor;
             let x1 = ((cx + 1) * factor).min(frame.width);
             let y1 = ((cy + 1) * factor).min(frame.height);
-            let ray = ray_at(frame, 0.5 * (x0 + x1) as f32, 0.5 * (y0 + y1) as f32);
+            let ray = frame.ray_through(0.5 * (x0 + x1) as f32, 0.5 * (y0 + y1) as f32);
             out.push(ray_cost(source, vis, ray));
         }
     }

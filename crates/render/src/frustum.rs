@@ -4,49 +4,8 @@
 use crate::image::Rect;
 use crate::visibility::Visibility;
 use glam::Vec3;
-use sortfirst_scene::camera::CameraFrame;
+use sortfirst_scene::camera::{CameraFrame, PixelOrder};
 use sortfirst_volume::BrickSource;
-
-/// A half-space `n · (p - p0) >= 0`.
-struct Plane {
-    n: Vec3,
-    p0: Vec3,
-}
-
-/// The side planes (and, for perspective, the plane through the eye) bounding the rays of
-/// `rect`, facing inwards.
-fn planes(frame: &CameraFrame, rect: Rect) -> Vec<Plane> {
-    let aspect = frame.width as f32 / frame.height as f32;
-    let sx = |x: usize| (2.0 * x as f32 / frame.width as f32 - 1.0) * aspect * frame.half_height;
-    let sy = |y: usize| (1.0 - 2.0 * y as f32 / frame.height as f32) * frame.half_height;
-    let (l, r) = (sx(rect.x0), sx(rect.x0 + rect.width));
-    let (t, b) = (sy(rect.y0), sy(rect.y0 + rect.height));
-    let (f, rt, up, eye) = (frame.forward, frame.right, frame.up, frame.position);
-    if frame.parallel {
-        return vec![
-            Plane { n: rt, p0: eye + l * rt },
-            Plane { n: -rt, p0: eye + r * rt },
-            Plane { n: -up, p0: eye + t * up },
-            Plane { n: up, p0: eye + b * up },
-            Plane { n: f, p0: eye },
-        ];
-    }
-    let dir = |x: f32, y: f32| f + x * rt + y * up;
-    // Each side plane contains the eye and two corner directions; the normal is flipped to
-    // face the region's centre ray.
-    let centre = dir(0.5 * (l + r), 0.5 * (t + b));
-    let side = |a: Vec3, c: Vec3| {
-        let n = a.cross(c);
-        Plane { n: if n.dot(centre) >= 0.0 { n } else { -n }, p0: eye }
-    };
-    vec![
-        side(dir(l, t), dir(l, b)),
-        side(dir(r, t), dir(r, b)),
-        side(dir(l, t), dir(r, t)),
-        side(dir(l, b), dir(r, b)),
-        Plane { n: f, p0: eye },
-    ]
-}
 
 /// The non-empty bricks whose box (widened by one voxel, for the ghost layer) meets the
 /// sub-frustum of `rect`, in brick-index order.
@@ -59,15 +18,17 @@ pub fn frustum_bricks<S: BrickSource + ?Sized>(
     if rect.is_empty() {
         return Vec::new();
     }
-    let planes = planes(frame, rect);
-    (0..source.grid().n_bricks())
+    let planes = frame.sub_frustum(rect.x0, rect.x0 + rect.width, rect.y0, rect.y0 + rect.height);
+    let grid = source.grid();
+    (0..grid.n_bricks())
         .filter(|&b| vis.brick_nonempty[b])
         .filter(|&b| {
-            let (lo, hi) = brick_box(source, b);
+            let (lo, hi) = grid.world_box(grid.coords(b), source.origin(), source.spacing(), 1.0);
+            let (lo, hi) = (Vec3::from(lo), Vec3::from(hi));
             planes.iter().all(|p| {
                 // The box corner farthest along the normal.
-                let v = Vec3::select(p.n.cmpge(Vec3::ZERO), hi, lo);
-                p.n.dot(v - p.p0) >= 0.0
+                let v = Vec3::select(p.normal.cmpge(Vec3::ZERO), hi, lo);
+                p.normal.dot(v - p.point) >= 0.0
             })
         })
         .collect()
@@ -158,10 +119,10 @@ pub fn screen_footprint(frame: &CameraFrame, lo: Vec3, hi: Vec3) -> Rect {
     let full = Rect::full(frame.width, frame.height);
     let corners: [Vec3; 8] = std::array::from_fn(|i| {
         let pick = |bit: usize, a: usize| if i & bit != 0 { hi[a] } else { lo[a] };
-        Vec3::new(pick(1, 0), pick(2, 1), pick(4, 2)) - frame.position
+        Vec3::new(pick(1, 0), pick(2, 1), pick(4, 2))
     });
     if !frame.parallel {
-        let depth = corners.map(|c| c.dot(frame.forward));
+        let depth = corners.map(|c| frame.depth(c));
         if depth.iter().all(|&d| d < 0.0) {
             return Rect::default();
         }
@@ -169,17 +130,11 @@ pub fn screen_footprint(frame: &CameraFrame, lo: Vec3, hi: Vec3) -> Rect {
             return full;
         }
     }
-    // Image-plane coordinates, then continuous pixel coordinates (pixel `p` has its centre at
-    // `p + 0.5`), as in `CameraFrame::ray`.
-    let (w, h) = (frame.width as f32, frame.height as f32);
-    // Pixels per image-plane unit, the same across and down (square pixels).
-    let k = 0.5 * h / frame.half_height;
+    // Continuous pixel coordinates (pixel `p` has its centre at `p + 0.5`).
     let mut u = [0.0f32; 8];
     let mut v = [0.0f32; 8];
-    for (i, c) in corners.iter().enumerate() {
-        let scale = if frame.parallel { 1.0 } else { 1.0 / c.dot(frame.forward) };
-        u[i] = 0.5 * w + c.dot(frame.right) * scale * k;
-        v[i] = 0.5 * h - c.dot(frame.up) * scale * k;
+    for (i, &c) in corners.iter().enumerate() {
+        (u[i], v[i]) = frame.to_pixel(c, PixelOrder::Scaled);
     }
     if u.iter().chain(&v).any(|x| !x.is_finite()) {
         return full;
@@ -202,19 +157,9 @@ pub fn screen_footprint(frame: &CameraFrame, lo: Vec3, hi: Vec3) -> Rect {
 
 /// [`screen_footprint`] of brick `b`'s owned box widened by one voxel (what its samples span).
 pub fn brick_footprint<S: BrickSource + ?Sized>(source: &S, frame: &CameraFrame, b: usize) -> Rect {
-    let (lo, hi) = brick_box(source, b);
-    screen_footprint(frame, lo, hi)
-}
-
-/// The world box of brick `b`'s owned range widened by one voxel.
-fn brick_box<S: BrickSource + ?Sized>(source: &S, b: usize) -> (Vec3, Vec3) {
     let grid = source.grid();
-    let spacing = Vec3::from(source.spacing());
-    let origin = Vec3::from(source.origin());
-    let (lo, hi) = grid.owned(grid.coords(b));
-    let lo = origin + (Vec3::new(lo[0] as f32, lo[1] as f32, lo[2] as f32) - 1.0) * spacing;
-    let hi = origin + (Vec3::new(hi[0] as f32, hi[1] as f32, hi[2] as f32) + 1.0) * spacing;
-    (lo, hi)
+    let (lo, hi) = grid.world_box(grid.coords(b), source.origin(), source.spacing(), 1.0);
+    screen_footprint(frame, Vec3::from(lo), Vec3::from(hi))
 }
 
 #[cfg(test)]

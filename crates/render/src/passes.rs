@@ -171,15 +171,13 @@ impl OpenPixels {
 
     /// Open pixels in `r` (screen pixels; the part outside the rectangle counts none).
     pub fn count(&self, r: Rect) -> u32 {
-        let x0 = r.x0.max(self.rect.x0);
-        let y0 = r.y0.max(self.rect.y0);
-        let x1 = (r.x0 + r.width).min(self.rect.x0 + self.rect.width);
-        let y1 = (r.y0 + r.height).min(self.rect.y0 + self.rect.height);
-        if x0 >= x1 || y0 >= y1 {
+        let c = r.intersect(&self.rect);
+        if c.is_empty() {
             return 0;
         }
         let w = self.rect.width + 1;
-        let (x0, x1, y0, y1) = (x0 - self.rect.x0, x1 - self.rect.x0, y0 - self.rect.y0, y1 - self.rect.y0);
+        let (x0, y0) = (c.x0 - self.rect.x0, c.y0 - self.rect.y0);
+        let (x1, y1) = (x0 + c.width, y0 + c.height);
         self.sat[y1 * w + x1] + self.sat[y0 * w + x0] - self.sat[y0 * w + x1] - self.sat[y1 * w + x0]
     }
 

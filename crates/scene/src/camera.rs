@@ -57,18 +57,129 @@ pub struct CameraFrame {
     pub height: usize,
 }
 
+/// A half-space `normal · (p − point) ≥ 0`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plane {
+    pub normal: Vec3,
+    pub point: Vec3,
+}
+
+/// The two orders of arithmetic [`CameraFrame::to_pixel`] offers. They agree up to rounding;
+/// each caller keeps the order its results were fixed with, since a reordered expression can
+/// move a point across a pixel edge (a footprint by one pixel, a light-buffer lookup by an ulp).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PixelOrder {
+    /// `width / 2 + (q · right) · (1 / depth) · k` with `k = height / (2 · half_height)` pixels
+    /// per image-plane unit (and `height / 2 − …` down): screen footprints of boxes.
+    Scaled,
+    /// Through normalised device coordinates, `(ndc + 1) · width / 2` with
+    /// `ndc = (q · right) / depth / (aspect · half_height)` (and down,
+    /// `(1 − (q · up) / depth / half_height) · height / 2`): the shadows' light-buffer texels.
+    Ndc,
+}
+
+/// The mapping between the screen and the world: every place that turns a pixel into a ray, a
+/// world point into pixel coordinates, or a screen rectangle into its sub-frustum asks the
+/// frame, so that the three agree (conventions: pixel `(px, py)` covers `[px, px + 1) × [py, py +
+/// 1)` and its ray passes through `(px + 0.5, py + 0.5)`; row 0 at the top).
 impl CameraFrame {
-    /// The ray through the centre of pixel `(px, py)`.
+    /// The image-plane coordinate along `right` of screen column `x` (continuous pixels, 0 at
+    /// the left edge): `(2 x / width − 1) · aspect · half_height`.
     #[inline]
-    pub fn ray(&self, px: usize, py: usize) -> Ray {
+    pub fn image_x(&self, x: f32) -> f32 {
         let aspect = self.width as f32 / self.height as f32;
-        let x = (2.0 * (px as f32 + 0.5) / self.width as f32 - 1.0) * aspect * self.half_height;
-        let y = (1.0 - 2.0 * (py as f32 + 0.5) / self.height as f32) * self.half_height;
+        (2.0 * x / self.width as f32 - 1.0) * aspect * self.half_height
+    }
+
+    /// The image-plane coordinate along `up` of screen row `y` (continuous pixels, 0 at the
+    /// top edge): `(1 − 2 y / height) · half_height`.
+    #[inline]
+    pub fn image_y(&self, y: f32) -> f32 {
+        (1.0 - 2.0 * y / self.height as f32) * self.half_height
+    }
+
+    /// The ray through screen point `(x, y)` in continuous pixels (not necessarily a pixel
+    /// centre).
+    #[inline]
+    pub fn ray_through(&self, x: f32, y: f32) -> Ray {
+        let (x, y) = (self.image_x(x), self.image_y(y));
         if self.parallel {
             Ray { origin: self.position + x * self.right + y * self.up, dir: self.forward }
         } else {
             Ray { origin: self.position, dir: (self.forward + x * self.right + y * self.up).normalize() }
         }
+    }
+
+    /// The ray through the centre of pixel `(px, py)`.
+    #[inline]
+    pub fn ray(&self, px: usize, py: usize) -> Ray {
+        self.ray_through(px as f32 + 0.5, py as f32 + 0.5)
+    }
+
+    /// The depth of world point `p` along the view direction, from the eye (perspective: the
+    /// projective divisor; negative behind the eye).
+    #[inline]
+    pub fn depth(&self, p: Vec3) -> f32 {
+        (p - self.position).dot(self.forward)
+    }
+
+    /// The continuous pixel coordinates of world point `p` (the inverse of
+    /// [`CameraFrame::ray_through`]), in the arithmetic `order` names. `p` must lie in front of
+    /// a perspective frame (positive [`CameraFrame::depth`]); elsewhere the result is
+    /// meaningless or not finite.
+    #[inline]
+    pub fn to_pixel(&self, p: Vec3, order: PixelOrder) -> (f32, f32) {
+        let q = p - self.position;
+        let (w, h) = (self.width as f32, self.height as f32);
+        match order {
+            PixelOrder::Scaled => {
+                let k = 0.5 * h / self.half_height;
+                let scale = if self.parallel { 1.0 } else { 1.0 / q.dot(self.forward) };
+                (0.5 * w + q.dot(self.right) * scale * k, 0.5 * h - q.dot(self.up) * scale * k)
+            }
+            PixelOrder::Ndc => {
+                let depth = if self.parallel { 1.0 } else { q.dot(self.forward) };
+                let aspect = w / h;
+                let sx = q.dot(self.right) / depth;
+                let sy = q.dot(self.up) / depth;
+                ((sx / (aspect * self.half_height) + 1.0) * 0.5 * w, (1.0 - sy / self.half_height) * 0.5 * h)
+            }
+        }
+    }
+
+    /// The sub-frustum of the screen rectangle of columns `x0..x1` and rows `y0..y1` (pixel
+    /// edges): its four side planes (left, right, top, bottom) and, last, the plane through the
+    /// eye facing forward, every normal facing inwards. Every ray of a pixel inside the
+    /// rectangle lies in all five half-spaces (from its origin on).
+    pub fn sub_frustum(&self, x0: usize, x1: usize, y0: usize, y1: usize) -> [Plane; 5] {
+        let (l, r) = (self.image_x(x0 as f32), self.image_x(x1 as f32));
+        let (t, b) = (self.image_y(y0 as f32), self.image_y(y1 as f32));
+        let (f, rt, up, eye) = (self.forward, self.right, self.up, self.position);
+        let plane = |normal: Vec3, point: Vec3| Plane { normal, point };
+        if self.parallel {
+            return [
+                plane(rt, eye + l * rt),
+                plane(-rt, eye + r * rt),
+                plane(-up, eye + t * up),
+                plane(up, eye + b * up),
+                plane(f, eye),
+            ];
+        }
+        let dir = |x: f32, y: f32| f + x * rt + y * up;
+        // Each side plane contains the eye and two corner directions; the normal is flipped to
+        // face the rectangle's centre ray.
+        let centre = dir(0.5 * (l + r), 0.5 * (t + b));
+        let side = |a: Vec3, c: Vec3| {
+            let n = a.cross(c);
+            plane(if n.dot(centre) >= 0.0 { n } else { -n }, eye)
+        };
+        [
+            side(dir(l, t), dir(l, b)),
+            side(dir(r, t), dir(r, b)),
+            side(dir(l, t), dir(r, t)),
+            side(dir(l, b), dir(r, b)),
+            plane(f, eye),
+        ]
     }
 }
 

@@ -9,7 +9,7 @@ pub mod camera_path;
 pub mod error;
 pub mod tf;
 
-pub use camera::{Camera, CameraFrame, Ray};
+pub use camera::{Camera, CameraFrame, PixelOrder, Plane, Ray};
 pub use camera_path::{CameraPath, Keyframe};
 pub use error::SceneError;
 pub use tf::{ColorSpace, TransferFunction};

@@ -23,8 +23,8 @@
 
 use crate::ShadowError;
 use sortfirst_comm::Communicator;
-use sortfirst_render::image::Rgba;
-use sortfirst_render::{Image, Rect};
+use sortfirst_composite::{over, pair_exchange, Rect, Rgba};
+use sortfirst_render::Image;
 use std::ops::Range;
 
 /// What one unit composited along one eye ray.
@@ -46,22 +46,14 @@ impl Fragment {
     /// back, over it back to front.
     #[inline]
     pub fn add(&mut self, c: Rgba, k: u32, back_to_front: bool) {
-        let f = &mut self.rgba;
-        if back_to_front {
-            let w = 1.0 - c[3];
-            *f = std::array::from_fn(|i| c[i] + w * f[i]);
-        } else {
-            let w = 1.0 - f[3];
-            *f = std::array::from_fn(|i| f[i] + w * c[i]);
-        }
+        self.rgba = if back_to_front { over(c, self.rgba) } else { over(self.rgba, c) };
         self.key = self.key.min(k);
     }
 
     /// `self` followed by `later` (a later run of slices).
     fn then(self, later: Fragment, back_to_front: bool) -> Fragment {
         let (front, back) = if back_to_front { (later, self) } else { (self, later) };
-        let w = 1.0 - front.rgba[3];
-        Fragment { rgba: std::array::from_fn(|i| front.rgba[i] + w * back.rgba[i]), key: self.key.min(later.key) }
+        Fragment { rgba: over(front.rgba, back.rgba), key: self.key.min(later.key) }
     }
 }
 
@@ -88,16 +80,14 @@ const FRAGMENT_BYTES: usize = 20;
 /// `first_row`), as the bounding box of the non-empty ones.
 fn encode(frags: &[Fragment], width: usize, first_row: usize, rows: Range<usize>) -> Vec<u8> {
     let at = |x: usize, y: usize| &frags[(y - first_row) * width + x];
-    let mut bbox: Option<(usize, usize, usize, usize)> = None;
+    let mut rect = Rect::default();
     for y in rows.clone() {
         for x in 0..width {
             if !at(x, y).is_empty() {
-                let b = bbox.get_or_insert((x, y, x, y));
-                *b = (b.0.min(x), b.1.min(y), b.2.max(x), b.3.max(y));
+                rect = rect.including(x, y);
             }
         }
     }
-    let rect = bbox.map_or(Rect::default(), |(x0, y0, x1, y1)| Rect::new(x0, y0, x1 - x0 + 1, y1 - y0 + 1));
     let mut out = Vec::with_capacity(HEADER_BYTES + rect.area() * FRAGMENT_BYTES);
     for v in [rect.x0, rect.y0, rect.width, rect.height] {
         out.extend_from_slice(&(v as u32).to_le_bytes());
@@ -173,19 +163,7 @@ fn exchange(
     let me = comm.rank();
     let mut got = vec![None; comm.size()];
     for peer in (0..comm.size()).filter(|&p| p != me) {
-        let send = |comm: &dyn Communicator| match &out[peer] {
-            Some(data) => comm.send(peer, tag, data),
-            None => Ok(()),
-        };
-        if me < peer {
-            send(comm)?;
-        }
-        if expect[peer] {
-            got[peer] = Some(comm.recv(peer, tag)?);
-        }
-        if me > peer {
-            send(comm)?;
-        }
+        got[peer] = pair_exchange(comm, peer, tag, out[peer].as_deref(), expect[peer])?;
     }
     Ok(got)
 }

@@ -36,10 +36,11 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sortfirst_balance::{cost_partition_full, mesh_shape, CostGrid, GridDims, Partition, DEFAULT_COST_FACTOR};
 use sortfirst_comm::Communicator;
-use sortfirst_render::cost::{cell_costs, ray_at};
+use sortfirst_composite::Rect;
+use sortfirst_render::cost::cell_costs;
 use sortfirst_render::dda::{intersect_box, Dda};
 use sortfirst_render::frustum::{brick_footprint, frustum_bricks};
-use sortfirst_render::{Classifier, Image, Rect, Visibility};
+use sortfirst_render::{Classifier, Image, Visibility};
 use sortfirst_scene::camera::CameraFrame;
 use sortfirst_volume::BrickSource;
 use std::time::Instant;
@@ -81,7 +82,7 @@ pub fn light_costs<S: BrickSource + ?Sized>(
             .into_par_iter()
             .map(|i| {
                 let px = dims.cell_pixels(i % dims.gw(), i / dims.gw());
-                let ray = ray_at(lf, px.x0 as f32 + 0.5 * px.width as f32, px.y0 as f32 + 0.5 * px.height as f32);
+                let ray = lf.ray_through(px.x0 as f32 + 0.5 * px.width as f32, px.y0 as f32 + 0.5 * px.height as f32);
                 crossed_bricks(source, vis, ray.origin, ray.dir)
             })
             .collect();
@@ -214,19 +215,8 @@ pub fn render_shadowed_unit<S: BrickSource + ?Sized>(
         stats.bricks_read = slicer.bricks;
         // Every sample the unit takes lies in one of its pieces: eye rays outside their screen
         // footprints take none, so the unit does not set them up.
-        let pixels =
-            pieces.iter().map(|&b| brick_footprint(source, frame, b)).filter(|r| !r.is_empty()).reduce(|a, b| {
-                let (x0, y0) = (a.x0.min(b.x0), a.y0.min(b.y0));
-                let (x1, y1) = ((a.x0 + a.width).max(b.x0 + b.width), (a.y0 + a.height).max(b.y0 + b.height));
-                Rect::new(x0, y0, x1 - x0, y1 - y0)
-            });
-        let eye = RayRows::eye(
-            &geom,
-            frame,
-            cls.sample_distance(),
-            Some(&margin_bounds(region, lf)),
-            pixels.unwrap_or_default(),
-        );
+        let pixels = pieces.iter().fold(Rect::default(), |r, &b| r.bounding(&brick_footprint(source, frame, b)));
+        let eye = RayRows::eye(&geom, frame, cls.sample_distance(), Some(&margin_bounds(region, lf)), pixels);
         let (fragments, slicing) = slicer.run(&eye, Some(region));
         stats.slicing = slicing;
         fragments

@@ -2,6 +2,7 @@
 //! of the light buffer (parallel projection for a directional light, perspective from a point
 //! light), fitted tightly around the volume's box so that every point of the box projects into
 //! the buffer. Being a `CameraFrame`, it gives the light rays (`CameraFrame::ray`), the
+//! projection of a sample into the buffer (`CameraFrame::to_pixel`, in `PixelOrder::Ndc`), the
 //! light-space cost grid (`sortfirst_render::cost`) and the bricks of a light sub-frustum
 //! (`sortfirst_render::frustum`) with the ray caster's own code.
 
@@ -9,6 +10,8 @@ use crate::ShadowError;
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 use sortfirst_scene::camera::CameraFrame;
+#[cfg(test)]
+use sortfirst_scene::PixelOrder;
 
 /// Where the light comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -125,21 +128,6 @@ pub(crate) fn light_frame(light: &Light, lo: Vec3, hi: Vec3, res: usize) -> Resu
     Ok(CameraFrame { position, forward, right, up, half_height, parallel, width: res, height: res })
 }
 
-/// The continuous pixel coordinates of world point `p` in `frame`: pixel `(i, j)` covers
-/// `[i, i + 1) × [j, j + 1)`, its ray passes through `(i + 0.5, j + 0.5)` (the inverse of
-/// `CameraFrame::ray`). `p` must lie in front of a perspective frame.
-#[inline]
-pub(crate) fn project(frame: &CameraFrame, p: Vec3) -> (f32, f32) {
-    let q = p - frame.position;
-    let w = if frame.parallel { 1.0 } else { q.dot(frame.forward) };
-    let aspect = frame.width as f32 / frame.height as f32;
-    let sx = q.dot(frame.right) / w;
-    let sy = q.dot(frame.up) / w;
-    let x = (sx / (aspect * frame.half_height) + 1.0) * 0.5 * frame.width as f32;
-    let y = (1.0 - sy / frame.half_height) * 0.5 * frame.height as f32;
-    (x, y)
-}
-
 /// Bounds in continuous pixel coordinates of `frame`, `None` where unbounded:
 /// `[x_min, x_max, y_min, y_max]`.
 pub(crate) type PixelBounds = [Option<f32>; 4];
@@ -154,18 +142,15 @@ pub(crate) fn clip_ray(
     d: Vec3,
     (mut t0, mut t1): (f32, f32),
 ) -> Option<(f32, f32)> {
-    let aspect = frame.width as f32 / frame.height as f32;
-    let screen_x = |x: f32| (2.0 * x / frame.width as f32 - 1.0) * aspect * frame.half_height;
-    let screen_y = |y: f32| (1.0 - 2.0 * y / frame.height as f32) * frame.half_height;
     // w(q) = wn · q + wc: the projective divisor (1 for parallel projection).
     let (wn, wc) = if frame.parallel { (Vec3::ZERO, 1.0) } else { (frame.forward, 0.0) };
     // Each constraint g(q) = n · q + c ≥ 0 with q = p − position.
     let (r, u) = (frame.right, frame.up);
     let constraints = [
-        bounds[0].map(|x| (r - screen_x(x) * wn, -screen_x(x) * wc)),
-        bounds[1].map(|x| (screen_x(x) * wn - r, screen_x(x) * wc)),
-        bounds[2].map(|y| (screen_y(y) * wn - u, screen_y(y) * wc)),
-        bounds[3].map(|y| (u - screen_y(y) * wn, -screen_y(y) * wc)),
+        bounds[0].map(|x| (r - frame.image_x(x) * wn, -frame.image_x(x) * wc)),
+        bounds[1].map(|x| (frame.image_x(x) * wn - r, frame.image_x(x) * wc)),
+        bounds[2].map(|y| (frame.image_y(y) * wn - u, frame.image_y(y) * wc)),
+        bounds[3].map(|y| (u - frame.image_y(y) * wn, -frame.image_y(y) * wc)),
     ];
     let q0 = o - frame.position;
     for (n, c) in constraints.into_iter().flatten() {
@@ -193,11 +178,11 @@ mod tests {
             let f = light_frame(&light, lo, hi, 64).unwrap();
             for (px, py) in [(0, 0), (13, 50), (63, 63)] {
                 let ray = f.ray(px, py);
-                let (x, y) = project(&f, ray.origin + ray.dir * 55.0);
+                let (x, y) = f.to_pixel(ray.origin + ray.dir * 55.0, PixelOrder::Ndc);
                 assert!((x - (px as f32 + 0.5)).abs() < 1e-3 && (y - (py as f32 + 0.5)).abs() < 1e-3, "{x} {y}");
             }
             for c in corners(lo, hi) {
-                let (x, y) = project(&f, c);
+                let (x, y) = f.to_pixel(c, PixelOrder::Ndc);
                 assert!((0.0..64.0).contains(&x) && (0.0..64.0).contains(&y), "{light:?}: corner at {x} {y}");
             }
         }
@@ -213,7 +198,7 @@ mod tests {
             let (t0, t1) = clip_ray(&f, &bounds, o, d, (0.0, 100.0)).unwrap();
             for i in 0..=20 {
                 let t = t0 + (t1 - t0) * i as f32 / 20.0;
-                let (x, y) = project(&f, o + d * t);
+                let (x, y) = f.to_pixel(o + d * t, PixelOrder::Ndc);
                 assert!((8.0 - 1e-3..=20.0 + 1e-3).contains(&x) && y <= 12.5 + 1e-3, "{x} {y}");
             }
         }

@@ -8,15 +8,16 @@
 //! depend only on its ray, never on the row split or thread.
 
 use crate::composite::Fragment;
-use crate::light::{clip_ray, project, Light, PixelBounds};
+use crate::light::{clip_ray, Light, PixelBounds};
 use crate::sampler::Sampler;
 use crate::slicing::{SliceGeometry, SliceRay};
 use crate::ShadowError;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use sortfirst_composite::{over_alpha, Rect};
 use sortfirst_render::frustum::frustum_bricks;
-use sortfirst_render::{Classifier, Image, Rect, Visibility};
-use sortfirst_scene::camera::CameraFrame;
+use sortfirst_render::{Classifier, Image, Visibility};
+use sortfirst_scene::camera::{CameraFrame, PixelOrder};
 use sortfirst_volume::BrickSource;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -260,7 +261,7 @@ impl<'a, S: BrickSource + ?Sized> Slicer<'a, S> {
     fn eye_sample(&self, ray: &SliceRay, k: u32, light_buf: &[f32], owner: Option<Rect>, frag: &mut Fragment) -> bool {
         let p = self.geom.point(ray, k);
         let lf = &self.geom.light_frame;
-        let (lx, ly) = if self.shadows || owner.is_some() { project(lf, p) } else { (0.0, 0.0) };
+        let (lx, ly) = if self.shadows || owner.is_some() { lf.to_pixel(p, PixelOrder::Ndc) } else { (0.0, 0.0) };
         if let Some(region) = owner {
             if !region.contains(texel(lx, lf.width), texel(ly, lf.height)) {
                 return false;
@@ -286,7 +287,7 @@ impl<'a, S: BrickSource + ?Sized> Slicer<'a, S> {
             return false;
         };
         if let Some((_, alpha)) = classify(self.cls, v, ray.exponent) {
-            *a += (1.0 - *a) * alpha;
+            *a = over_alpha(*a, alpha);
         }
         true
     }

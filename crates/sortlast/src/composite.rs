@@ -6,7 +6,7 @@
 //! same k-d tree and camera, by the same arithmetic), so senders and receivers agree on which
 //! piece of which rectangle travels where without asking; each piece carries its rectangle and
 //! the receiver checks it. Pieces travel as `u16` fixed point, raw or run-length encoded
-//! (the `wire` module); compositing is in `f32` with [`over`].
+//! (the `wire` module); compositing is in `f32` with `sortfirst_composite::over`.
 //!
 //! - **Direct send** ([`direct_send`]): the screen is cut into N horizontal strips, strip `t`
 //!   owned by unit `t`. Every unit sends each owner the part of its partial inside its bounding
@@ -40,46 +40,13 @@ use crate::wire;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sortfirst_comm::{Communicator, NetworkModel};
-use sortfirst_render::image::Rgba;
-use sortfirst_render::Rect;
+use sortfirst_composite::{over, pair_exchange, Rect, Rgba};
 
 /// Message tags: one per kind of transfer and per binary-swap stage, so that no transfer can
 /// take another's message.
 const TAG_DIRECT: u32 = 0x5310;
 const TAG_FOLD: u32 = 0x5311;
 const TAG_SWAP: u32 = 0x5320;
-
-/// Premultiplied `front` over `back`: `front + (1 − front.alpha) · back`, every channel.
-#[inline]
-pub fn over(front: Rgba, back: Rgba) -> Rgba {
-    let k = 1.0 - front[3];
-    std::array::from_fn(|c| front[c] + k * back[c])
-}
-
-/// The pixels both rectangles hold; `Rect::default()` if none, so empty rectangles compare
-/// equal.
-pub fn intersect(a: Rect, b: Rect) -> Rect {
-    let (x0, y0) = (a.x0.max(b.x0), a.y0.max(b.y0));
-    let (x1, y1) = ((a.x0 + a.width).min(b.x0 + b.width), (a.y0 + a.height).min(b.y0 + b.height));
-    if x1 <= x0 || y1 <= y0 {
-        Rect::default()
-    } else {
-        Rect::new(x0, y0, x1 - x0, y1 - y0)
-    }
-}
-
-/// The smallest rectangle holding both (an empty one holds nothing).
-pub fn bound(a: Rect, b: Rect) -> Rect {
-    if a.is_empty() {
-        return b;
-    }
-    if b.is_empty() {
-        return a;
-    }
-    let (x0, y0) = (a.x0.min(b.x0), a.y0.min(b.y0));
-    let (x1, y1) = ((a.x0 + a.width).max(b.x0 + b.width), (a.y0 + a.height).max(b.y0 + b.height));
-    Rect::new(x0, y0, x1 - x0, y1 - y0)
-}
 
 /// Premultiplied RGBA over a rectangle of the screen, row by row; transparent outside it.
 #[derive(Clone, Debug, PartialEq)]
@@ -105,7 +72,7 @@ impl Partial {
 
     /// The part inside `r`.
     pub fn crop(&self, r: Rect) -> Partial {
-        let c = intersect(self.rect, r);
+        let c = self.rect.intersect(&r);
         let mut pixels = Vec::with_capacity(c.area());
         for y in c.y0..c.y0 + c.height {
             let start = (y - self.rect.y0) * self.rect.width + (c.x0 - self.rect.x0);
@@ -119,7 +86,7 @@ impl Partial {
         if back.rect.is_empty() {
             return;
         }
-        debug_assert_eq!(intersect(self.rect, back.rect), back.rect, "a piece outside its destination");
+        debug_assert_eq!(self.rect.intersect(&back.rect), back.rect, "a piece outside its destination");
         let (dx, dy, bw) = (back.rect.x0 - self.rect.x0, back.rect.y0 - self.rect.y0, back.rect.width);
         self.pixels.par_chunks_mut(self.rect.width).skip(dy).zip(back.pixels.par_chunks(bw)).for_each(|(dst, src)| {
             for (d, s) in dst[dx..dx + bw].iter_mut().zip(src) {
@@ -196,8 +163,8 @@ pub struct Composited {
     pub rounds: Vec<RoundTraffic>,
 }
 
-/// One round with `partner`: sends `out` unless it is empty and receives the piece of `expect`
-/// unless that is empty; the lower rank sends first, the higher receives first.
+/// One round with `partner` ([`pair_exchange`]): sends `out` unless it is empty and receives
+/// the piece of `expect` unless that is empty.
 fn exchange(
     comm: &dyn Communicator,
     partner: usize,
@@ -207,45 +174,30 @@ fn exchange(
     rle: bool,
 ) -> Result<(Option<Partial>, RoundTraffic), SortLastError> {
     let mut traffic = RoundTraffic::default();
-    let send = |traffic: &mut RoundTraffic| -> Result<(), SortLastError> {
-        if !out.rect.is_empty() {
-            let payload = wire::encode_partial(out.rect, &out.pixels, rle);
-            comm.send(partner, tag, &payload)?;
-            traffic.messages_sent += 1;
-            traffic.bytes_sent += payload.len() as u64;
-        }
-        Ok(())
+    let payload = (!out.rect.is_empty()).then(|| wire::encode_partial(out.rect, &out.pixels, rle));
+    let got = pair_exchange(comm, partner, tag, payload.as_deref(), !expect.is_empty())?;
+    if let Some(p) = &payload {
+        traffic.messages_sent += 1;
+        traffic.bytes_sent += p.len() as u64;
+    }
+    let Some(payload) = got else {
+        return Ok((None, traffic));
     };
-    let recv = |traffic: &mut RoundTraffic| -> Result<Option<Partial>, SortLastError> {
-        if expect.is_empty() {
-            return Ok(None);
-        }
-        let payload = comm.recv(partner, tag)?;
-        traffic.messages_received += 1;
-        traffic.bytes_received += payload.len() as u64;
-        let malformed = |why: String| SortLastError::Malformed { from: partner, what: "compositing piece", why };
-        let h = wire::header(&payload).map_err(malformed)?;
-        if h.rect != expect {
-            return Err(malformed(format!("rectangle {:?}, expected {expect:?}", h.rect)));
-        }
-        let pixels = wire::decode_partial(&h).map_err(malformed)?;
-        Ok(Some(Partial { rect: expect, pixels }))
-    };
-    let got = if comm.rank() < partner {
-        send(&mut traffic)?;
-        recv(&mut traffic)?
-    } else {
-        let got = recv(&mut traffic)?;
-        send(&mut traffic)?;
-        got
-    };
-    Ok((got, traffic))
+    traffic.messages_received += 1;
+    traffic.bytes_received += payload.len() as u64;
+    let malformed = |why: String| SortLastError::Malformed { from: partner, what: "compositing piece", why };
+    let h = wire::header(&payload).map_err(malformed)?;
+    if h.rect != expect {
+        return Err(malformed(format!("rectangle {:?}, expected {expect:?}", h.rect)));
+    }
+    let pixels = wire::decode_partial(&h).map_err(malformed)?;
+    Ok((Some(Partial { rect: expect, pixels }), traffic))
 }
 
 /// The strip of rows that unit `unit` of `n` owns in direct send.
 pub fn direct_send_tile(unit: usize, n: usize, width: usize, height: usize) -> Rect {
     let (y0, y1) = (unit * height / n, (unit + 1) * height / n);
-    intersect(Rect::new(0, y0, width, y1 - y0), Rect::full(width, height))
+    Rect::new(0, y0, width, y1 - y0).intersect(&Rect::full(width, height))
 }
 
 /// Rounds of a round-robin tournament among `n` units: `n − 1` for even `n`, `n` for odd.
@@ -289,11 +241,11 @@ pub fn direct_send(
     for round in 0..tournament_rounds(n) {
         let Some(q) = tournament_partner(me, round, n) else { continue };
         let out = partial.crop(direct_send_tile(q, n, w, h));
-        let (got, traffic) = exchange(comm, q, TAG_DIRECT, &out, intersect(layout.bboxes[q], my_tile), rle)?;
+        let (got, traffic) = exchange(comm, q, TAG_DIRECT, &out, layout.bboxes[q].intersect(&my_tile), rle)?;
         rounds.push(traffic);
         pieces.extend(got.map(|p| (pos[q], p)));
     }
-    let rect = pieces.iter().fold(Rect::default(), |r, (_, p)| bound(r, p.rect));
+    let rect = pieces.iter().fold(Rect::default(), |r, (_, p)| r.bounding(&p.rect));
     Ok(Composited { piece: composite_in_order(rect, pieces), rounds })
 }
 
@@ -324,7 +276,7 @@ pub fn binary_swap(
         let nothing = Partial::transparent(Rect::default());
         let (got, traffic) = exchange(comm, extra, TAG_FOLD, &nothing, layout.bboxes[extra], rle)?;
         rounds.push(traffic);
-        let rect = bound(partial.rect, layout.bboxes[extra]);
+        let rect = partial.rect.bounding(&layout.bboxes[extra]);
         let mut pieces = vec![(pos[keeper], partial)];
         pieces.extend(got.map(|p| (pos[extra], p)));
         composite_in_order(rect, pieces)
@@ -338,7 +290,7 @@ pub fn binary_swap(
         let (mine, theirs) = halves(plan.region[stage][v], v, w);
         debug_assert_eq!(held.rect, plan.held[stage][v]);
         let out = held.crop(theirs);
-        let expect = intersect(plan.held[stage][w], mine);
+        let expect = plan.held[stage][w].intersect(&mine);
         let (got, traffic) = exchange(comm, groups[w].start, TAG_SWAP + stage as u32, &out, expect, rle)?;
         rounds.push(traffic);
         // The two groups are each one run of the order; their first units place them.
@@ -360,7 +312,7 @@ fn halves(r: Rect, v: usize, w: usize) -> (Rect, Rect) {
         let half = r.height / 2;
         (Rect::new(r.x0, r.y0, r.width, half), Rect::new(r.x0, r.y0 + half, r.width, r.height - half))
     };
-    let (first, second) = (intersect(first, r), intersect(second, r));
+    let (first, second) = (first.intersect(&r), second.intersect(&r));
     if v < w {
         (first, second)
     } else {
@@ -381,15 +333,17 @@ impl SwapPlan {
     fn new(layout: &Layout, groups: &[std::ops::Range<usize>]) -> Self {
         let p = groups.len();
         let mut region = vec![vec![Rect::full(layout.width, layout.height); p]];
-        let mut held: Vec<Vec<Rect>> =
-            vec![groups.iter().map(|g| g.clone().fold(Rect::default(), |r, u| bound(r, layout.bboxes[u]))).collect()];
+        let mut held: Vec<Vec<Rect>> = vec![groups
+            .iter()
+            .map(|g| g.clone().fold(Rect::default(), |r, u| r.bounding(&layout.bboxes[u])))
+            .collect()];
         for stage in 0..p.trailing_zeros() as usize {
             let partner = |v: usize| v ^ (1 << stage);
             let next_region: Vec<Rect> = (0..p).map(|v| halves(region[stage][v], v, partner(v)).0).collect();
             let next_held = (0..p)
                 .map(|v| {
                     let mine = next_region[v];
-                    bound(intersect(held[stage][v], mine), intersect(held[stage][partner(v)], mine))
+                    held[stage][v].intersect(&mine).bounding(&held[stage][partner(v)].intersect(&mine))
                 })
                 .collect();
             region.push(next_region);
@@ -406,36 +360,7 @@ impl SwapPlan {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use proptest::prelude::*;
     use sortfirst_comm::{run_sequential, run_threads};
-
-    fn pixel() -> impl Strategy<Value = Rgba> {
-        (0.0f32..=1.0, [0.0f32..=1.0, 0.0f32..=1.0, 0.0f32..=1.0]).prop_map(|(a, c)| [c[0] * a, c[1] * a, c[2] * a, a])
-    }
-
-    proptest! {
-        #[test]
-        fn over_is_associative(a in pixel(), b in pixel(), c in pixel()) {
-            let (l, r) = (over(over(a, b), c), over(a, over(b, c)));
-            for i in 0..4 {
-                prop_assert!((l[i] - r[i]).abs() <= 1e-6, "{:?} vs {:?}", l, r);
-            }
-        }
-
-        #[test]
-        fn rectangles_intersect_and_bound(a in (0usize..20, 0usize..20, 0usize..9, 0usize..9), b in (0usize..20, 0usize..20, 0usize..9, 0usize..9)) {
-            let (a, b) = (Rect::new(a.0, a.1, a.2, a.3), Rect::new(b.0, b.1, b.2, b.3));
-            let (i, u) = (intersect(a, b), bound(a, b));
-            for y in 0..30 {
-                for x in 0..30 {
-                    prop_assert_eq!(i.contains(x, y), a.contains(x, y) && b.contains(x, y));
-                    if a.contains(x, y) || b.contains(x, y) {
-                        prop_assert!(u.contains(x, y));
-                    }
-                }
-            }
-        }
-    }
 
     #[test]
     fn tournament_meets_every_pair_once() {

@@ -17,8 +17,9 @@ use crate::wire;
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 use sortfirst_comm::Communicator;
+use sortfirst_composite::{gather_records, GatherError, Rect, Rgba};
 use sortfirst_render::frustum::screen_footprint;
-use sortfirst_render::{render_region, Classifier, Rect, RenderParams, RenderStats, Visibility};
+use sortfirst_render::{render_region, Classifier, RenderParams, RenderStats, Visibility};
 use sortfirst_scene::camera::CameraFrame;
 use sortfirst_scene::Camera;
 use sortfirst_volume::{BrickSource, BrickedVolume};
@@ -160,7 +161,7 @@ fn rect_array(r: Rect) -> [usize; 4] {
 /// memory limit before the units start.
 pub fn frame_bytes(width: usize, height: usize, units_here: usize) -> u64 {
     let px = width as u64 * height as u64;
-    px * (units_here as u64 * (std::mem::size_of::<sortfirst_render::image::Rgba>() as u64 + 8) + 4)
+    px * (units_here as u64 * (std::mem::size_of::<Rgba>() as u64 + 8) + 4)
 }
 
 /// Renders one sort-last frame on this unit; returns `Some` on rank 0, `None` elsewhere.
@@ -253,21 +254,12 @@ pub fn render_frame_sort_last(
         gather_ms: gather_comm.comm_time_s * 1e3,
     };
     // Reporting, outside the timed stages.
-    let records = comm.gather(&serde_json::to_vec(&me).expect("stats serialise"), 0)?;
-    comm.take_stats();
-    let (Some(image), Some(records)) = (image, records) else {
+    let records = gather_records(comm, &me).map_err(|e| match e {
+        GatherError::Comm(e) => SortLastError::Comm(e),
+        GatherError::Malformed { from, why } => SortLastError::Malformed { from, what: "statistics record", why },
+    })?;
+    let (Some(image), Some(units)) = (image, records) else {
         return Ok(None);
     };
-    let units = records
-        .iter()
-        .enumerate()
-        .map(|(from, r)| {
-            serde_json::from_slice(r).map_err(|e| SortLastError::Malformed {
-                from,
-                what: "statistics record",
-                why: e.to_string(),
-            })
-        })
-        .collect::<Result<Vec<SortLastUnitStats>, _>>()?;
     Ok(Some(SortLastOutput { image, report: SortLastReport { method: opts.method, rle: opts.rle, units, wall_ms } }))
 }

@@ -28,15 +28,15 @@ pub fn restrict(source: &impl BrickSource, vis: &Visibility, region: &BrickBox) 
 /// caster may assign a sample a rounding error outside its brick); `None` if there are none.
 pub fn content_box(source: &impl BrickSource, vis: &Visibility, region: &BrickBox) -> Option<[Vec3; 2]> {
     let grid = source.grid();
-    let mut bounds: Option<([usize; 3], [usize; 3])> = None;
+    let (origin, spacing) = (source.origin(), source.spacing());
+    let mut bounds: Option<[Vec3; 2]> = None;
     for b in region.bricks(grid).filter(|&b| vis.brick_nonempty[b]) {
-        let (lo, hi) = grid.owned(grid.coords(b));
-        let (blo, bhi) = bounds.get_or_insert((lo, hi));
-        *blo = std::array::from_fn(|a| blo[a].min(lo[a]));
-        *bhi = std::array::from_fn(|a| bhi[a].max(hi[a]));
+        // The union of the bricks' boxes is the box of the union of their positions (monotone).
+        let (lo, hi) = grid.world_box(grid.coords(b), origin, spacing, 1.0);
+        let (lo, hi) = (Vec3::from(lo), Vec3::from(hi));
+        let [blo, bhi] = bounds.get_or_insert([lo, hi]);
+        *blo = blo.min(lo);
+        *bhi = bhi.max(hi);
     }
-    let (lo, hi) = bounds?;
-    let (origin, spacing) = (Vec3::from(source.origin()), Vec3::from(source.spacing()));
-    let world = |v: [usize; 3], pad: f32| origin + (Vec3::new(v[0] as f32, v[1] as f32, v[2] as f32) + pad) * spacing;
-    Some([world(lo, -1.0), world(hi, 1.0)])
+    bounds
 }

@@ -14,12 +14,12 @@
 //! Layout (little endian): `encoding: u8` (0 raw, 1 run-length), `x0, y0, width, height: u32`,
 //! for partials `scale: f32`, then the pixels. Run-length encoding (IceT's active-pixel
 //! encoding) codes the pixels row by row, x fastest, as runs `empty: u32, literal: u32, literal
-//! pixels`, where an empty pixel is the format's transparent value (partials: all channels 0;
-//! finals: the background with alpha 0); it is lossless. Decoding checks every length and run
-//! against the rectangle, which the receiver checks before allocating anything.
+//! pixels` (`sortfirst_composite::encode_runs`), where an empty pixel is the format's
+//! transparent value (partials: all channels 0; finals: the background with alpha 0); it is
+//! lossless. Decoding checks every length and run against the rectangle, which the receiver
+//! checks before allocating anything.
 
-use sortfirst_render::image::Rgba;
-use sortfirst_render::Rect;
+use sortfirst_composite::{decode_runs, encode_runs, over, to_u8, Rect, Rgba};
 
 const RAW: u8 = 0;
 const RLE: u8 = 1;
@@ -61,21 +61,10 @@ fn put_header(out: &mut Vec<u8>, rect: Rect, rle: bool) {
 
 /// Appends `pixels` (`bpp` bytes each) raw or run-length encoded, runs of `empty` skipped.
 fn put_pixels(out: &mut Vec<u8>, pixels: &[u8], bpp: usize, empty: &[u8], rle: bool) {
-    if !rle {
+    if rle {
+        encode_runs(out, pixels, bpp, empty);
+    } else {
         out.extend_from_slice(pixels);
-        return;
-    }
-    let px: Vec<&[u8]> = pixels.chunks_exact(bpp).collect();
-    let mut i = 0;
-    while i < px.len() {
-        let skip = px[i..].iter().take_while(|p| **p == empty).count();
-        let literal = px[i + skip..].iter().take_while(|p| **p != empty).count();
-        out.extend_from_slice(&(skip as u32).to_le_bytes());
-        out.extend_from_slice(&(literal as u32).to_le_bytes());
-        for p in &px[i + skip..i + skip + literal] {
-            out.extend_from_slice(p);
-        }
-        i += skip + literal;
     }
 }
 
@@ -87,34 +76,7 @@ fn take_pixels(body: &[u8], n: usize, bpp: usize, empty: &[u8], rle: bool) -> Re
         }
         return Ok(body.to_vec());
     }
-    let mut out = Vec::with_capacity(n * bpp);
-    let mut rest = body;
-    while out.len() < n * bpp {
-        let Some((run, tail)) = rest.split_first_chunk::<8>() else {
-            return Err(format!("run header cut off after {} of {n} pixels", out.len() / bpp));
-        };
-        let skip = u32::from_le_bytes(run[..4].try_into().expect("4 bytes")) as usize;
-        let literal = u32::from_le_bytes(run[4..].try_into().expect("4 bytes")) as usize;
-        let done = out.len() / bpp;
-        if skip.saturating_add(literal) > n - done {
-            return Err(format!("runs of {skip} + {literal} pixels overrun {n} pixels at pixel {done}"));
-        }
-        if tail.len() < literal * bpp {
-            return Err(format!("a run of {literal} pixels has only {} bytes", tail.len()));
-        }
-        if skip + literal == 0 {
-            return Err(format!("an empty run at pixel {done}"));
-        }
-        for _ in 0..skip {
-            out.extend_from_slice(empty);
-        }
-        out.extend_from_slice(&tail[..literal * bpp]);
-        rest = &tail[literal * bpp..];
-    }
-    if !rest.is_empty() {
-        return Err(format!("{} bytes after the last run", rest.len()));
-    }
-    Ok(out)
+    decode_runs(body, n, bpp, empty).map_err(|e| e.to_string())
 }
 
 /// A partial on the wire (see the module docs).
@@ -148,11 +110,6 @@ pub(crate) fn decode_partial(h: &Header) -> Result<Vec<Rgba>, String> {
         .collect())
 }
 
-/// The 8-bit value of colour channel `c`.
-fn to_u8(c: f32) -> u8 {
-    (c.clamp(0.0, 1.0) * 255.0).round() as u8
-}
-
 /// An empty final pixel: the background, transparent.
 pub(crate) fn background_pixel(background: [f32; 3]) -> [u8; FINAL_PIXEL] {
     [to_u8(background[0]), to_u8(background[1]), to_u8(background[2]), 0]
@@ -163,9 +120,10 @@ pub(crate) fn encode_final(rect: Rect, pixels: &[Rgba], background: [f32; 3], rl
     debug_assert_eq!(pixels.len(), rect.area());
     let bytes: Vec<u8> = pixels
         .iter()
-        .flat_map(|&[r, g, b, a]| {
-            let w = 1.0 - a;
-            [to_u8(r + w * background[0]), to_u8(g + w * background[1]), to_u8(b + w * background[2]), to_u8(a)]
+        .flat_map(|&p| {
+            // Over the background with alpha 0, so that the alpha channel stays the piece's.
+            let [r, g, b, _] = over(p, [background[0], background[1], background[2], 0.0]);
+            [r, g, b, p[3]].map(to_u8)
         })
         .collect();
     let mut out = Vec::with_capacity(HEADER + bytes.len());

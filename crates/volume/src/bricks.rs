@@ -175,6 +175,18 @@ impl BrickGrid {
         (lo, hi)
     }
 
+    /// The world box of the brick at `c`: its owned positions `[lo, hi]` widened by `pad`
+    /// voxels each side, `origin + (lo − pad) · spacing` to `origin + (hi + pad) · spacing` per
+    /// axis (`pad` 1 covers every sample its stored region can give, ghost layer included). The
+    /// one place a brick's box is put in world space, so that culling, footprints and the
+    /// cache's distances see the same box bit for bit. Monotone in the positions (spacing is
+    /// positive), so the union of several bricks' boxes is the box of the union of their positions.
+    pub fn world_box(&self, c: [usize; 3], origin: [f32; 3], spacing: [f32; 3], pad: f32) -> ([f32; 3], [f32; 3]) {
+        let (lo, hi) = self.owned(c);
+        let world = |v: [usize; 3], pad: f32| std::array::from_fn(|a| origin[a] + (v[a] as f32 + pad) * spacing[a]);
+        (world(lo, -pad), world(hi, pad))
+    }
+
     /// The stored voxel range of the brick at `c`: first voxel and extent per axis.
     pub fn stored(&self, c: [usize; 3]) -> ([usize; 3], [usize; 3]) {
         let (lo, hi) = self.owned(c);
