@@ -12,6 +12,7 @@ use sortfirst_cache::{Budget, CacheConfig, Policy};
 use sortfirst_cluster::image_gather::draw_partition;
 use sortfirst_cluster::{run_units, Backend, ClusterError, FrameOptions, FrameReport, Scene, UnitState};
 use sortfirst_comm::Communicator;
+use sortfirst_composite::over;
 use sortfirst_render::{render, Image, RenderParams, RenderStats};
 use sortfirst_scene::Camera;
 use sortfirst_shadows::{render_shadowed_unit, HybridParams, Light, LightKind, ShadowError, ShadowParams, UnitStats};
@@ -517,17 +518,12 @@ fn run_shadowed(
     on_units(units, "shadows", view, cameras, |_| Ok(()), frame, sink)
 }
 
-/// The shadowed image (premultiplied, transparent where no volume is) in front of `background`,
-/// as RGBA8: what the ray caster does when a ray ends.
+/// The shadowed image (premultiplied, transparent where no volume is) over `background`, as
+/// RGBA8: what the ray caster does when a ray ends (the colour over the background, the alpha
+/// kept).
 fn over_background(image: &Image, background: [f32; 3]) -> Vec<u8> {
-    let mut composited = image.clone();
-    for p in &mut composited.pixels {
-        let t = 1.0 - p[3];
-        for c in 0..3 {
-            p[c] += t * background[c];
-        }
-    }
-    composited.to_rgba8()
+    let back = [background[0], background[1], background[2], 0.0];
+    image.pixels.iter().flat_map(|&p| sortfirst_composite::to_rgba8(over(p, back))).collect()
 }
 
 fn shadow_error(e: ShadowError) -> ClusterError {
