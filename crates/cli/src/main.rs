@@ -66,6 +66,7 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
+    check_simd()?;
     if let Some(n) = cli.threads {
         if n == 0 {
             anyhow::bail!("--threads must be at least 1");
@@ -86,6 +87,28 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Path(a) => cmd::path::run(a),
         Command::Bench(b) => cmd::bench::run(b),
     }
+}
+
+/// Refuses a `SORTFIRST_SIMD` that names no kernel, or one this CPU cannot run, before any
+/// work starts (the ray caster would otherwise panic on its first frame).
+fn check_simd() -> anyhow::Result<()> {
+    use sortfirst_render::SimdMode;
+    let name = SimdMode::ENV;
+    let value = match std::env::var(name) {
+        Ok(v) => Some(v),
+        Err(std::env::VarError::NotPresent) => None,
+        Err(std::env::VarError::NotUnicode(v)) => anyhow::bail!("{name}={v:?} is not valid Unicode"),
+    };
+    let mode = SimdMode::from_env_value(value.as_deref()).ok_or_else(|| {
+        anyhow::anyhow!("{name}={:?} is not a ray-caster kernel: use auto, scalar or avx2", value.unwrap_or_default())
+    })?;
+    if mode.kernel().is_none() {
+        anyhow::bail!(
+            "{name}={}: this CPU lacks the instructions of that kernel (AVX2, FMA, BMI1/2, LZCNT, POPCNT); use auto or scalar",
+            mode.name()
+        );
+    }
+    Ok(())
 }
 
 /// On SIGINT, SIGTERM or SIGHUP: removes every temporary file and directory of the process

@@ -89,20 +89,20 @@ impl Classifier {
     }
 
     /// [`Classifier::index`] of eight values at once, the same operations in the same order.
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    ///
+    /// # Safety
+    /// The CPU has AVX2 (the ray caster's AVX2 kernel calls it, where it inlines).
+    #[cfg(target_arch = "x86_64")]
     #[inline(always)]
-    pub(crate) fn index_lanes(&self, v: std::arch::x86_64::__m256) -> std::arch::x86_64::__m256i {
+    pub(crate) unsafe fn index_lanes(&self, v: std::arch::x86_64::__m256) -> std::arch::x86_64::__m256i {
         use std::arch::x86_64::*;
-        // SAFETY: the build enables AVX2 (the `cfg` above).
-        unsafe {
-            let x = _mm256_add_ps(
-                _mm256_mul_ps(_mm256_sub_ps(v, _mm256_set1_ps(self.min)), _mm256_set1_ps(self.inv_step)),
-                _mm256_set1_ps(0.5),
-            );
-            // `max`/`min` return their second operand for NaN, as `f32::max`/`f32::min` here.
-            let x = _mm256_min_ps(_mm256_max_ps(x, _mm256_setzero_ps()), _mm256_set1_ps((LUT_SIZE - 1) as f32));
-            _mm256_cvttps_epi32(x)
-        }
+        let x = _mm256_add_ps(
+            _mm256_mul_ps(_mm256_sub_ps(v, _mm256_set1_ps(self.min)), _mm256_set1_ps(self.inv_step)),
+            _mm256_set1_ps(0.5),
+        );
+        // `max`/`min` return their second operand for NaN, as `f32::max`/`f32::min` here.
+        let x = _mm256_min_ps(_mm256_max_ps(x, _mm256_setzero_ps()), _mm256_set1_ps((LUT_SIZE - 1) as f32));
+        _mm256_cvttps_epi32(x)
     }
 
     /// Premultiplied, opacity-corrected RGBA of stored value `v`.
@@ -120,26 +120,25 @@ impl Classifier {
 
     /// Bit `l` set where table entry `e[l]` (from [`Classifier::index_lanes`]) has non-zero
     /// opacity.
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    ///
+    /// # Safety
+    /// The CPU has AVX2 (as for [`Classifier::index_lanes`]); every lane of `e` is a table index,
+    /// so that the opacity read without an interval, float `4 * e + 3` of the table, is inside it.
+    #[cfg(target_arch = "x86_64")]
     #[inline(always)]
-    pub(crate) fn visible_lanes(&self, e: std::arch::x86_64::__m256i) -> u32 {
+    pub(crate) unsafe fn visible_lanes(&self, e: std::arch::x86_64::__m256i) -> u32 {
         use std::arch::x86_64::*;
-        // SAFETY: the build enables AVX2 (the `cfg` above); every lane of `e` is a table index,
-        // so the opacity read without an interval, float `4 * e + 3` of the table, is inside it.
-        unsafe {
-            let visible = match self.visible_interval {
-                Some((first, last)) => _mm256_andnot_si256(
-                    _mm256_cmpgt_epi32(_mm256_set1_epi32(first as i32), e),
-                    _mm256_cmpgt_epi32(_mm256_set1_epi32(last as i32 + 1), e),
-                ),
-                None => {
-                    let alpha =
-                        _mm256_i32gather_ps::<4>(self.lut.as_ptr().cast::<f32>().add(3), _mm256_slli_epi32::<2>(e));
-                    _mm256_castps_si256(_mm256_cmp_ps::<_CMP_GT_OQ>(alpha, _mm256_setzero_ps()))
-                }
-            };
-            _mm256_movemask_ps(_mm256_castsi256_ps(visible)) as u32
-        }
+        let visible = match self.visible_interval {
+            Some((first, last)) => _mm256_andnot_si256(
+                _mm256_cmpgt_epi32(_mm256_set1_epi32(first as i32), e),
+                _mm256_cmpgt_epi32(_mm256_set1_epi32(last as i32 + 1), e),
+            ),
+            None => {
+                let alpha = _mm256_i32gather_ps::<4>(self.lut.as_ptr().cast::<f32>().add(3), _mm256_slli_epi32::<2>(e));
+                _mm256_castps_si256(_mm256_cmp_ps::<_CMP_GT_OQ>(alpha, _mm256_setzero_ps()))
+            }
+        };
+        _mm256_movemask_ps(_mm256_castsi256_ps(visible)) as u32
     }
 
     /// Whether any value in `[lo, hi]` (one table entry of slack either side, for rounding) has

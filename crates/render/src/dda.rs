@@ -84,8 +84,9 @@ impl Dda {
         Self::in_grid(&DdaGrid::new(lo, size, counts, far), o, d, inv_d, t)
     }
 
-    /// [`Dda::new`] on a prepared grid.
-    #[inline]
+    /// [`Dda::new`] on a prepared grid. Inlined, so that the ray caster's kernels compile it
+    /// with their instruction sets (`floor` is one instruction with SSE4.1, a call without).
+    #[inline(always)]
     pub fn in_grid(grid: &DdaGrid, o: Vec3, d: Vec3, inv_d: Vec3, t: f32) -> Self {
         let p = o + d * t;
         let size = grid.size;

@@ -14,7 +14,7 @@
 
 use crate::classify::Classifier;
 use crate::image::{Rect, Rgba};
-use crate::raycast::{tiles, Marcher, RenderParams, RenderStats, Slot};
+use crate::raycast::{dispatch, tiles, Kernel, KernelFn, Marcher, RenderParams, RenderStats, Simd, Slot};
 use crate::visibility::Visibility;
 use rayon::prelude::*;
 use sortfirst_scene::camera::CameraFrame;
@@ -121,30 +121,48 @@ pub fn render_pass<S: BrickSource + ?Sized>(
     params: &RenderParams,
 ) -> RenderStats {
     let marcher = Marcher::new(volume, vis, cls, params);
+    let simd = Simd::selected();
     let rect = rays.rect;
     rays.tiles
         .par_iter_mut()
         .filter(|tile| tile.open > 0)
-        .map(|tile| {
-            let mut stats = RenderStats::default();
-            let t = tile.rect;
-            for (i, (slot, wait)) in tile.slots.iter_mut().zip(tile.waits.iter_mut()).enumerate() {
-                // Done, or still waiting: not even its ray is needed.
-                if *wait == DONE || (*wait != FRESH && !marcher.holds(*wait)) {
-                    continue;
-                }
-                let ray = frame.ray(rect.x0 + t.x0 + i % t.width, rect.y0 + t.y0 + i / t.width);
-                let s = std::mem::replace(slot, Slot::Fresh);
-                *slot = marcher.march::<true>(ray.origin, ray.dir, params.background, s, &mut stats);
-                *wait = wait_of(slot);
-                tile.open -= usize::from(*wait == DONE);
-            }
-            stats
-        })
+        .map(|tile| dispatch(simd, PassTile { marcher: &marcher, frame, rect, tile, params }))
         .reduce(RenderStats::default, |mut a, b| {
             a.add(&b);
             a
         })
+}
+
+/// The open rays of one tile (of the rectangle `rect`) that a pass can advance.
+struct PassTile<'a> {
+    marcher: &'a Marcher<'a>,
+    frame: &'a CameraFrame,
+    rect: Rect,
+    tile: &'a mut Tile,
+    params: &'a RenderParams,
+}
+
+impl KernelFn for PassTile<'_> {
+    type Output = RenderStats;
+
+    #[inline(always)]
+    fn run<K: Kernel>(self, kernel: K) -> RenderStats {
+        let mut stats = RenderStats::default();
+        let (tile, rect, marcher) = (self.tile, self.rect, self.marcher);
+        let t = tile.rect;
+        for (i, (slot, wait)) in tile.slots.iter_mut().zip(tile.waits.iter_mut()).enumerate() {
+            // Done, or still waiting: not even its ray is needed.
+            if *wait == DONE || (*wait != FRESH && !marcher.holds(*wait)) {
+                continue;
+            }
+            let ray = self.frame.ray(rect.x0 + t.x0 + i % t.width, rect.y0 + t.y0 + i / t.width);
+            let s = std::mem::replace(slot, Slot::Fresh);
+            *slot = marcher.march::<true, K>(kernel, ray.origin, ray.dir, self.params.background, s, &mut stats);
+            *wait = wait_of(slot);
+            tile.open -= usize::from(*wait == DONE);
+        }
+        stats
+    }
 }
 
 /// The open pixels of a rectangle as a summed-area table: whether any pixel of a screen

@@ -1,0 +1,310 @@
+//! The march of one ray: a DDA over the bricks, front to back; in each non-empty brick the
+//! runs of non-empty macrocells ([`MacrocellRuns`]), each sampled as one span on the ray's
+//! lattice in batches of [`LANES`] ([`Kernel::entries`]), compositing the visible samples in
+//! order with early ray termination after each.
+//!
+//! Generic over the [`Kernel`], so that a tile's rays, marched inside [`Kernel::call`], are
+//! compiled for the kernel's instruction set as a whole.
+
+use super::field::{Field, FieldGeometry};
+use super::kernel::{Kernel, KernelFn, Voxel, LANES};
+use super::macrocell_walk::{MacrocellGrid, MacrocellRuns};
+use super::ray::{Bounds, Lattice, Ray, RayState, Slot, Waiting};
+use super::{RenderParams, RenderStats};
+use crate::classify::Classifier;
+use crate::dda::{intersect_box, Dda, DdaGrid};
+use crate::image::Rgba;
+use crate::shading::Shading;
+use crate::visibility::Visibility;
+use glam::Vec3;
+use sortfirst_volume::{with_voxels, Brick, BrickSource};
+
+/// What marching needs of one non-empty brick, gathered once per frame so that a ray entering
+/// it only offsets its origin.
+struct BrickView<'a> {
+    brick: &'a Brick,
+    cells: MacrocellGrid<'a>,
+    field: FieldGeometry,
+}
+
+/// [`Marcher::view_of`] of an empty brick, and of a non-empty brick the source does not hold.
+const EMPTY: u32 = u32::MAX;
+const MISSING: u32 = u32::MAX - 1;
+
+/// Everything a ray needs, fixed for the frame.
+pub(crate) struct Marcher<'a> {
+    cls: &'a Classifier,
+    /// Per brick, its index in `views`, or [`EMPTY`] or [`MISSING`].
+    view_of: Vec<u32>,
+    views: Vec<BrickView<'a>>,
+    /// The box of everything that may be visible: the non-empty macrocells of the bricks held,
+    /// and the whole of the non-empty bricks not held (a ray reaching one is an error).
+    content: Option<Bounds>,
+    shading: Option<Shading>,
+    ert: f32,
+    origin: Vec3,
+    inv_spacing: Vec3,
+    far: Vec3,
+    /// The brick grid, for the brick DDA.
+    grid: DdaGrid,
+    lattice: Lattice,
+}
+
+impl<'a> Marcher<'a> {
+    pub(crate) fn new<S: BrickSource + ?Sized>(
+        volume: &'a S,
+        vis: &'a Visibility,
+        cls: &'a Classifier,
+        params: &RenderParams,
+    ) -> Self {
+        let grid = volume.grid();
+        let dims = grid.dims();
+        let spacing = Vec3::from(volume.spacing());
+        let mut view_of = vec![EMPTY; grid.n_bricks()];
+        let mut views = Vec::new();
+        let mut content: Option<Bounds> = None;
+        let mut include = |b: Bounds| content = Some(content.map_or(b, |c| c.union(b)));
+        for (b, slot) in view_of.iter_mut().enumerate() {
+            if vis.brick_nonempty[b] {
+                *slot = match volume.brick(b) {
+                    Some(brick) => {
+                        let cells = MacrocellGrid::new(brick, vis.macro_cells(b, brick, cls));
+                        cells.occupied.map(&mut include);
+                        views.push(BrickView { brick, cells, field: FieldGeometry::new(brick) });
+                        views.len() as u32 - 1
+                    }
+                    None => {
+                        let (lo, hi) = grid.owned(grid.coords(b));
+                        let vec = |v: [usize; 3]| Vec3::new(v[0] as f32, v[1] as f32, v[2] as f32);
+                        include(Bounds { lo: vec(lo) - 1.0, hi: vec(hi) + 1.0 });
+                        MISSING
+                    }
+                };
+            }
+        }
+        let far = Vec3::new(dims[0] as f32 - 1.0, dims[1] as f32 - 1.0, dims[2] as f32 - 1.0);
+        Self {
+            cls,
+            view_of,
+            views,
+            content,
+            shading: params.shading,
+            ert: params.ert_threshold,
+            origin: Vec3::from(volume.origin()),
+            inv_spacing: spacing.recip(),
+            far,
+            grid: DdaGrid::new(Vec3::ZERO, grid.brick_size() as f32, grid.counts(), far),
+            lattice: Lattice::new(cls.sample_distance()),
+        }
+    }
+
+    /// Whether a ray waiting in front of `brick` can go on in this pass.
+    pub(crate) fn holds(&self, brick: usize) -> bool {
+        self.view_of[brick] != MISSING
+    }
+
+    /// Marches one ray (world origin, unit world direction) from where `slot` left it, through
+    /// the bricks held, front to back: `Done` with its colour over `bg`, or `Waiting` at the
+    /// first non-empty brick on its way that the source does not hold.
+    ///
+    /// `RESUMABLE = false` (one pass over every brick a ray can reach) treats a brick not held
+    /// as a caller's error, so that the one-pass loop carries no state for stopping.
+    #[inline(always)]
+    pub(crate) fn march<const RESUMABLE: bool, K: Kernel>(
+        &self,
+        kernel: K,
+        origin: Vec3,
+        dir: Vec3,
+        bg: [f32; 3],
+        slot: Slot,
+        stats: &mut RenderStats,
+    ) -> Slot {
+        // Voxel space: position (p - origin) / spacing; t stays world distance.
+        let o = (origin - self.origin) * self.inv_spacing;
+        let d = dir * self.inv_spacing;
+        let ray = Ray::new(o, d, dir);
+        let Waiting { mut state, mut dda, mut t, t1 } = match slot {
+            Slot::Done(_) => return slot,
+            Slot::Waiting(w) => w,
+            Slot::Fresh => {
+                stats.rays += 1;
+                let Some((t0, t1)) = intersect_box(o, d, self.far) else {
+                    return Slot::Done([bg[0], bg[1], bg[2], 0.0]);
+                };
+                stats.rays_in_volume += 1;
+                // A ray that misses everything visible stays background, and one that leaves it
+                // stops there (the brick walk must start at `t0` all the same, so that brick
+                // boundaries fall where they always do).
+                let Some((_, t1)) = self.content.and_then(|c| c.clip(&ray, t0, t1)) else {
+                    return Slot::Done([bg[0], bg[1], bg[2], 0.0]);
+                };
+                let state = RayState { rgba: [0.0; 4], k: self.lattice.skip_to(0, t0), done: false };
+                Waiting { state, dda: Dda::in_grid(&self.grid, o, d, ray.inv_d, t0), t: t0, t1 }
+            }
+        };
+        let (mut culled, mut marched) = (0, 0);
+        loop {
+            let t_end = dda.exit_t();
+            let t_end = if t_end < t1 { t_end } else { t1 };
+            let b = dda.index();
+            let slot = self.view_of[b];
+            if slot == MISSING {
+                assert!(
+                    RESUMABLE,
+                    "brick {b} is non-empty and on a ray but not held: the caller must supply every brick of its \
+                     frustum, or render in passes (`RegionRays`)"
+                );
+                stats.brick_segments += marched;
+                stats.culled_segments += culled;
+                return Slot::Waiting(Waiting { state, dda, t, t1 });
+            }
+            if slot != EMPTY {
+                marched += 1;
+                let view = &self.views[slot as usize];
+                with_voxels!(&view.brick.data, |v| self
+                    .march_brick(kernel, v, view, &ray, t, t_end, &mut state, stats));
+                if state.done {
+                    stats.rays_terminated += 1;
+                    break;
+                }
+            } else {
+                culled += 1;
+            }
+            if t_end >= t1 || !dda.advance() {
+                break;
+            }
+            t = t_end;
+        }
+        stats.brick_segments += marched;
+        stats.culled_segments += culled;
+        let [r, g, b, a] = state.rgba;
+        let w = 1.0 - a;
+        Slot::Done([r + w * bg[0], g + w * bg[1], b + w * bg[2], a])
+    }
+
+    /// Marches `[ta, tb)` of a ray through one non-empty brick (stored samples `data`): each
+    /// run of consecutive non-empty macrocells is sampled as one span.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn march_brick<T: Voxel, K: Kernel>(
+        &self,
+        kernel: K,
+        data: &[T],
+        view: &BrickView,
+        ray: &Ray,
+        ta: f32,
+        tb: f32,
+        state: &mut RayState,
+        stats: &mut RenderStats,
+    ) {
+        let field = Field { data, g: &view.field, ol: ray.o - view.field.slo };
+        let mut runs = MacrocellRuns::new(&view.cells, ray, ta, tb);
+        for (ta, tb) in runs.by_ref() {
+            // Out of line, as a function of its own per kernel: the walk stays lean.
+            kernel.call(Span { marcher: self, field: &field, ray, ta, tb, state: &mut *state, stats: &mut *stats });
+            if state.done {
+                break;
+            }
+        }
+        stats.macro_segments += runs.segments;
+        stats.macro_skipped += runs.skipped;
+    }
+
+    /// Takes the ray's samples with `ta <= t < tb` from `field` (all of them: the span may hold
+    /// visible ones).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn sample_span<T: Voxel, K: Kernel>(
+        &self,
+        kernel: K,
+        field: &Field<T>,
+        ray: &Ray,
+        ta: f32,
+        tb: f32,
+        state: &mut RayState,
+        stats: &mut RenderStats,
+    ) {
+        // Skipped spans leave `k` behind; catch up to the first sample of this span.
+        let k0 = self.lattice.skip_to(state.k, ta);
+        let k_end = self.lattice.skip_to(k0, tb);
+        let k = match &self.shading {
+            None => self.composite_span(kernel, field, ray, k0, k_end, state, |_, s| s),
+            Some(sh) => self.composite_span(kernel, field, ray, k0, k_end, state, |k, s| {
+                let p = field.position(ray, k as f32 * self.lattice.dt);
+                let g = field.gradient(p) * self.inv_spacing;
+                let [r, g, b] = sh.shade([s[0], s[1], s[2]], s[3], g.into(), ray.dir.into());
+                [r, g, b, s[3]]
+            }),
+        };
+        stats.samples += (k - k0) as u64;
+        state.k = k;
+    }
+
+    /// Composites samples `k0..k_end` front to back, in batches of [`LANES`]; `light` gives the
+    /// colour of visible sample `k` from its table entry. Returns the index after the last
+    /// sample taken (`k_end`, or the one after the sample that ended the ray).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn composite_span<T: Voxel, K: Kernel>(
+        &self,
+        kernel: K,
+        field: &Field<T>,
+        ray: &Ray,
+        k0: u32,
+        k_end: u32,
+        state: &mut RayState,
+        light: impl Fn(u32, Rgba) -> Rgba,
+    ) -> u32 {
+        let shaded = self.shading.is_some();
+        let mut acc = state.rgba;
+        let mut k = k0;
+        while k < k_end {
+            let n = ((k_end - k) as usize).min(LANES);
+            // Lanes past `n` sample beyond the span (clamped to the brick) and are dropped; so
+            // are transparent ones: a transparent sample is all zeros (premultiplied), and
+            // compositing it would leave the ray as it is.
+            let (entries, visible) = kernel.entries(field, ray, self.cls, k, self.lattice.dt);
+            let mut lanes = visible & ((1 << n) - 1);
+            while lanes != 0 {
+                let l = lanes.trailing_zeros() as usize;
+                lanes &= lanes - 1;
+                let mut s = self.cls.entry(entries[l] as usize);
+                if shaded {
+                    s = light(k + l as u32, s);
+                }
+                let w = 1.0 - acc[3];
+                for c in 0..4 {
+                    acc[c] += w * s[c];
+                }
+                if acc[3] >= self.ert {
+                    state.rgba = acc;
+                    state.done = true;
+                    return k + l as u32 + 1;
+                }
+            }
+            k += n as u32;
+        }
+        state.rgba = acc;
+        k_end
+    }
+}
+
+/// [`Marcher::sample_span`] as a computation of its own, run inside [`Kernel::call`].
+struct Span<'a, T> {
+    marcher: &'a Marcher<'a>,
+    field: &'a Field<'a, T>,
+    ray: &'a Ray,
+    ta: f32,
+    tb: f32,
+    state: &'a mut RayState,
+    stats: &'a mut RenderStats,
+}
+
+impl<T: Voxel> KernelFn for Span<'_, T> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<K: Kernel>(self, kernel: K) {
+        self.marcher.sample_span(kernel, self.field, self.ray, self.ta, self.tb, self.state, self.stats);
+    }
+}
