@@ -59,8 +59,8 @@ impl Simd {
         }
     }
 
-    /// The kernel of this process, decided on first use and kept: what [`SimdMode::from_env`]
-    /// asks for on this CPU.
+    /// The kernel of this process, decided on first use and kept: what `SORTFIRST_SIMD`
+    /// asks for on this CPU ([`SimdMode::from_env_value`], [`SimdMode::kernel`]).
     ///
     /// # Panics
     /// If `SORTFIRST_SIMD` holds something else than `auto`, `scalar` or `avx2`, or asks for a

@@ -23,7 +23,7 @@
 //! `march` (the brick march of one ray), `macrocell_walk` (the runs of non-empty macrocells
 //! along a segment of a brick), `field` (trilinear samples and gradients of a brick), `kernel`
 //! (the batched sample kernels and their choice at run time: [`Simd`]). This file: the API and
-//! the tiles threads take, each marched inside its kernel's [`kernel::Kernel::call`].
+//! the tiles threads take, each marched inside its kernel's `Kernel::call`.
 
 mod field;
 mod kernel;
