@@ -10,7 +10,8 @@ use sortfirst::{CacheChoice, SortFirst, SortLastOptions, Units};
 use sortfirst_balance::{Balancer, DEFAULT_COST_FACTOR};
 use sortfirst_cache::Policy;
 use sortfirst_cluster::{Backend, FrameOptions, FrameReport};
-use sortfirst_comm::{NetworkChoice, NetworkModel};
+use sortfirst_comm::stages::modelled_ms;
+use sortfirst_comm::{NetworkChoice, NetworkModel, Stage};
 use sortfirst_sortlast::CompositeMethod;
 use sortfirst_volume::memory::human_bytes;
 
@@ -228,14 +229,15 @@ pub fn print_unit_table(report: &FrameReport, network: &NetworkChoice) {
         print!("; balancing moved {moved} B (the whole SAT: {} B)", report.full_sat_bytes);
     }
     println!();
-    if let Some(net) = network.model() {
-        println!(
-            "modelled on {}: frame {:.1} ms (balance {:.2} ms)",
-            net.name,
-            report.modelled_ms(net),
-            report.modelled_balance_ms(net)
-        );
-    }
+    print_modelled(&report.stages(), network);
+}
+
+/// The frame time of `stages` on the network of `--network`, stage by stage (nothing for
+/// `measured`).
+pub fn print_modelled(stages: &[Stage], network: &NetworkChoice) {
+    let Some(net) = network.model() else { return };
+    let parts: Vec<String> = stages.iter().map(|s| format!("{} {:.2} ms", s.name, s.modelled_ms(net))).collect();
+    println!("modelled on {}: frame {:.1} ms ({})", net.name, modelled_ms(stages, net), parts.join(", "));
 }
 
 /// The units' caches and occlusion culling, where they ran.

@@ -3,6 +3,7 @@
 
 use clap::Args;
 use sortfirst::{ShadowReport, Shadows};
+use sortfirst_comm::NetworkChoice;
 use sortfirst_shadows::{HybridParams, LightKind, ShadowParams};
 
 #[derive(Args, Clone)]
@@ -80,7 +81,7 @@ impl ShadowArgs {
 }
 
 /// Prints the units of a shadowed frame.
-pub fn print_shadow_table(f: &ShadowReport) {
+pub fn print_shadow_table(f: &ShadowReport, network: &NetworkChoice) {
     println!(
         "{:>4} {:>22} {:>7} {:>9} {:>10} {:>9} {:>12}",
         "unit", "light region", "pieces", "bal ms", "render ms", "comp ms", "comp bytes"
@@ -90,7 +91,7 @@ pub fn print_shadow_table(f: &ShadowReport) {
         println!(
             "{:>4} {:>22} {:>7} {:>9.2} {:>10.1} {:>9.1} {:>12}",
             u.rank,
-            format!("{},{},{},{}", r[0], r[1], r[2], r[3]),
+            format!("{},{},{},{}", r.x0, r.y0, r.width, r.height),
             u.pieces,
             u.balance_ms,
             u.render_ms,
@@ -101,9 +102,10 @@ pub fn print_shadow_table(f: &ShadowReport) {
     if let Some(u) = f.units.first() {
         println!(
             "{} slices ({}), {:.1} M eye samples on unit 0",
-            u.slices,
-            if u.back_to_front { "back to front: light behind the volume" } else { "front to back" },
-            u.eye_samples as f64 / 1e6
+            u.slicing.slices,
+            if u.slicing.back_to_front { "back to front: light behind the volume" } else { "front to back" },
+            u.slicing.eye_samples as f64 / 1e6
         );
     }
+    crate::cluster_run::print_modelled(&sortfirst_shadows::frame_stages(&f.units), network);
 }

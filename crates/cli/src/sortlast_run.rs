@@ -30,13 +30,5 @@ pub fn print_sort_last_table(r: &SortLastReport, network: &NetworkChoice) {
         if r.rle { ", RLE" } else { "" },
         r.wall_ms
     );
-    if let Some(net) = network.model() {
-        println!(
-            "modelled on {}: frame {:.1} ms (compositing {:.2} ms, final gather {:.2} ms)",
-            net.name,
-            r.modelled_ms(net),
-            r.modelled_composite_ms(net),
-            r.modelled_gather_ms(net)
-        );
-    }
+    crate::cluster_run::print_modelled(&r.stages(), network);
 }

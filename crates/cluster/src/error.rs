@@ -31,3 +31,16 @@ impl From<sortfirst_cache::CacheError<sortfirst_store::StoreError>> for ClusterE
         ClusterError::Cache(Box::new(e))
     }
 }
+
+/// A failure to gather the units' records: a communication failure stays one (so that every
+/// unit reports the same peer), a record that does not parse is malformed statistics.
+impl From<sortfirst_composite::GatherError> for ClusterError {
+    fn from(e: sortfirst_composite::GatherError) -> Self {
+        match e {
+            sortfirst_composite::GatherError::Comm(e) => ClusterError::Comm(e),
+            sortfirst_composite::GatherError::Malformed { from, why } => {
+                ClusterError::Config(format!("unit {from} sent malformed statistics: {why}"))
+            }
+        }
+    }
+}

@@ -173,11 +173,8 @@ pub fn render_frame(
     };
     // Reporting, outside the timed stages.
     let records = match gather_records(comm, &me) {
-        Ok(records) => Ok(records),
         Err(GatherError::Comm(e)) => return Err(e.into()),
-        Err(GatherError::Malformed { why, .. }) => {
-            Err(ClusterError::Config(format!("a unit sent malformed statistics: {why}")))
-        }
+        r => r.map_err(ClusterError::from),
     };
     state.partition = partition.clone();
     needed.sort_unstable();

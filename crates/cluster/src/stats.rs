@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 use sortfirst_cache::FrameStats;
-use sortfirst_comm::NetworkModel;
+use sortfirst_comm::{stages, Collective, NetworkModel, Stage};
 
 /// One unit's record of one frame.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -103,30 +103,29 @@ impl FrameReport {
         (t.clone().fold(0.0, f64::max), t.fold(f64::INFINITY, f64::min))
     }
 
-    /// The frame time on a cluster whose units compute as measured here and whose messages
-    /// cost as `net` says: per stage the slowest unit's compute plus the stage's modelled
-    /// communication (two all-gathers, then the gather of sub-images at rank 0).
-    pub fn modelled_ms(&self, net: &NetworkModel) -> f64 {
-        let max = |f: &dyn Fn(&UnitFrameStats) -> f64| self.units.iter().map(f).fold(0.0, f64::max);
+    /// The frame's stages: balancing (the slowest unit's costs, SAT and partition, then the
+    /// two all-gathers of the staged exchange), rendering (loads and ray casting), and the
+    /// gather of the sub-images at rank 0.
+    pub fn stages(&self) -> Vec<Stage> {
         let sizes = |f: &dyn Fn(&UnitFrameStats) -> usize| self.units.iter().map(|u| f(u) as u64).collect::<Vec<_>>();
-        let s1 = sizes(&|u| u.balance_stage1_bytes);
-        let s2 = sizes(&|u| u.balance_stage2_bytes);
-        let mut comm = 0.0;
-        if s1.iter().any(|&b| b > 0) {
-            comm += net.all_gather_time(&s1);
-        }
-        if s2.iter().any(|&b| b > 0) {
-            comm += net.all_gather_time(&s2);
-        }
-        comm += net.gather_time(&sizes(&|u| u.gather_bytes), 0);
-        max(&|u| u.balance_ms) + max(&|u| u.load_ms + u.render_ms) + comm * 1e3
+        vec![
+            Stage::compute("balance", self.units.iter().map(|u| u.balance_ms))
+                .then(Collective::AllGather { sizes: sizes(&|u| u.balance_stage1_bytes) })
+                .then(Collective::AllGather { sizes: sizes(&|u| u.balance_stage2_bytes) }),
+            Stage::compute("render", self.units.iter().map(|u| u.load_ms + u.render_ms)),
+            Stage::compute("gather", self.units.iter().map(|_| 0.0))
+                .then(Collective::Gather { sizes: sizes(&|u| u.gather_bytes), root: 0 }),
+        ]
     }
 
-    /// Modelled time of the balancing stage alone (ms): slowest unit plus two all-gathers.
+    /// The frame time on a cluster whose units compute as measured here and whose messages
+    /// cost as `net` says (ms): the sum of its [`stages`](Self::stages).
+    pub fn modelled_ms(&self, net: &NetworkModel) -> f64 {
+        stages::modelled_ms(&self.stages(), net)
+    }
+
+    /// Modelled time of the balancing stage alone (ms).
     pub fn modelled_balance_ms(&self, net: &NetworkModel) -> f64 {
-        let sizes = |f: &dyn Fn(&UnitFrameStats) -> usize| self.units.iter().map(|u| f(u) as u64).collect::<Vec<_>>();
-        let comm = net.all_gather_time(&sizes(&|u| u.balance_stage1_bytes))
-            + net.all_gather_time(&sizes(&|u| u.balance_stage2_bytes));
-        self.units.iter().map(|u| u.balance_ms).fold(0.0, f64::max) + comm * 1e3
+        self.stages()[0].modelled_ms(net)
     }
 }

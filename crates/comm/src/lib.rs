@@ -33,6 +33,7 @@ pub mod mpi;
 pub mod network;
 pub mod selftest;
 pub mod sequential;
+pub mod stages;
 pub mod threads;
 
 pub use crate::hub::{UnitError, UnitOutcome};
@@ -41,6 +42,7 @@ pub use crate::mpi::mpi_rank_and_size;
 pub use crate::mpi::{run_mpi, run_mpi_with, MpiCommunicator, MpiOptions};
 pub use crate::network::{NetworkChoice, NetworkModel};
 pub use crate::sequential::run_sequential;
+pub use crate::stages::{Collective, RoundTraffic, Stage, UnitStage};
 pub use crate::threads::run_threads;
 
 /// Why a communication call failed.

@@ -3,6 +3,7 @@
 /// A rectangle of pixels: `x0..x0 + width`, `y0..y0 + height` (row 0 at the top). Every empty
 /// rectangle an operation returns is `Rect::default()`, so empty rectangles compare equal.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Rect {
     pub x0: usize,
     pub y0: usize,

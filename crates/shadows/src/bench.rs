@@ -6,10 +6,10 @@
 //! with the whole machine; communication is priced with a [`NetworkModel`], since waiting for
 //! the other units' turns is not a cost of the cluster being modelled.
 
-use crate::hybrid::{render_shadowed_unit, HybridParams, UnitStats};
+use crate::hybrid::{frame_stages, render_shadowed_unit, HybridParams, UnitStats};
 use crate::single::ShadowParams;
 use crate::{Light, ShadowError};
-use sortfirst_comm::{run_sequential, CommError, Communicator, NetworkModel};
+use sortfirst_comm::{run_sequential, stages, CommError, Communicator, NetworkModel};
 use sortfirst_render::{Classifier, Image, Visibility};
 use sortfirst_scene::camera::CameraFrame;
 use sortfirst_volume::BrickSource;
@@ -21,9 +21,8 @@ pub struct UnitTiming {
     pub piece_weight: f32,
     pub avg_render_ms: f64,
     pub max_render_ms: f64,
-    /// The modelled frame: the slowest unit's balancing and rendering, then the slowest
-    /// unit's compositing arithmetic, then the slowest unit's compositing and gather traffic
-    /// over `network` (every unit's link busy at once).
+    /// The modelled frame over `network`: the sum of its stages
+    /// ([`frame_stages`](crate::hybrid::frame_stages)).
     pub frame_ms: f64,
     pub total_pieces: usize,
     pub max_pieces: usize,
@@ -57,12 +56,7 @@ pub fn time_units<S: BrickSource + ?Sized>(
     let image = image.ok_or_else(|| ShadowError::BadParams { field: "units", message: "no unit ran".into() })?;
     let max = |f: &dyn Fn(&UnitStats) -> f64| units.iter().map(f).fold(0.0, f64::max);
     let max_render_ms = max(&|u| u.render_ms);
-    let frame_ms = max(&|u| u.balance_ms + u.render_ms)
-        + max(&|u| (u.composite_ms - u.composite_comm_ms).max(0.0))
-        + max(&|u| {
-            let bytes = u.composite_bytes_sent + u.composite_bytes_received;
-            network.transfer_time(bytes, u.composite_messages) * 1e3
-        });
+    let frame_ms = stages::modelled_ms(&frame_stages(&units), network);
     Ok(UnitTiming {
         n_units,
         piece_weight: hybrid.piece_weight,

@@ -35,7 +35,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sortfirst_balance::{cost_partition_full, mesh_shape, CostGrid, GridDims, Partition, DEFAULT_COST_FACTOR};
-use sortfirst_comm::Communicator;
+use sortfirst_comm::{Communicator, RoundTraffic, Stage, UnitStage};
 use sortfirst_composite::Rect;
 use sortfirst_render::cost::cell_costs;
 use sortfirst_render::dda::{intersect_box, Dda};
@@ -145,7 +145,7 @@ pub struct UnitFrame {
 }
 
 /// One unit's work and traffic in one frame.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct UnitStats {
     pub rank: usize,
     /// The unit's region of the light buffer.
@@ -166,8 +166,37 @@ pub struct UnitStats {
     pub composite_comm_ms: f64,
     pub composite_bytes_sent: u64,
     pub composite_bytes_received: u64,
-    /// Messages sent and received.
-    pub composite_messages: u64,
+    pub composite_messages_sent: u64,
+    pub composite_messages_received: u64,
+}
+
+impl UnitStats {
+    /// The traffic of the unit's direct send and gather, as one round of messages.
+    fn composite_round(&self) -> RoundTraffic {
+        RoundTraffic {
+            messages_sent: self.composite_messages_sent,
+            bytes_sent: self.composite_bytes_sent,
+            messages_received: self.composite_messages_received,
+            bytes_received: self.composite_bytes_received,
+        }
+    }
+}
+
+/// The stages of a shadowed frame on `units` (every unit's record, in rank order): balancing
+/// and slicing, then compositing (each unit's arithmetic and its messages: the direct send of
+/// its fragments and the gather of the image, as one round).
+pub fn frame_stages(units: &[UnitStats]) -> Vec<Stage> {
+    let composite = units
+        .iter()
+        .map(|u| UnitStage {
+            compute_ms: (u.composite_ms - u.composite_comm_ms).max(0.0),
+            rounds: vec![u.composite_round()],
+        })
+        .collect();
+    vec![
+        Stage::compute("render", units.iter().map(|u| u.balance_ms + u.render_ms)),
+        Stage { name: "composite".into(), units: composite, collectives: Vec::new() },
+    ]
 }
 
 /// Bytes a frame of `width` × `height` pixels takes at most in a process running `units_here`
@@ -231,7 +260,8 @@ pub fn render_shadowed_unit<S: BrickSource + ?Sized>(
     stats.composite_comm_ms = traffic.comm_time_s * 1e3;
     stats.composite_bytes_sent = traffic.bytes_sent;
     stats.composite_bytes_received = traffic.bytes_received;
-    stats.composite_messages = traffic.messages_sent + traffic.messages_received;
+    stats.composite_messages_sent = traffic.messages_sent;
+    stats.composite_messages_received = traffic.messages_received;
     Ok(UnitFrame { image, partition, stats })
 }
 

@@ -57,8 +57,8 @@ pub mod slicing;
 
 pub use bench::{time_units, UnitTiming};
 pub use hybrid::{
-    frame_bytes as shadow_frame_bytes, light_costs, light_partition, render_shadowed_unit, HybridParams, UnitFrame,
-    UnitStats,
+    frame_bytes as shadow_frame_bytes, frame_stages, light_costs, light_partition, render_shadowed_unit, HybridParams,
+    UnitFrame, UnitStats,
 };
 pub use light::{Light, LightKind};
 pub use single::{render_shadowed, ShadowParams, ShadowStats};

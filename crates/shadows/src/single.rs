@@ -61,7 +61,7 @@ impl ShadowParams {
 }
 
 /// What one slice loop did.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ShadowStats {
     pub slices: usize,
     /// Whether the eye composited back to front (light in the opposite hemisphere).

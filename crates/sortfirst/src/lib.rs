@@ -57,8 +57,7 @@ pub use prepare::{PrepareOptions, Prepared, DEFAULT_BRICK_SIZE};
 pub use renderer::{Options, Renderer};
 pub use rgba_image::{rgb_of, write_png_rgb, RgbaImage};
 pub use run::{
-    run_frames, CacheChoice, Distribution, Frame, Report, ShadowReport, ShadowUnitRecord, Shadows, SingleReport,
-    SortFirst, Units, View,
+    run_frames, CacheChoice, Distribution, Frame, Report, ShadowReport, Shadows, SingleReport, SortFirst, Units, View,
 };
 
 pub use sortfirst_balance::Balancer;

@@ -6,16 +6,18 @@
 use crate::error::{Error, SinkError};
 use crate::prepare::Prepared;
 use glam::Vec3;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use sortfirst_balance::Partition;
 use sortfirst_cache::{Budget, CacheConfig, Policy};
 use sortfirst_cluster::image_gather::draw_partition;
 use sortfirst_cluster::{run_units, Backend, ClusterError, FrameOptions, FrameReport, Scene, UnitState};
-use sortfirst_comm::Communicator;
-use sortfirst_composite::over;
+use sortfirst_comm::{stages, Communicator, NetworkModel, Stage};
+use sortfirst_composite::{gather_records, over};
 use sortfirst_render::{render, Image, RenderParams, RenderStats};
 use sortfirst_scene::Camera;
-use sortfirst_shadows::{render_shadowed_unit, HybridParams, Light, LightKind, ShadowError, ShadowParams, UnitStats};
+use sortfirst_shadows::{
+    frame_stages, render_shadowed_unit, HybridParams, Light, LightKind, ShadowError, ShadowParams, UnitStats,
+};
 use sortfirst_sortlast::{
     render_frame_sort_last, SortLastError, SortLastOptions, SortLastReport, SortLastScene, SortLastState,
 };
@@ -208,6 +210,23 @@ pub enum Report {
 }
 
 impl Report {
+    /// The frame's stages, to price its communication with a network model
+    /// ([`Report::modelled_ms`]).
+    pub fn stages(&self) -> Vec<Stage> {
+        match self {
+            Report::Single(r) => vec![Stage::compute("render", [r.render_ms])],
+            Report::SortFirst(r) => r.stages(),
+            Report::SortLast(r) => r.stages(),
+            Report::Shadows(r) => frame_stages(&r.units),
+        }
+    }
+
+    /// The frame time on a cluster whose units compute as measured here and whose messages
+    /// cost what `net` says (ms).
+    pub fn modelled_ms(&self, net: &NetworkModel) -> f64 {
+        stages::modelled_ms(&self.stages(), net)
+    }
+
     /// The wall time of the frame at the display unit (ms).
     pub fn wall_ms(&self) -> f64 {
         match self {
@@ -235,44 +254,9 @@ pub struct SingleReport {
 #[derive(Clone, Debug, Serialize)]
 pub struct ShadowReport {
     /// Every unit's record, in rank order.
-    pub units: Vec<ShadowUnitRecord>,
+    pub units: Vec<UnitStats>,
     /// Wall time of the frame at the display unit (slicing to assembled image).
     pub wall_ms: f64,
-}
-
-/// What a unit of a shadowed frame reports to the display unit.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[allow(missing_docs)]
-pub struct ShadowUnitRecord {
-    pub rank: usize,
-    /// Its light-buffer region: x0, y0, width, height.
-    pub light_region: [usize; 4],
-    pub pieces: usize,
-    pub slices: usize,
-    pub back_to_front: bool,
-    pub eye_samples: u64,
-    pub balance_ms: f64,
-    pub render_ms: f64,
-    pub composite_ms: f64,
-    pub composite_bytes_sent: u64,
-}
-
-impl From<&UnitStats> for ShadowUnitRecord {
-    fn from(u: &UnitStats) -> Self {
-        let r = u.light_region;
-        ShadowUnitRecord {
-            rank: u.rank,
-            light_region: [r.x0, r.y0, r.width, r.height],
-            pieces: u.pieces,
-            slices: u.slicing.slices,
-            back_to_front: u.slicing.back_to_front,
-            eye_samples: u.slicing.eye_samples,
-            balance_ms: u.balance_ms,
-            render_ms: u.render_ms,
-            composite_ms: u.composite_ms,
-            composite_bytes_sent: u.composite_bytes_sent,
-        }
-    }
 }
 
 /// Renders `cameras` of `view` by `distribution` on `units`; `sink` receives each frame, in
@@ -503,14 +487,8 @@ fn run_shadowed(
             &s.hybrid,
         )
         .map_err(shadow_error)?;
-        let record = serde_json::to_vec(&ShadowUnitRecord::from(&out.stats)).expect("stats serialise");
-        let records = comm.gather(&record, 0)?;
-        let (Some(image), Some(records)) = (out.image, records) else { return Ok(None) };
-        let units = records
-            .iter()
-            .map(|r| serde_json::from_slice(r))
-            .collect::<Result<Vec<ShadowUnitRecord>, _>>()
-            .map_err(|e| ClusterError::Config(format!("a unit sent malformed statistics: {e}")))?;
+        let records = gather_records(comm, &out.stats).map_err(ClusterError::from)?;
+        let (Some(image), Some(units)) = (out.image, records) else { return Ok(None) };
         let report = ShadowReport { units, wall_ms: t.elapsed().as_secs_f64() * 1e3 };
         let rgba = over_background(&image, view.params.background);
         Ok(Some(Rendered { rgba, report: Report::Shadows(report), partition: None }))

@@ -38,8 +38,8 @@ use crate::error::SortLastError;
 use crate::kd::swap_groups;
 use crate::wire;
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
-use sortfirst_comm::{Communicator, NetworkModel};
+
+use sortfirst_comm::{Communicator, RoundTraffic};
 use sortfirst_composite::{over, pair_exchange, Rect, Rgba};
 
 /// Message tags: one per kind of transfer and per binary-swap stage, so that no transfer can
@@ -133,24 +133,6 @@ impl Layout {
         debug_assert_eq!(self.order.len(), comm.size(), "every unit in the order");
         debug_assert_eq!(partial.rect, self.bboxes[comm.rank()], "the partial covers the unit's bounding box");
         debug_assert_eq!(partial.pixels.len(), partial.rect.area());
-    }
-}
-
-/// The traffic of one unit in one round of compositing (one partner).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct RoundTraffic {
-    pub messages_sent: u64,
-    pub bytes_sent: u64,
-    pub messages_received: u64,
-    pub bytes_received: u64,
-}
-
-impl RoundTraffic {
-    /// The round's time on `net`: sending and receiving overlap on a full-duplex link, so the
-    /// longer of the two.
-    pub fn time_s(&self, net: &NetworkModel) -> f64 {
-        net.transfer_time(self.bytes_sent, self.messages_sent)
-            .max(net.transfer_time(self.bytes_received, self.messages_received))
     }
 }
 

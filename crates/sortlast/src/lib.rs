@@ -27,7 +27,7 @@ pub mod stats;
 pub mod unit;
 mod wire;
 
-pub use composite::{binary_swap, direct_send, Composited, Layout, Partial, RoundTraffic};
+pub use composite::{binary_swap, direct_send, Composited, Layout, Partial};
 pub use error::{SortLastError, UnknownMethod};
 pub use frame::{
     frame_bytes as sort_last_frame_bytes, render_frame_sort_last, CompositeMethod, SortLastOptions, SortLastOutput,

@@ -2,11 +2,10 @@
 //! priced by a [`NetworkModel`] (as `sortfirst-cluster`'s reports do for sort-first), so that
 //! benchmarks can project gigabit, SDR and DDR InfiniBand times (paper Fig. 11).
 
-use crate::composite::RoundTraffic;
 use crate::frame::CompositeMethod;
 use crate::kd::BrickBox;
 use serde::{Deserialize, Serialize};
-use sortfirst_comm::NetworkModel;
+use sortfirst_comm::{stages, Collective, NetworkModel, RoundTraffic, Stage, UnitStage};
 
 /// One unit's record of one frame.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -41,14 +40,6 @@ pub struct SortLastUnitStats {
     pub gather_ms: f64,
 }
 
-impl SortLastUnitStats {
-    /// This unit's compositing traffic on `net` (ms): its rounds one after another, each as long
-    /// as the longer of its sending and its receiving.
-    pub fn modelled_composite_comm_ms(&self, net: &NetworkModel) -> f64 {
-        self.composite_rounds.iter().map(|r| r.time_s(net)).sum::<f64>() * 1e3
-    }
-}
-
 /// A sort-last frame as the display unit sees it.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SortLastReport {
@@ -70,21 +61,37 @@ impl SortLastReport {
         (self.slowest(|u| u.render_ms), fastest)
     }
 
-    /// The compositing stage on `net` (ms): the slowest unit's compositing compute plus its
-    /// traffic priced by `net`. Waiting for a late partner is not modelled (a lower bound).
-    pub fn modelled_composite_ms(&self, net: &NetworkModel) -> f64 {
-        self.slowest(|u| u.composite_ms + u.modelled_composite_comm_ms(net))
+    /// The frame's stages: rendering the regions, compositing (each unit's arithmetic and
+    /// its rounds of messages), and the final gather at rank 0.
+    pub fn stages(&self) -> Vec<Stage> {
+        let composite = self
+            .units
+            .iter()
+            .map(|u| UnitStage { compute_ms: u.composite_ms, rounds: u.composite_rounds.clone() })
+            .collect();
+        vec![
+            Stage::compute("render", self.units.iter().map(|u| u.render_ms)),
+            Stage { name: "composite".into(), units: composite, collectives: Vec::new() },
+            Stage::compute("gather", self.units.iter().map(|_| 0.0)).then(Collective::Gather {
+                sizes: self.units.iter().map(|u| u.gather_bytes as u64).collect(),
+                root: 0,
+            }),
+        ]
     }
 
-    /// The final gather on `net` (ms): rank 0 receives every other unit's piece in turn.
+    /// The compositing stage on `net` (ms).
+    pub fn modelled_composite_ms(&self, net: &NetworkModel) -> f64 {
+        self.stages()[1].modelled_ms(net)
+    }
+
+    /// The final gather on `net` (ms).
     pub fn modelled_gather_ms(&self, net: &NetworkModel) -> f64 {
-        let sizes: Vec<u64> = self.units.iter().map(|u| u.gather_bytes as u64).collect();
-        net.gather_time(&sizes, 0) * 1e3
+        self.stages()[2].modelled_ms(net)
     }
 
     /// The frame time on a cluster whose units compute as measured here and whose messages
-    /// cost what `net` says (ms): the slowest render, then compositing, then the final gather.
+    /// cost what `net` says (ms): the sum of its [`stages`](Self::stages).
     pub fn modelled_ms(&self, net: &NetworkModel) -> f64 {
-        self.slowest(|u| u.render_ms) + self.modelled_composite_ms(net) + self.modelled_gather_ms(net)
+        stages::modelled_ms(&self.stages(), net)
     }
 }

@@ -14,8 +14,10 @@ use zarrs::array::{data_type, BytesToBytesCodecTraits, DataType, Element, Elemen
 
 /// How chunks are compressed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Codec {
     /// No compression (the samples as they are, little endian), plus the checksum.
+    #[cfg_attr(feature = "clap", value(alias = "raw"))]
     None,
     /// Zstandard at level [`Codec::ZSTD_LEVEL`]: the best ratio of the three; decodes at about
     /// 1 GB/s per core.
@@ -23,6 +25,7 @@ pub enum Codec {
     Zstd,
     /// Blosc with LZ4 at level [`Codec::BLOSC_LEVEL`] and byte shuffling: a lower ratio than
     /// zstd but faster to decode.
+    #[cfg_attr(feature = "clap", value(alias = "blosc", alias = "lz4", alias = "blosc_lz4"))]
     BloscLz4,
 }
 

@@ -180,6 +180,7 @@ pub fn convert_generated(
 
 /// The axis along which [`convert_generated`] appends a mirror image of the generated volume.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum MirrorAxis {
     X,
     Y,

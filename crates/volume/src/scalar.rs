@@ -5,10 +5,15 @@ use serde::{Deserialize, Serialize};
 /// The stored type of a volume's samples.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum ScalarType {
+    #[cfg_attr(feature = "clap", value(alias = "uint8"))]
     U8,
+    #[cfg_attr(feature = "clap", value(alias = "uint16"))]
     U16,
+    #[cfg_attr(feature = "clap", value(alias = "int16"))]
     I16,
+    #[cfg_attr(feature = "clap", value(alias = "float32", alias = "float"))]
     F32,
 }
 

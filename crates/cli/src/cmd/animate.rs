@@ -191,14 +191,14 @@ fn csv_header(distribution: &Distribution) -> &'static str {
 
 const SORT_LAST_CSV_HEADER: &str = "frame,unit,x0,y0,width,height,bricks_held,bytes_held,render_ms,samples,composite_ms,composite_comm_ms,composite_messages_sent,composite_bytes_sent,gather_bytes,gather_ms,frame_wall_ms,frame_modelled_ms\n";
 
-const SHADOWS_CSV_HEADER: &str = "frame,unit,light_x0,light_y0,light_width,light_height,pieces,slices,back_to_front,eye_samples,balance_ms,render_ms,composite_ms,composite_bytes_sent,frame_wall_ms\n";
+const SHADOWS_CSV_HEADER: &str = "frame,unit,light_x0,light_y0,light_width,light_height,pieces,slices,back_to_front,eye_samples,balance_ms,render_ms,composite_ms,composite_bytes_sent,frame_wall_ms,frame_modelled_ms\n";
 
 /// The rows of one frame's units.
 fn csv_rows(csv: &mut String, frame: usize, report: &Report, network: &NetworkChoice) -> Result<()> {
+    let modelled = network.model().map(|m| report.modelled_ms(m)).unwrap_or(report.wall_ms());
     match report {
-        Report::SortFirst(r) => sort_first_rows(csv, r, network),
+        Report::SortFirst(r) => sort_first_rows(csv, r, modelled),
         Report::SortLast(r) => {
-            let modelled = network.model().map(|m| r.modelled_ms(m)).unwrap_or(r.wall_ms);
             for u in &r.units {
                 let b = u.bbox;
                 let _ = writeln!(
@@ -229,21 +229,22 @@ fn csv_rows(csv: &mut String, frame: usize, report: &Report, network: &NetworkCh
                 let l = u.light_region;
                 let _ = writeln!(
                     csv,
-                    "{frame},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{},{:.4}",
+                    "{frame},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{},{:.4},{:.4}",
                     u.rank,
-                    l[0],
-                    l[1],
-                    l[2],
-                    l[3],
+                    l.x0,
+                    l.y0,
+                    l.width,
+                    l.height,
                     u.pieces,
-                    u.slices,
-                    u.back_to_front,
-                    u.eye_samples,
+                    u.slicing.slices,
+                    u.slicing.back_to_front,
+                    u.slicing.eye_samples,
                     u.balance_ms,
                     u.render_ms,
                     u.composite_ms,
                     u.composite_bytes_sent,
-                    r.wall_ms
+                    r.wall_ms,
+                    modelled
                 );
             }
         }
@@ -254,8 +255,7 @@ fn csv_rows(csv: &mut String, frame: usize, report: &Report, network: &NetworkCh
 
 const CSV_HEADER: &str = "frame,unit,x0,y0,width,height,balance_ms,balance_comm_ms,balance_stage1_bytes,balance_stage2_bytes,bricks_needed,bricks_loaded,bytes_loaded,load_ms,render_ms,samples,gather_bytes,gather_ms,frame_wall_ms,frame_modelled_ms,bricks_culled,loads_skipped,cache_hits,cache_misses,cache_precached,cache_evictions,cache_load_ms,cache_wait_ms,cache_high_water_bytes,cache_streamed\n";
 
-fn sort_first_rows(csv: &mut String, r: &FrameReport, network: &NetworkChoice) {
-    let modelled = network.model().map(|m| r.modelled_ms(m)).unwrap_or(r.wall_ms);
+fn sort_first_rows(csv: &mut String, r: &FrameReport, modelled: f64) {
     for u in &r.units {
         let c = u.cache.clone().unwrap_or_default();
         let _ = writeln!(

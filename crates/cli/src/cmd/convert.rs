@@ -4,7 +4,7 @@
 //! `convert STORE -o VOLUME.nii` (any name `sortfirst generate` writes): a store or Zarr array
 //! back to a volume file, streamed.
 
-use crate::cmd::generate::{parse_dims, parse_type};
+use crate::cmd::generate::parse_dims;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -30,19 +30,19 @@ pub struct ConvertArgs {
     #[arg(long)]
     pub brick_size: Option<usize>,
     /// Chunk compression of the store written: zstd (default), blosc-lz4 or none.
-    #[arg(long)]
+    #[arg(long, value_enum)]
     pub codec: Option<Codec>,
     /// Stream a generated volume instead of reading a file (never whole in memory).
-    #[arg(long, requires = "dims", conflicts_with = "input")]
+    #[arg(long, value_enum, requires = "dims", conflicts_with = "input")]
     pub generate: Option<GeneratorKind>,
     #[arg(long, value_parser = parse_dims)]
     pub dims: Option<[usize; 3]>,
-    #[arg(long = "type", default_value = "u8", value_parser = parse_type)]
+    #[arg(long = "type", value_enum, default_value = "u8")]
     pub scalar_type: ScalarType,
     /// With --generate: append the volume's mirror image along this axis (x, y or z), doubling
     /// it there, as the paper's 2048x2048x1878 double of the 2048x1024x1878 visible male
     /// (`--dims 2048,1024,1878 --mirror y`).
-    #[arg(long, requires = "generate")]
+    #[arg(long, value_enum, requires = "generate")]
     pub mirror: Option<MirrorAxis>,
 }
 

@@ -13,12 +13,13 @@ use std::time::Instant;
 pub struct GenerateArgs {
     /// shepp-logan (CT-like, high occlusion), marschner-lobb (sampling quality), cloud (fractal
     /// noise, low occlusion) or shells (nested shells, for visibility tests).
+    #[arg(value_enum)]
     pub kind: GeneratorKind,
     /// Samples per axis, e.g. 256,256,256.
     #[arg(long, value_parser = parse_dims)]
     pub dims: [usize; 3],
     /// Stored type: u8, u16 (12-bit values, CT-like), i16 (Hounsfield-like) or f32 (0..1).
-    #[arg(long = "type", default_value = "u8", value_parser = parse_type)]
+    #[arg(long = "type", value_enum, default_value = "u8")]
     pub scalar_type: ScalarType,
     /// Output file: .raw (+ .raw.json sidecar), .nii, .nii.gz, .nrrd, .nhdr, .mhd or .mha.
     #[arg(short, long)]
@@ -38,10 +39,6 @@ pub fn parse_dims(s: &str) -> Result<[usize; 3], String> {
         }
     }
     Ok(dims)
-}
-
-pub fn parse_type(s: &str) -> Result<ScalarType, String> {
-    ScalarType::parse(s).ok_or_else(|| format!("`{s}`: expected u8, u16, i16 or f32"))
 }
 
 pub fn run(args: GenerateArgs) -> Result<()> {

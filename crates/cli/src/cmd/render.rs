@@ -104,7 +104,7 @@ pub fn run(args: RenderArgs, matches: &ArgMatches) -> Result<()> {
                 }
                 Report::Shadows(r) => {
                     println!("shadowed by half-angle slicing on {n} unit(s), {} backend:", args.cluster.cluster);
-                    shadow_run::print_shadow_table(r);
+                    shadow_run::print_shadow_table(r, &args.cluster.network.choice());
                     println!("wrote {}", args.output.display());
                     write_stats(args.stats.as_deref(), &r.units)?;
                 }

@@ -38,10 +38,13 @@ pub const SLAB_BYTES: usize = 64 << 20;
 
 /// The test volumes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum GeneratorKind {
     /// [`shepp_logan`]: the 3D Shepp–Logan head phantom.
+    #[cfg_attr(feature = "clap", value(alias = "shepp_logan"))]
     SheppLogan,
     /// [`marschner_lobb`]: the Marschner–Lobb reconstruction test signal.
+    #[cfg_attr(feature = "clap", value(alias = "marschner_lobb"))]
     MarschnerLobb,
     /// [`cloud`]: fractal-noise cloud.
     Cloud,
