@@ -85,7 +85,7 @@ impl Dda {
     }
 
     /// [`Dda::new`] on a prepared grid. Inlined, so that the ray caster's kernels compile it
-    /// with their instruction sets (`floor` is one instruction with SSE4.1, a call without).
+    /// with their instruction sets.
     #[inline(always)]
     pub fn in_grid(grid: &DdaGrid, o: Vec3, d: Vec3, inv_d: Vec3, t: f32) -> Self {
         let p = o + d * t;
@@ -99,8 +99,10 @@ impl Dda {
             far_t: [f32::INFINITY; 3],
         };
         for a in 0..3 {
-            // `max`/`min` map NaN to 0, so the value is finite and within the grid.
-            let c = ((p[a] - grid.lo[a]) * grid.inv_size).floor().max(0.0).min(grid.last[a]);
+            // `max`/`min` map NaN to 0, so the value is finite and within the grid; clamped to
+            // `[0, last]` (`last` a whole number), truncation is `floor`, without the libm call
+            // `floor` is on x86-64 CPUs before SSE4.1 (the scalar kernel's target).
+            let c = ((p[a] - grid.lo[a]) * grid.inv_size).max(0.0).min(grid.last[a]);
             // SAFETY: c is finite and in [0, counts - 1].
             let c = unsafe { c.to_int_unchecked::<i32>() };
             dda.index += grid.stride[a] * c as isize;

@@ -90,9 +90,10 @@ impl BinMapping {
         if self.max <= self.min {
             return 0;
         }
-        // Float-to-int casts saturate, so values below the range land in bin 0.
+        // Float-to-int casts saturate, so values below the range land in bin 0. (To `u32`, not
+        // `usize`: a float to 64-bit unsigned conversion takes several instructions on x86-64.)
         let b = (v - self.min) / (self.max - self.min) * N_BINS as f32;
-        (b as usize).min(N_BINS - 1)
+        (b as u32).min(N_BINS as u32 - 1) as usize
     }
 
     /// The stored-value interval `[lo, hi)` of bin `b` (the last bin includes `max`).
@@ -293,7 +294,7 @@ impl Brick {
             .lo
             .iter()
             .zip(&cells.hi)
-            .fold([f32::INFINITY, f32::NEG_INFINITY], |r, (&l, &h)| [r[0].min(l), r[1].max(h)]);
+            .fold([f32::INFINITY, f32::NEG_INFINITY], |r, (&l, &h)| [min(r[0], l), max(r[1], h)]);
         let macro_counts: [usize; 3] = std::array::from_fn(|a| (owned_hi[a] - owned_lo[a]).div_ceil(MACROCELL).max(1));
         let mut macro_ranges = Vec::with_capacity(macro_counts.iter().product());
         for mz in 0..macro_counts[2] {
@@ -333,6 +334,28 @@ impl Brick {
     }
 }
 
+/// The smaller and the larger of two values that are not NaN (stored samples and their ranges
+/// never are), as one comparison: one instruction for floats on any x86-64, where `f32::min`
+/// and `f32::max`, which handle NaN, take several on the baseline target.
+#[inline(always)]
+fn min<T: PartialOrd>(a: T, b: T) -> T {
+    if b < a {
+        b
+    } else {
+        a
+    }
+}
+
+/// The larger of two values that are not NaN, as [`min`].
+#[inline(always)]
+fn max<T: PartialOrd>(a: T, b: T) -> T {
+    if b > a {
+        b
+    } else {
+        a
+    }
+}
+
 /// The value range of every cell (2×2×2 voxels) of a stored block. A block thinner than one
 /// cell along an axis has one cell of its voxels there.
 struct CellRanges {
@@ -353,8 +376,6 @@ impl CellRanges {
         // neighbouring x.
         let mut lo4 = vec![T::default(); sx];
         let mut hi4 = vec![T::default(); sx];
-        let min = |a: T, b: T| if b < a { b } else { a };
-        let max = |a: T, b: T| if b > a { b } else { a };
         for k in 0..cz {
             let k1 = (k + 1).min(sz - 1);
             for j in 0..cy {
@@ -405,8 +426,8 @@ impl CellRanges {
             for j in lo[1]..hi[1] {
                 let row = cx * (j + cy * k);
                 for i in row + lo[0]..row + hi[0] {
-                    r[0] = r[0].min(self.lo[i]);
-                    r[1] = r[1].max(self.hi[i]);
+                    r[0] = min(r[0], self.lo[i]);
+                    r[1] = max(r[1], self.hi[i]);
                 }
             }
         }

@@ -139,11 +139,14 @@ impl Lattice {
     }
 
     /// The first sample index `k' >= k` with `k' * dt >= t`: an estimate, then corrected with
-    /// the float expression that places samples, so skipping to `t` equals marching to it.
-    #[inline]
+    /// the float expression that places samples, so skipping to `t` equals marching to it
+    /// (whatever the estimate: `n * dt` grows with `n`).
+    #[inline(always)]
     pub(super) fn skip_to(&self, k: u32, t: f32) -> u32 {
         let dt = self.dt;
-        let mut n = ((t * self.inv_dt).ceil().max(0.0) as u32).max(k);
+        // One past the truncation, so at least `ceil(t / dt)` and at most one more (`ceil` is a
+        // libm call on x86-64 CPUs before SSE4.1, the scalar kernel's target).
+        let mut n = ((t * self.inv_dt) as u32).saturating_add(1).max(k);
         while n > k && (n - 1) as f32 * dt >= t {
             n -= 1;
         }
