@@ -8,6 +8,7 @@ use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
 use sortfirst::{CacheChoice, SortFirst, SortLastOptions, Units};
 use sortfirst_balance::{Balancer, DEFAULT_COST_FACTOR};
+use sortfirst_bench::flags::parse_memory;
 use sortfirst_cache::Policy;
 use sortfirst_cluster::{Backend, FrameOptions, FrameReport};
 use sortfirst_comm::{NetworkChoice, NetworkModel};
@@ -123,14 +124,6 @@ pub fn parse_cost_factor(s: &str) -> Result<usize, String> {
         _ => Err(format!(
             "`{s}`: expected a whole number of pixels per cost cell, at least 1 (default {DEFAULT_COST_FACTOR})"
         )),
-    }
-}
-
-/// A `--unit-memory` value: a positive size such as 850MiB or 2GiB.
-pub fn parse_memory(s: &str) -> Result<u64, String> {
-    match sortfirst_volume::memory::parse_bytes(s) {
-        Some(b) if b > 0 => Ok(b),
-        _ => Err(format!("`{s}`: expected a size such as 850MiB or 2GiB")),
     }
 }
 
@@ -270,6 +263,33 @@ fn print_cache_lines(report: &FrameReport) {
         }
         if !line.is_empty() {
             println!("{:>4} {line}", u.rank);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ClusterArgs;
+    use clap::Parser;
+    use sortfirst_bench::runs::{sort_first, sort_first_flags};
+
+    #[derive(Parser)]
+    struct Flags {
+        #[command(flatten)]
+        cluster: ClusterArgs,
+    }
+
+    /// The benchmarks' sort-first units are what `sortfirst render` runs with the flags their
+    /// reports name, the command line's defaults included.
+    #[test]
+    fn bench_sort_first_is_the_command_line_of_its_flags() {
+        for (chunks, unit_memory) in [(1, None), (2, None), (6, Some(1 << 20)), (1, Some(12345))] {
+            let typed = sort_first(chunks, unit_memory);
+            let flags = sort_first_flags(&typed);
+            let argv = std::iter::once("render").chain(flags.split(' '));
+            let parsed = Flags::try_parse_from(argv).unwrap_or_else(|e| panic!("{flags}: {e}")).cluster;
+            assert_eq!(parsed.cluster, sortfirst::Backend::Sequential, "{flags}");
+            assert_eq!(parsed.sort_first().unwrap(), typed, "{flags}");
         }
     }
 }

@@ -39,7 +39,7 @@ enum Command {
     Path(cmd::path::PathArgs),
     /// Benchmarks (they print ratios measured side by side in one run).
     #[command(subcommand)]
-    Bench(cmd::bench::BenchCommand),
+    Bench(sortfirst_bench::BenchCommand),
 }
 
 fn main() -> ExitCode {
@@ -90,7 +90,7 @@ fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
         Command::Render(a) => cmd::render::run(a, command_matches(matches, "render")),
         Command::Animate(a) => cmd::animate::run(a, command_matches(matches, "animate")),
         Command::Path(a) => cmd::path::run(a),
-        Command::Bench(b) => cmd::bench::run(b),
+        Command::Bench(b) => sortfirst_bench::run(&b),
     }
 }
 

@@ -1,6 +1,7 @@
 //! What the commands share: the flags of how a volume is looked at, resolving a transfer
 //! function and a camera from them, and the checks of sizes and thread counts. Opening and
-//! preparing volumes is the library's (`sortfirst::prepare`).
+//! preparing volumes is the library's (`sortfirst::prepare`); the parsers of a transfer
+//! function and an image size are the benchmarks' too (`sortfirst_bench::flags`).
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
@@ -9,7 +10,8 @@ use sortfirst::{PrepareOptions, DEFAULT_BRICK_SIZE};
 use sortfirst_render::{RenderParams, Shading};
 use sortfirst_scene::{Camera, TransferFunction};
 use std::path::Path;
-use std::time::Duration;
+
+pub use sortfirst_bench::flags::{parse_size, transfer_function};
 
 /// The most threads a thread flag may ask for, as a multiple of the machine's cores: enough to
 /// oversubscribe on purpose, not so many that a typo starts thousands of threads.
@@ -24,25 +26,6 @@ pub fn check_thread_count(flag: &str, n: usize) -> Result<()> {
         bail!("{flag} {n}: at most {max} ({THREADS_PER_CORE} per core, {cores} cores here)");
     }
     Ok(())
-}
-
-/// A transfer function from a preset file (`--tf FILE [--preset NAME]`) or a built-in name.
-pub fn transfer_function(tf: &str, preset: Option<&str>) -> Result<TransferFunction> {
-    let path = Path::new(tf);
-    if path.exists() {
-        return TransferFunction::from_json_file(path, preset)
-            .with_context(|| format!("reading transfer function {tf}"));
-    }
-    if let Some(t) = TransferFunction::builtin(tf) {
-        if let Some(p) = preset.filter(|p| *p != tf) {
-            bail!("--preset {p}: --preset picks a preset inside a --tf file; `{tf}` is a built-in preset, not a file");
-        }
-        return Ok(t);
-    }
-    bail!(
-        "--tf {tf}: no such file, and not a built-in preset (built-ins: {})",
-        TransferFunction::builtin_names().join(", ")
-    )
 }
 
 /// The camera of `--camera FILE`, or the default view: the whole volume from the front right,
@@ -141,21 +124,4 @@ pub fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
         [r, g, b] if v.iter().all(|c| (0.0..=1.0).contains(c)) => Ok([*r, *g, *b]),
         _ => Err(format!("`{s}`: expected three numbers in [0, 1]")),
     }
-}
-
-/// Parses `WxH`.
-pub fn parse_size(s: &str) -> Result<(usize, usize)> {
-    let (w, h) =
-        s.split_once(['x', 'X']).with_context(|| format!("--size {s}: expected WIDTHxHEIGHT, e.g. 1024x1024"))?;
-    let w: usize = w.trim().parse().with_context(|| format!("--size {s}: bad width"))?;
-    let h: usize = h.trim().parse().with_context(|| format!("--size {s}: bad height"))?;
-    if w == 0 || h == 0 || w > 32768 || h > 32768 {
-        bail!("--size {s}: width and height must be between 1 and 32768");
-    }
-    Ok((w, h))
-}
-
-/// Milliseconds of a duration, for reports.
-pub fn ms(d: Duration) -> f64 {
-    d.as_secs_f64() * 1e3
 }

@@ -3,7 +3,8 @@
 
 use clap::Args;
 use sortfirst::{ShadowReport, Shadows};
-use sortfirst_shadows::{HybridParams, LightKind, ShadowParams};
+use sortfirst_bench::flags::{parse_light, SliceArgs};
+use sortfirst_shadows::{HybridParams, LightKind};
 
 #[derive(Args, Clone)]
 pub struct ShadowArgs {
@@ -26,43 +27,6 @@ pub struct ShadowArgs {
     /// (0: the paper's cost, ray length only).
     #[arg(long, default_value_t = 0.0)]
     pub piece_weight: f32,
-}
-
-pub fn parse_light(s: &str) -> Result<LightKind, String> {
-    let (kind, v) = s.split_once(':').ok_or_else(|| format!("`{s}`: expected dir:X,Y,Z or point:X,Y,Z"))?;
-    let v: Vec<f32> = v
-        .split(',')
-        .map(|x| x.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("`{s}`: the coordinates must be numbers: dir:X,Y,Z or point:X,Y,Z"))?;
-    let [x, y, z] = v[..] else { return Err(format!("`{s}`: expected three coordinates: dir:X,Y,Z or point:X,Y,Z")) };
-    match kind {
-        "dir" | "direction" => Ok(LightKind::Directional { dir: [x, y, z] }),
-        "point" | "pos" | "position" => Ok(LightKind::Point { position: [x, y, z] }),
-        _ => Err(format!("`{kind}`: expected dir:X,Y,Z or point:X,Y,Z")),
-    }
-}
-
-/// How half-angle slicing samples and lights the volume: the flags `--shadows` and
-/// `bench shadows` share.
-#[derive(Args, Clone)]
-pub struct SliceArgs {
-    /// Light every sample receives, shadowed or not.
-    #[arg(long, default_value_t = 0.15)]
-    pub ambient: f32,
-    /// World distance between slices (default: the sample distance, half a voxel).
-    #[arg(long)]
-    pub slice_spacing: Option<f32>,
-    /// Texels per side of the light buffer.
-    #[arg(long, default_value_t = 512)]
-    pub light_buffer: usize,
-}
-
-impl SliceArgs {
-    /// The slicer's parameters, shadows on.
-    pub fn params(&self) -> ShadowParams {
-        ShadowParams { slice_spacing: self.slice_spacing, light_resolution: self.light_buffer, shadows: true }
-    }
 }
 
 impl ShadowArgs {

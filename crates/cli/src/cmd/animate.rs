@@ -12,6 +12,7 @@ use clap::{ArgMatches, Args};
 use indicatif::{ProgressBar, ProgressStyle};
 use sortfirst::prepare::{self, world_bounds};
 use sortfirst::{run_frames, Distribution, Frame, Report, View};
+use sortfirst_bench::exploration_path;
 use sortfirst_cluster::FrameReport;
 use sortfirst_comm::NetworkChoice;
 use sortfirst_scene::camera_path::{check_frame_count, CameraPath};
@@ -92,18 +93,6 @@ pub fn cameras(
     Ok(CameraPath::orbit(&start, deg, n).checked_frames(n, &flag("orbit"))?)
 }
 
-/// `n` frames of the generated exploration path around the world box `(lo, hi)`.
-pub fn exploration(bounds: ([f32; 3], [f32; 3]), n: usize) -> Vec<Camera> {
-    exploration_path(bounds, n).frames(n)
-}
-
-/// The generated exploration path of `n` frames around the world box `(lo, hi)`.
-fn exploration_path((lo, hi): ([f32; 3], [f32; 3]), n: usize) -> CameraPath {
-    let centre: [f32; 3] = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]));
-    let radius = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f32>().sqrt() * 0.5;
-    CameraPath::exploration(centre, radius, n)
-}
-
 pub fn run(args: AnimateArgs, matches: &ArgMatches) -> Result<()> {
     if args.skip == 0 {
         bail!("--skip must be at least 1");
@@ -171,7 +160,7 @@ pub fn run(args: AnimateArgs, matches: &ArgMatches) -> Result<()> {
         "{} {how} into {}: median frame {:.1} ms at the display unit",
         walls.len(),
         args.output.display(),
-        super::bench::median(walls)
+        sortfirst_bench::median(walls)
     );
     if let Some(p) = &args.stats {
         write_text(p, &(csv_header(&mode.distribution).to_string() + &csv))?;

@@ -3,10 +3,11 @@
 
 use crate::cluster_run::{self, ClusterArgs};
 use crate::output::{sink, write_png_rgba8};
-use crate::pipeline::{self, ms};
+use crate::pipeline;
 use anyhow::{bail, Context, Result};
 use clap::{ArgMatches, Args};
 use sortfirst::{run_frames, Distribution, Frame, PrepareOptions, Report, View};
+use sortfirst_bench::ms;
 use sortfirst_cluster::image_gather::draw_partition;
 use sortfirst_render::{RenderParams, Shading};
 use sortfirst_scene::{Camera, TransferFunction};

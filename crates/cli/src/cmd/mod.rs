@@ -1,7 +1,6 @@
 //! One module per subcommand.
 
 pub mod animate;
-pub mod bench;
 pub mod convert;
 pub mod demo;
 pub mod generate;

@@ -5,7 +5,7 @@
 use crate::cluster_run::{self, ClusterArgs};
 use crate::mode::{mode, Fallback};
 use crate::output::{check_outputs, sink, write_png_rgba8, write_text, Kind};
-use crate::pipeline::{self, ms, LookArgs};
+use crate::pipeline::{self, LookArgs};
 use crate::shadow_run::{self, ShadowArgs};
 use crate::sortlast_run;
 use anyhow::Result;
@@ -13,6 +13,7 @@ use clap::{ArgMatches, Args};
 use serde::Serialize;
 use sortfirst::prepare::{self, is_store};
 use sortfirst::{run_frames, Frame, Prepared, Report, SingleReport, View};
+use sortfirst_bench::ms;
 use std::path::{Path, PathBuf};
 
 #[derive(Args)]

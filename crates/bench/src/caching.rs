@@ -8,14 +8,12 @@
 //! threshold, for LRU and for proximity with precache = threshold; total bricks loaded; the
 //! worst frame's loads.
 
-use super::machine;
-use super::plot::{line_plot, Series};
-use crate::cmd::animate::exploration;
-use crate::cmd::bench::render::upsampled_head;
+use crate::flags::parse_size;
 use crate::output::write_text;
-use crate::pipeline;
+use crate::plot::{line_plot, Series};
+use crate::subjects::{exploration, UpsampledHead};
+use crate::{check_report, machine};
 use anyhow::{Context, Result};
-use clap::Args;
 use sortfirst::{PrepareOptions, Prepared};
 use sortfirst_balance::{cost_partition_full, mesh_shape, CostGrid, GridDims, DEFAULT_COST_FACTOR};
 use sortfirst_cache::{percent_frames_above, simulate, Budget, FrameRequest, FrameStats, Policy};
@@ -30,17 +28,15 @@ use sortfirst_volume::BrickSource;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-#[derive(Args)]
-pub struct BenchCachingArgs {
-    #[arg(long)]
-    pub head: Option<PathBuf>,
-    /// The head is upsampled so its longest axis has this many samples.
-    #[arg(long, default_value_t = 512)]
-    pub head_dims: usize,
+/// What `sortfirst bench caching` measures; the fields are its flags.
+#[derive(clap::Args, Clone, Debug)]
+pub struct Config {
+    #[command(flatten)]
+    pub head: UpsampledHead,
     #[arg(long, value_delimiter = ',', default_value = "9,16")]
     pub units: Vec<usize>,
-    #[arg(long, default_value = "1920x1080")]
-    pub size: String,
+    #[arg(long, default_value = "1920x1080", value_parser = parse_size)]
+    pub size: (usize, usize),
     /// The exploration path (default: paths/mni-head-exploration.json's kind, generated for
     /// the upsampled head, of --frames frames).
     #[arg(long, default_value_t = 300)]
@@ -90,9 +86,10 @@ struct Row {
     prox_worst: usize,
 }
 
-pub fn run(args: BenchCachingArgs) -> Result<()> {
-    let (w, h) = pipeline::parse_size(&args.size)?;
-    let head = upsampled_head(args.head.as_deref(), args.head_dims)?;
+pub fn run(args: &Config) -> Result<()> {
+    check_report(args.output.as_deref())?;
+    let (w, h) = args.size;
+    let head = args.head.volume()?;
     let tf = TransferFunction::builtin("grey-ramp").context("built-in grey-ramp")?;
     let prep = sortfirst::prepare::prepare(
         &head,
@@ -150,17 +147,17 @@ pub fn run(args: BenchCachingArgs) -> Result<()> {
             rows.push(row);
         }
     }
-    let report = report(&args, (w, h), &prep, nonempty, budget, &rows);
+    let report = report(args, (w, h), &prep, nonempty, budget, &rows);
     println!("{report}");
     if let Some(p) = &args.output {
         write_text(p, &report)?;
-        plot(p, &args, &rows)?;
+        plot(p, args, &rows)?;
     }
     Ok(())
 }
 
 fn report(
-    args: &BenchCachingArgs,
+    args: &Config,
     (w, h): (usize, usize),
     prep: &Prepared,
     nonempty: usize,
@@ -200,7 +197,7 @@ fn report(
     s
 }
 
-fn plot(md: &Path, args: &BenchCachingArgs, rows: &[Row]) -> Result<()> {
+fn plot(md: &Path, args: &Config, rows: &[Row]) -> Result<()> {
     let mut series = Vec::new();
     for &n in &args.units {
         let pick = |f: &dyn Fn(&Row) -> f64| {

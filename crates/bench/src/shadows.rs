@@ -26,14 +26,13 @@
 //! (`render_ms = s · samples + b' · pieces + c'`) separates the per-piece cost from the error
 //! of the ray-length estimate.
 
-use super::plot::{line_plot, Series};
-use super::{machine, median};
-use crate::cmd::bench::render::{find_head, upsampled_head};
+use crate::flags::{light_name, parse_light, parse_size, transfer_function, SliceArgs};
 use crate::output::{write_png, write_text};
-use crate::pipeline;
-use crate::shadow_run::{parse_light, SliceArgs};
+use crate::plot::{line_plot, Series};
+use crate::subjects::{read_head, upsampled_head};
+use crate::{check_report, machine, median};
 use anyhow::{bail, Context, Result};
-use clap::Args;
+use sortfirst::prepare::default_camera;
 use sortfirst::{PrepareOptions, Prepared, DEFAULT_BRICK_SIZE};
 use sortfirst_comm::NetworkModel;
 use sortfirst_render::{render, Image, RenderParams};
@@ -43,13 +42,14 @@ use sortfirst_shadows::{
     light_costs, light_partition, render_shadowed, time_units, HybridParams, Light, LightKind, ShadowParams,
     SliceGeometry, UnitTiming,
 };
-use sortfirst_volume::{formats, Volume};
+use sortfirst_volume::Volume;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-#[derive(Args)]
-pub struct BenchShadowsArgs {
+/// What `sortfirst bench shadows` measures; the fields are its flags.
+#[derive(clap::Args, Clone, Debug)]
+pub struct Config {
     /// The MRI head (default: $SORTFIRST_TEST_DATA/mni152_t1_1mm.nii.gz, then data/).
     #[arg(long)]
     pub head: Option<PathBuf>,
@@ -60,8 +60,8 @@ pub struct BenchShadowsArgs {
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
     pub units: Vec<usize>,
     /// Image size (1 megapixel by default, as in Fig. 12).
-    #[arg(long, default_value = "1024x1024")]
-    pub size: String,
+    #[arg(long, default_value = "1024x1024", value_parser = parse_size)]
+    pub size: (usize, usize),
     /// Transfer function: a built-in name or a ParaView preset file.
     #[arg(long, default_value = "mri-brain")]
     pub tf: String,
@@ -145,8 +145,9 @@ struct Row {
     region_change: Option<f64>,
 }
 
-pub fn run(args: BenchShadowsArgs) -> Result<()> {
-    let size = pipeline::parse_size(&args.size)?;
+pub fn run(args: &Config) -> Result<()> {
+    check_report(args.output.as_deref())?;
+    let size = args.size;
     if args.units.is_empty() || args.units.contains(&0) {
         bail!("--units: give one or more unit counts, each at least 1 (e.g. --units 1,2,4,8,16,32)");
     }
@@ -174,13 +175,13 @@ pub fn run(args: BenchShadowsArgs) -> Result<()> {
     let started = Instant::now();
 
     let (head, head_name) = load_head(args.head.as_deref(), args.head_dims)?;
-    let tf = pipeline::transfer_function(&args.tf, None)?;
+    let tf = transfer_function(&args.tf, None)?;
     let prep =
         sortfirst::prepare::prepare(&head, &tf, &PrepareOptions { brick_size: args.brick_size, ..Default::default() })
             .context("preparing the head")?;
     let light = Light { kind: args.light, color: [1.0; 3], intensity: 1.0, ambient: args.slicing.ambient };
     let params = args.slicing.params();
-    let cameras = cameras(&prep, args.frames, args.degrees)?;
+    let cameras = cameras(&prep, args.frames, args.degrees);
     let frames: Vec<CameraFrame> = cameras.iter().map(|c| c.frame(size.0, size.1)).collect();
     // Fail early, with the reason, if the light and a view cannot be sliced.
     for (i, f) in frames.iter().enumerate() {
@@ -199,7 +200,7 @@ pub fn run(args: BenchShadowsArgs) -> Result<()> {
         frames.len()
     );
 
-    let mut runs = timed_runs(&prep, &frames, &light, &params, &args, 0.0)?;
+    let mut runs = timed_runs(&prep, &frames, &light, &params, args, 0.0)?;
     let fit_cost = fit(&runs, |p| vec![p.cost, p.pieces, 1.0]).context("fitting render time to cost and pieces")?;
     let fit_samples =
         fit(&runs, |p| vec![p.msamples, p.pieces, 1.0]).context("fitting render time to samples and pieces")?;
@@ -216,7 +217,7 @@ pub fn run(args: BenchShadowsArgs) -> Result<()> {
         fit_cost.se[2],
         fit_cost.r2,
     );
-    runs.extend(timed_runs(&prep, &frames, &light, &params, &args, weight)?);
+    runs.extend(timed_runs(&prep, &frames, &light, &params, args, weight)?);
 
     let diagonal = geom0.hi.distance(geom0.lo);
     let sens_weights = [weight, diagonal, 10.0 * diagonal, 100.0 * diagonal, 1000.0 * diagonal];
@@ -232,11 +233,11 @@ pub fn run(args: BenchShadowsArgs) -> Result<()> {
         load: (load_before, machine::load_average()),
         minutes: started.elapsed().as_secs_f64() / 60.0,
     };
-    let text = report(&args, &head_name, &prep, &geom0, &results);
+    let text = report(args, &head_name, &prep, &geom0, &results);
     println!("{text}");
     if let Some(md) = &args.output {
         images(md, &prep, &frames[0], &light, &params, &runs)?;
-        plots(md, &args.size, &results.rows, weight)?;
+        plots(md, size, &results.rows, weight)?;
         write_text(md, &text)?;
     }
     Ok(())
@@ -248,25 +249,22 @@ fn load_head(explicit: Option<&Path>, dims: Option<usize>) -> Result<(Volume, St
     let head = match dims {
         Some(0) => bail!("--head-dims must be positive"),
         Some(d) => upsampled_head(explicit, d)?,
-        None => {
-            let path = find_head(explicit)?;
-            formats::read_volume(&path).with_context(|| format!("reading {}", path.display()))?
-        }
+        None => read_head(explicit)?.0,
     };
     let d = head.dims();
     Ok((head, format!("MRI head {}x{}x{}", d[0], d[1], d[2])))
 }
 
 /// The default view of `render`, then turned by `degrees` per frame about the view up.
-fn cameras(prep: &Prepared, n: usize, degrees: f32) -> Result<Vec<Camera>> {
-    let first = pipeline::camera(None, prep.world_bounds())?;
-    Ok((0..n)
+fn cameras(prep: &Prepared, n: usize, degrees: f32) -> Vec<Camera> {
+    let first = default_camera(prep.world_bounds());
+    (0..n)
         .map(|i| {
             let mut c = first.clone();
             c.azimuth(degrees * i as f32);
             c
         })
-        .collect())
+        .collect()
 }
 
 /// Every unit count of `args` on every frame, with `piece_weight`.
@@ -275,7 +273,7 @@ fn timed_runs(
     frames: &[CameraFrame],
     light: &Light,
     params: &ShadowParams,
-    args: &BenchShadowsArgs,
+    args: &Config,
     piece_weight: f32,
 ) -> Result<Vec<Run>> {
     let hybrid = HybridParams { piece_weight, ..HybridParams::default() };
@@ -613,13 +611,6 @@ fn sensitivity(
         .collect()
 }
 
-fn light_name(l: &LightKind) -> String {
-    match l {
-        LightKind::Directional { dir } => format!("dir:{},{},{}", dir[0], dir[1], dir[2]),
-        LightKind::Point { position } => format!("point:{},{},{}", position[0], position[1], position[2]),
-    }
-}
-
 /// Everything the report shows.
 struct Results {
     rows: Vec<Row>,
@@ -637,7 +628,7 @@ struct Results {
     minutes: f64,
 }
 
-fn report(args: &BenchShadowsArgs, head: &str, prep: &Prepared, geom: &SliceGeometry, res: &Results) -> String {
+fn report(args: &Config, head: &str, prep: &Prepared, geom: &SliceGeometry, res: &Results) -> String {
     let Results { rows, fit_cost: fc, fit_samples: fs, weight, choice, bricks, load, minutes, .. } = res;
     let (weight, choice, minutes) = (*weight, *choice, *minutes);
     let (bricks, brick_fit) = (&bricks.0, &bricks.1);
@@ -649,8 +640,9 @@ fn report(args: &BenchShadowsArgs, head: &str, prep: &Prepared, geom: &SliceGeom
     let units = args.units.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(",");
     let _ = writeln!(
         s,
-        "Command: `sortfirst bench shadows --units {units} --size {} --frames {} --degrees {} --light {} --light-buffer {}{}{} -o {}` (the measurements took {minutes:.1} min).  ",
-        args.size,
+        "Command: `sortfirst bench shadows --units {units} --size {}x{} --frames {} --degrees {} --light {} --light-buffer {}{}{} -o {}` (the measurements took {minutes:.1} min).  ",
+        args.size.0,
+        args.size.1,
         args.frames,
         args.degrees,
         light_name(&args.light),
@@ -769,7 +761,7 @@ fn report(args: &BenchShadowsArgs, head: &str, prep: &Prepared, geom: &SliceGeom
     }
     s.push_str(&findings(rows, fc, brick_fit.as_ref(), weight, &res.sensitivity));
     let _ = writeln!(s, "\n## Images\n");
-    let _ = writeln!(s, "The first frame at {}: ray cast (no shadows), half-angle slicing with shadows off, and with shadows (from the first run; the hybrid renderer gives the same image on any number of units).\n", args.size);
+    let _ = writeln!(s, "The first frame at {}x{}: ray cast (no shadows), half-angle slicing with shadows off, and with shadows (from the first run; the hybrid renderer gives the same image on any number of units).\n", args.size.0, args.size.1);
     let _ = writeln!(s, "| ray cast | sliced, no shadows | sliced, shadows |\n|---|---|---|\n| ![ray cast](shadows-raycast.png) | ![sliced without shadows](shadows-unshadowed.png) | ![sliced with shadows](shadows-shadowed.png) |");
     s
 }
@@ -904,7 +896,7 @@ fn images(
 /// The plots beside `md` (named after its stem, `bench-shadows` for `bench-shadows.md`): times
 /// against units, speed-up against units (with the ideal line) and pieces against units, each
 /// with and without the per-piece term.
-fn plots(md: &Path, size: &str, rows: &[Row], weight: f32) -> Result<()> {
+fn plots(md: &Path, (w, h): (usize, usize), rows: &[Row], weight: f32) -> Result<()> {
     let stem = plot_stem(md);
     let label = |w: f32| if w == 0.0 { "ray length".to_string() } else { format!("+ pieces ({w:.0})") };
     let series = |f: &dyn Fn(&Row) -> f64, what: &str| -> Vec<Series> {
@@ -919,7 +911,7 @@ fn plots(md: &Path, size: &str, rows: &[Row], weight: f32) -> Result<()> {
     let mut times = series(&|r| r.avg_ms, "avg unit");
     times.extend(series(&|r| r.max_ms, "max unit"));
     times.extend(series(&|r| r.frame_ms, "frame"));
-    let title = format!("shadowed rendering, {size}: time against units");
+    let title = format!("shadowed rendering, {w}x{h}: time against units");
     line_plot(&md.with_file_name(format!("{stem}.svg")), &title, "units", "ms", &times)?;
 
     // Speed-up over the fewest units of the same weight.
@@ -945,7 +937,7 @@ fn plots(md: &Path, size: &str, rows: &[Row], weight: f32) -> Result<()> {
     ups.extend(speedup(&|r| r.avg_ms, "avg unit"));
     ups.extend(speedup(&|r| r.max_ms, "max unit"));
     ups.extend(speedup(&|r| r.frame_ms, "frame"));
-    let title = format!("shadowed rendering, {size}: speed-up against units");
+    let title = format!("shadowed rendering, {w}x{h}: speed-up against units");
     line_plot(&md.with_file_name(format!("{stem}-speedup.svg")), &title, "units", "speed-up", &ups)?;
 
     let mut pieces = series(&|r| r.max_pieces, "most on one unit");

@@ -6,40 +6,36 @@
 //! deviation, for cost- and performance-based balancing. Overhead: the balancing stage's time
 //! and bytes for 4 to 32 units and 1 to 4 megapixels.
 
-use super::plot::{line_plot, Series};
-use super::{machine, median};
-use crate::cmd::animate::exploration;
-use crate::cmd::bench::render::upsampled_head;
+use crate::flags::parse_size;
 use crate::output::write_text;
-use crate::pipeline;
+use crate::plot::{line_plot, Series};
+use crate::runs::{sequential, sort_first_reports};
+use crate::subjects::{exploration, BenchTf, UpsampledHead};
+use crate::{check_report, machine, median};
 use anyhow::{Context, Result};
-use clap::Args;
-use sortfirst::{PrepareOptions, Prepared};
+use sortfirst::{FrameOptions, PrepareOptions, Prepared, SortFirst, View};
 use sortfirst_balance::{Balancer, DEFAULT_COST_FACTOR};
-use sortfirst_cluster::{render_frame, run_units, Backend, FrameOptions, FrameReport, Scene, UnitState};
+use sortfirst_cluster::FrameReport;
 use sortfirst_comm::NetworkModel;
-use sortfirst_render::RenderParams;
-use sortfirst_scene::{Camera, TransferFunction};
+use sortfirst_scene::Camera;
 use sortfirst_volume::generate::{self, GeneratorKind};
 use sortfirst_volume::{ScalarType, Volume};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-#[derive(Args)]
-pub struct BenchBalanceArgs {
-    #[arg(long)]
-    pub head: Option<PathBuf>,
-    /// The head is upsampled so its longest axis has this many samples.
-    #[arg(long, default_value_t = 512)]
-    pub head_dims: usize,
+/// What `sortfirst bench balance` measures; the fields are its flags.
+#[derive(clap::Args, Clone, Debug)]
+pub struct Config {
+    #[command(flatten)]
+    pub head: UpsampledHead,
     /// Edge of the generated Shepp–Logan cube.
     #[arg(long, default_value_t = 512)]
     pub phantom_dims: usize,
     #[arg(long, default_value_t = 16)]
     pub units: usize,
     /// Image of the quality runs (2 megapixels by default).
-    #[arg(long, default_value = "1920x1080")]
-    pub size: String,
+    #[arg(long, default_value = "1920x1080", value_parser = parse_size)]
+    pub size: (usize, usize),
     /// Frames of the exploration path.
     #[arg(long, default_value_t = 60)]
     pub frames: usize,
@@ -56,33 +52,16 @@ pub struct BenchBalanceArgs {
     pub output: Option<PathBuf>,
 }
 
-/// Runs `cams` on `n` sequential units and returns rank 0's reports.
-fn run(
+/// Runs `cams` on `n` sequential units balanced by `balancer` and returns rank 0's reports.
+fn run_units(
     prep: &Prepared,
     size: (usize, usize),
     cams: &[Camera],
     n: usize,
     balancer: Balancer,
 ) -> Result<Vec<FrameReport>> {
-    let scene = Scene {
-        volume: &prep.source,
-        visibility: &prep.visibility,
-        classifier: &prep.classifier,
-        params: RenderParams::default(),
-        width: size.0,
-        height: size.1,
-    };
-    let opts = FrameOptions { balancer, cost_factor: DEFAULT_COST_FACTOR, ..FrameOptions::default() };
-    Ok(run_units(Backend::Sequential, n, |comm| {
-        let mut state = UnitState::new(comm.size(), size.0, size.1);
-        let mut out = Vec::new();
-        for c in cams {
-            if let Some(o) = render_frame(comm, &scene, c, &mut state, &opts)? {
-                out.push(o.report);
-            }
-        }
-        Ok(out)
-    })?)
+    let sort_first = SortFirst { frame: FrameOptions { balancer, ..FrameOptions::default() }, ..SortFirst::default() };
+    sort_first_reports(prep, &View::new(size.0, size.1), cams, sort_first, sequential(n))
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -100,17 +79,14 @@ struct Quality {
     frames: usize,
 }
 
-pub fn run_bench(args: BenchBalanceArgs) -> Result<()> {
-    let size = pipeline::parse_size(&args.size)?;
+pub fn run(args: &Config) -> Result<()> {
+    check_report(args.output.as_deref())?;
+    let size = args.size;
     let load_before = machine::load_average();
-    let head = upsampled_head(args.head.as_deref(), args.head_dims)?;
+    let head = args.head.volume()?;
     let n = args.phantom_dims;
     let phantom = generate::generate(GeneratorKind::SheppLogan, [n, n, n], ScalarType::U8)?;
-    let tf = TransferFunction::from_json_str(
-        r#"{"Name":"low","RGBPoints":[0,0,0,0, 255,1,1,1],"Points":[0,0,0.5,0, 40,0,0.5,0, 255,0.08,0.5,0]}"#,
-        None,
-        Path::new("bench low-opacity preset"),
-    )?;
+    let tf = BenchTf::Low.transfer_function()?;
     let volumes: [(String, &Volume); 2] = [
         (format!("MRI head {}x{}x{}", head.dims()[0], head.dims()[1], head.dims()[2]), &head),
         (format!("Shepp-Logan {n}^3"), &phantom),
@@ -123,7 +99,7 @@ pub fn run_bench(args: BenchBalanceArgs) -> Result<()> {
         for &skip in &args.skips {
             let cams: Vec<Camera> = path.iter().step_by(skip + 1).cloned().collect();
             for balancer in [Balancer::Cost, Balancer::Performance] {
-                let reports = run(&prep, size, &cams, args.units, balancer)?;
+                let reports = run_units(&prep, size, &cams, args.units, balancer)?;
                 // The first frame has no previous times for the performance balancer: skip it.
                 let frames = &reports[1.min(reports.len())..];
                 let spreads: Vec<f64> = frames.iter().map(|r| r.render_spread().0 - r.render_spread().1).collect();
@@ -144,15 +120,15 @@ pub fn run_bench(args: BenchBalanceArgs) -> Result<()> {
             }
         }
         if vi == 0 {
-            overhead = overhead_runs(&prep, &path, &args)?;
+            overhead = overhead_runs(&prep, &path, args)?;
         }
     }
     let load = (load_before, machine::load_average());
-    let report = report(&args, size, &quality, &overhead, &load);
+    let report = report(args, size, &quality, &overhead, &load);
     println!("{report}");
     if let Some(p) = &args.output {
         write_text(p, &report)?;
-        plots(p, &args, &quality, &overhead)?;
+        plots(p, args, &quality, &overhead)?;
     }
     Ok(())
 }
@@ -166,13 +142,13 @@ struct Overhead {
     full_bytes: usize,
 }
 
-fn overhead_runs(prep: &Prepared, path: &[Camera], args: &BenchBalanceArgs) -> Result<Vec<Overhead>> {
+fn overhead_runs(prep: &Prepared, path: &[Camera], args: &Config) -> Result<Vec<Overhead>> {
     let net = NetworkModel::gigabit();
     let mut out = Vec::new();
     for &mpix in &args.overhead_mpix {
         let edge = ((mpix as f64 * 1024.0 * 1024.0).sqrt()).round() as usize;
         for &units in &args.overhead_units {
-            let reports = run(prep, (edge, edge), &path[..3.min(path.len())], units, Balancer::Cost)?;
+            let reports = run_units(prep, (edge, edge), &path[..3.min(path.len())], units, Balancer::Cost)?;
             let compute: Vec<f64> =
                 reports.iter().map(|r| r.units.iter().map(|u| u.balance_ms).fold(0.0, f64::max)).collect();
             let modelled: Vec<f64> = reports.iter().map(|r| r.modelled_balance_ms(&net)).collect();
@@ -195,13 +171,7 @@ fn overhead_runs(prep: &Prepared, path: &[Camera], args: &BenchBalanceArgs) -> R
     Ok(out)
 }
 
-fn report(
-    args: &BenchBalanceArgs,
-    size: (usize, usize),
-    q: &[Quality],
-    o: &[Overhead],
-    load: &(String, String),
-) -> String {
+fn report(args: &Config, size: (usize, usize), q: &[Quality], o: &[Overhead], load: &(String, String)) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# `sortfirst bench balance`\n");
     let _ =
@@ -244,7 +214,7 @@ fn report(
     s
 }
 
-fn plots(md: &Path, args: &BenchBalanceArgs, q: &[Quality], o: &[Overhead]) -> Result<()> {
+fn plots(md: &Path, args: &Config, q: &[Quality], o: &[Overhead]) -> Result<()> {
     let mut series = Vec::new();
     let mut names: Vec<&str> = q.iter().map(|r| r.volume.as_str()).collect();
     names.dedup();

@@ -2,23 +2,23 @@
 //! Shepp–Logan phantom at 1024², for a low- and a high-opacity transfer function, early ray
 //! termination and culling each on and off, against the reference marcher in the same run.
 
-use super::{machine, median};
 use crate::output::write_text;
-use crate::pipeline::ms;
-use anyhow::{bail, Context, Result};
-use clap::Args;
+use crate::subjects::{read_head, transfer_functions, BenchTf};
+use crate::{check_report, machine, median, ms};
+use anyhow::{bail, Result};
 use sortfirst::{PrepareOptions, DEFAULT_BRICK_SIZE};
 use sortfirst_render::reference::{self, ReferenceParams};
 use sortfirst_render::{render, RenderParams, Visibility};
-use sortfirst_scene::{Camera, TransferFunction};
+use sortfirst_scene::Camera;
 use sortfirst_volume::generate::{self, GeneratorKind};
-use sortfirst_volume::{formats, ScalarType, Volume};
+use sortfirst_volume::{ScalarType, Volume};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-#[derive(Args)]
-pub struct BenchRenderArgs {
+/// What `sortfirst bench render` measures; the fields are its flags.
+#[derive(clap::Args, Clone, Debug)]
+pub struct Config {
     /// The MRI head (default: $SORTFIRST_TEST_DATA/mni152_t1_1mm.nii.gz, then data/).
     #[arg(long)]
     pub head: Option<PathBuf>,
@@ -41,41 +41,6 @@ pub struct BenchRenderArgs {
     /// Write the results as Markdown here.
     #[arg(short, long)]
     pub output: Option<PathBuf>,
-}
-
-/// Where the MRI head is looked for when --head is not given.
-pub fn find_head(explicit: Option<&Path>) -> Result<PathBuf> {
-    if let Some(p) = explicit {
-        return Ok(p.to_path_buf());
-    }
-    let name = "mni152_t1_1mm.nii.gz";
-    let mut candidates = Vec::new();
-    if let Some(dir) = std::env::var_os("SORTFIRST_TEST_DATA") {
-        candidates.push(PathBuf::from(dir).join(name));
-    }
-    candidates.push(PathBuf::from("data").join(name));
-    candidates.into_iter().find(|p| p.exists()).with_context(|| {
-        format!(
-            "the MRI head {name} was not found: pass --head, set SORTFIRST_TEST_DATA, or run scripts/fetch-mri-head.sh"
-        )
-    })
-}
-
-/// The MRI head (see [`find_head`]) resampled so its longest axis has `longest` samples.
-pub fn upsampled_head(explicit: Option<&Path>, longest: usize) -> Result<Volume> {
-    let path = find_head(explicit)?;
-    let head = formats::read_volume(&path).with_context(|| format!("reading {}", path.display()))?;
-    let f = longest as f32 / *head.dims().iter().max().expect("3 dims") as f32;
-    Ok(sortfirst_volume::resample::resample(&head, head.dims().map(|d| (d as f32 * f).round() as usize))?)
-}
-
-/// The benchmark's two transfer functions for u8 data 0..255: `high` is the grey ramp of the
-/// VTK comparison (opacity 0 at 40 to 0.8 at 255); `low` is ten times more transparent.
-pub fn bench_tfs() -> Result<[(&'static str, TransferFunction); 2]> {
-    let high = TransferFunction::builtin("grey-ramp").context("built-in grey-ramp")?;
-    let text = r#"{"Name":"low","RGBPoints":[0,0,0,0, 255,1,1,1],"Points":[0,0,0.5,0, 40,0,0.5,0, 255,0.08,0.5,0]}"#;
-    let low = TransferFunction::from_json_str(text, None, Path::new("bench low-opacity preset"))?;
-    Ok([("low", low), ("high", high)])
 }
 
 /// The VTK comparison's view: 400 world units in front of the volume's centre (+y, the face
@@ -107,18 +72,18 @@ struct Row {
     ref_ms: f64,
 }
 
-pub fn run(args: BenchRenderArgs) -> Result<()> {
+pub fn run(args: &Config) -> Result<()> {
+    check_report(args.output.as_deref())?;
     if args.repeats == 0 || args.size == 0 || args.reference_size == 0 {
         bail!("--repeats, --size and --reference-size must be positive");
     }
     let load_before = machine::load_average();
-    let head_path = find_head(args.head.as_deref())?;
-    let head = formats::read_volume(&head_path).with_context(|| format!("reading {}", head_path.display()))?;
+    let (head, head_path) = read_head(args.head.as_deref())?;
     let n = args.phantom_dims;
     eprintln!("generating a {n}^3 Shepp–Logan phantom ...");
     let phantom = generate::generate(GeneratorKind::SheppLogan, [n, n, n], ScalarType::U8)?;
     let threads = rayon::current_num_threads();
-    let tfs = bench_tfs()?;
+    let tfs = transfer_functions(&BenchTf::ALL, "the benchmark's transfer functions")?;
     let mut rows = Vec::new();
     let ert_threshold = sortfirst_render::DEFAULT_ERT_THRESHOLD;
     for (vname, vol) in [("MRI head 197x233x189 u8".to_string(), &head), (format!("Shepp-Logan {n}^3 u8"), &phantom)] {
@@ -205,7 +170,7 @@ pub fn run(args: BenchRenderArgs) -> Result<()> {
         brick_rows.push((bs, m, prep.visibility.n_nonempty(), prep.bricked().bricks().len()));
     }
     let load = (load_before, machine::load_average());
-    let report = report(&args, &rows, &brick_rows, &head_path, &load);
+    let report = report(args, &rows, &brick_rows, &head_path, &load);
     println!("{report}");
     if let Some(p) = &args.output {
         write_text(p, &report)?;
@@ -225,7 +190,7 @@ fn on_off(b: bool) -> &'static str {
 const VTK_MS: f64 = 730.0;
 
 fn report(
-    args: &BenchRenderArgs,
+    args: &Config,
     rows: &[Row],
     bricks: &[(usize, f64, usize, usize)],
     head: &Path,

@@ -18,24 +18,18 @@
 //! brick store is rendered too, sort-first from the store through per-unit caches within
 //! `--unit-memory`, sort-last from the store read into memory brick by brick.
 
-use super::plot::{line_plot, Series};
-use super::render::{bench_tfs, upsampled_head};
-use super::{machine, median};
-use crate::cluster_run::{parse_memory, ClusterArgs};
+use crate::flags::{parse_memory, parse_size};
 use crate::output::write_text;
-use crate::pipeline;
-use anyhow::{anyhow, bail, Context, Result};
-use clap::{Args, Parser};
+use crate::plot::{line_plot, Series};
+use crate::runs::{check_units, reports, sequential, sort_first, sort_first_flags, sort_first_reports};
+use crate::subjects::{rotation, rotation_step, tf_names, transfer_functions, BenchTf, UpsampledHead};
+use crate::{check_report, machine, median};
+use anyhow::{bail, Context, Result};
 use sortfirst::prepare::{self, world_bounds};
-use sortfirst::{
-    run_frames, Backend, Distribution, PrepareOptions, Prepared, Report, SortLastOptions, Units, View,
-    DEFAULT_BRICK_SIZE,
-};
+use sortfirst::{Distribution, PrepareOptions, Prepared, Report, SortLastOptions, View, DEFAULT_BRICK_SIZE};
 use sortfirst_balance::DEFAULT_COST_FACTOR;
 use sortfirst_cluster::FrameReport;
 use sortfirst_comm::NetworkModel;
-use sortfirst_render::RenderParams;
-use sortfirst_scene::camera_path::CameraPath;
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_sortlast::{CompositeMethod, SortLastReport};
 use sortfirst_volume::memory::human_bytes;
@@ -45,20 +39,17 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-#[derive(Args)]
-pub struct BenchScalingArgs {
-    /// The MRI head (default: $SORTFIRST_TEST_DATA/mni152_t1_1mm.nii.gz, then data/).
-    #[arg(long)]
-    pub head: Option<PathBuf>,
-    /// The head is upsampled so its longest axis has this many samples.
-    #[arg(long, default_value_t = 512)]
-    pub head_dims: usize,
+/// What `sortfirst bench scaling` measures; the fields are its flags.
+#[derive(clap::Args, Clone, Debug)]
+pub struct Config {
+    #[command(flatten)]
+    pub head: UpsampledHead,
     /// Unit counts.
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
     pub units: Vec<usize>,
     /// Image size (3 megapixels by default, as in Figs. 9 and 10).
-    #[arg(long, default_value = "2048x1536")]
-    pub size: String,
+    #[arg(long, default_value = "2048x1536", value_parser = parse_size)]
+    pub size: (usize, usize),
     /// Views of the rotation, evenly spaced around the volume.
     #[arg(long, default_value_t = 6)]
     pub frames: usize,
@@ -71,7 +62,7 @@ pub struct BenchScalingArgs {
     pub chunks: usize,
     /// Transfer functions: low, high or both.
     #[arg(long, value_delimiter = ',', default_value = "low,high")]
-    pub tfs: Vec<String>,
+    pub tfs: Vec<BenchTf>,
     /// Also render this brick store (e.g. the 2048x1024x1878 Shepp–Logan at /tmp/vm.zarr):
     /// sort-first from the store within --unit-memory per unit, sort-last from memory.
     #[arg(long)]
@@ -90,7 +81,7 @@ pub struct BenchScalingArgs {
     pub big_degrees: Option<f32>,
     /// Transfer functions of the --big runs.
     #[arg(long, value_delimiter = ',', default_value = "high")]
-    pub big_tfs: Vec<String>,
+    pub big_tfs: Vec<BenchTf>,
     /// Each sort-first unit's brick budget for the --big store (e.g. 1GiB).
     #[arg(long, default_value = "1GiB", value_parser = parse_memory)]
     pub unit_memory: u64,
@@ -103,90 +94,6 @@ pub struct BenchScalingArgs {
     /// Markdown report; SVG plots are written beside it.
     #[arg(short, long)]
     pub output: Option<PathBuf>,
-}
-
-/// The named transfer functions among [`super::render::bench_tfs`], in the order asked.
-pub(super) fn pick_tfs(names: &[String], flag: &str) -> Result<Vec<(&'static str, TransferFunction)>> {
-    let all = bench_tfs()?;
-    if names.is_empty() {
-        bail!("{flag}: name at least one transfer function (low, high)");
-    }
-    names
-        .iter()
-        .map(|n| {
-            all.iter()
-                .find(|(name, _)| name.eq_ignore_ascii_case(n.trim()))
-                .cloned()
-                .with_context(|| format!("{flag} {n}: expected low or high"))
-        })
-        .collect()
-}
-
-/// `n` views of a rotation around the world box: the default view (front right, z up, 30°,
-/// the volume's bounding sphere filling the image) turned by `step` degrees of azimuth each
-/// (`None`: 360°/n, once around).
-pub(super) fn rotation(bounds: ([f32; 3], [f32; 3]), n: usize, step: Option<f32>) -> Result<Vec<Camera>> {
-    let start = pipeline::camera(None, bounds)?;
-    Ok(CameraPath::orbit(&start, rotation_step(n, step), n).frames(n))
-}
-
-/// Degrees between the views of [`rotation`].
-fn rotation_step(n: usize, step: Option<f32>) -> f32 {
-    step.unwrap_or(360.0 / n.max(1) as f32)
-}
-
-/// The cluster flags exactly as the CLI parses them (`sortfirst render/animate ... FLAGS`), so
-/// that a benchmark runs what a user would, with the CLI's defaults for what it leaves out.
-pub(super) fn cluster_args(flags: &[String]) -> Result<ClusterArgs> {
-    #[derive(Parser)]
-    struct Flags {
-        #[command(flatten)]
-        cluster: ClusterArgs,
-    }
-    let argv = std::iter::once("bench".to_string()).chain(flags.iter().cloned());
-    Flags::try_parse_from(argv).map(|f| f.cluster).map_err(|e| anyhow!("cluster flags `{}`: {e}", flags.join(" ")))
-}
-
-/// Sort-first frames of `cameras` on `n` units as `flags` say; rank 0's reports.
-pub(super) fn sort_first_reports(
-    prep: &Prepared,
-    params: RenderParams,
-    size: (usize, usize),
-    cameras: &[Camera],
-    flags: &[String],
-    n: usize,
-) -> Result<Vec<FrameReport>> {
-    let args = cluster_args(flags)?;
-    let mut reports = Vec::with_capacity(cameras.len());
-    let view = View { width: size.0, height: size.1, params };
-    let distribution = Distribution::SortFirst(args.sort_first()?);
-    run_frames(prep, &view, cameras, &distribution, args.units(n), |frame| {
-        if let Report::SortFirst(r) = frame.report {
-            reports.push(r);
-        }
-        Ok(())
-    })?;
-    Ok(reports)
-}
-
-/// Checks a list of unit counts.
-pub(super) fn check_units(units: &[usize], flag: &str) -> Result<()> {
-    if units.is_empty() || units.iter().any(|&n| n == 0 || n > 1024) {
-        bail!("{flag}: give unit counts between 1 and 1024, e.g. 1,2,4,8");
-    }
-    Ok(())
-}
-
-/// The flags each sort-first configuration runs with (the CLI's), for the runs and the report.
-fn sort_first_flags(chunks: usize, unit_memory: Option<u64>) -> Vec<String> {
-    let mut f: Vec<String> = ["--cluster", "sequential", "--balance", "cost"].map(String::from).to_vec();
-    if chunks > 1 {
-        f.extend(["--occlusion-culling".into(), "on".into(), "--chunks".into(), chunks.to_string()]);
-    }
-    if let Some(b) = unit_memory {
-        f.extend(["--unit-memory".into(), format!("{b}B")]);
-    }
-    f
 }
 
 /// The distributions compared.
@@ -410,7 +317,8 @@ fn prepare_each(
         .collect()
 }
 
-fn check_args(args: &BenchScalingArgs) -> Result<()> {
+fn check_args(args: &Config) -> Result<()> {
+    check_report(args.output.as_deref())?;
     check_units(&args.units, "--units")?;
     if args.frames == 0 || args.big_frames == 0 || args.repeats == 0 {
         bail!("--frames, --big-frames and --repeats must be at least 1");
@@ -421,26 +329,24 @@ fn check_args(args: &BenchScalingArgs) -> Result<()> {
     if args.big_degrees.is_some_and(|d| !d.is_finite()) {
         bail!("--big-degrees: give a finite angle");
     }
-    if args.head_dims < 2 {
-        bail!("--head-dims {}: give at least 2 samples", args.head_dims);
-    }
+    args.head.check()?;
     if args.big.is_some() {
         check_units(&args.big_units, "--big-units")?;
     }
     Ok(())
 }
 
-pub fn run(args: BenchScalingArgs) -> Result<()> {
-    check_args(&args)?;
-    let size = pipeline::parse_size(&args.size)?;
-    let tfs = pick_tfs(&args.tfs, "--tfs")?;
+pub fn run(args: &Config) -> Result<()> {
+    check_args(args)?;
+    let size = args.size;
+    let tfs = transfer_functions(&args.tfs, "--tfs")?;
     let nets = NetworkModel::presets();
     let load_before = machine::load_average();
     let t_all = Instant::now();
 
     let mut subjects = Vec::new();
     if !args.no_head {
-        let head = upsampled_head(args.head.as_deref(), args.head_dims)?;
+        let head = args.head.volume()?;
         let d = head.dims();
         let t = Instant::now();
         let bricked = BrickedVolume::from_volume(&head, DEFAULT_BRICK_SIZE).context("bricking the head")?;
@@ -449,16 +355,17 @@ pub fn run(args: BenchScalingArgs) -> Result<()> {
             name: format!("MRI head {}x{}x{}", d[0], d[1], d[2]),
             preps: tfs.iter().zip(preps).map(|((n, _), p)| (*n, p, SortLastPrep::Same)).collect(),
             units: args.units.clone(),
-            cameras: rotation(head.world_bounds(), args.frames, None)?,
+            cameras: rotation(head.world_bounds(), args.frames, None),
             step_degrees: rotation_step(args.frames, None),
             unit_memory: None,
             note: None,
         });
     }
     if let Some(path) = &args.big {
-        subjects.push(big_subject(path, &args)?);
+        subjects.push(big_subject(path, args)?);
     }
 
+    let view = View::new(size.0, size.1);
     let mut rows = Vec::new();
     for s in &subjects {
         for (tf, sf_prep, sl_prep) in &s.preps {
@@ -471,8 +378,8 @@ pub fn run(args: BenchScalingArgs) -> Result<()> {
                         let t = Instant::now();
                         let recs: Vec<FrameRec> = match method {
                             Method::SortFirst => {
-                                let flags = sort_first_flags(args.chunks, s.unit_memory);
-                                sort_first_reports(sf_prep, RenderParams::default(), size, &s.cameras, &flags, n)?
+                                let sf = sort_first(args.chunks, s.unit_memory);
+                                sort_first_reports(sf_prep, &view, &s.cameras, sf, sequential(n))?
                                     .iter()
                                     .map(|r| sort_first_record(r, &nets))
                                     .collect()
@@ -483,7 +390,7 @@ pub fn run(args: BenchScalingArgs) -> Result<()> {
                                     SortLastPrep::Own(p) => p,
                                     SortLastPrep::Skipped => continue,
                                 };
-                                sort_last_reports(prep, size, &s.cameras, m, n)?
+                                sort_last_reports(prep, &view, &s.cameras, m, n)?
                                     .iter()
                                     .map(|r| sort_last_record(r, &nets))
                                     .collect()
@@ -520,7 +427,7 @@ pub fn run(args: BenchScalingArgs) -> Result<()> {
         }
     }
     let load = (load_before, machine::load_average());
-    let report = report(&args, size, &subjects, &rows, &nets, &load, t_all.elapsed());
+    let report = report(args, size, &subjects, &rows, &nets, &load, t_all.elapsed());
     println!("{report}");
     if let Some(p) = &args.output {
         write_text(p, &report)?;
@@ -531,8 +438,8 @@ pub fn run(args: BenchScalingArgs) -> Result<()> {
 
 /// The `--big` store: sort-first from the store, sort-last from every brick of the store read into memory (unless
 /// `--big-no-sort-last`).
-fn big_subject(path: &Path, args: &BenchScalingArgs) -> Result<Subject> {
-    let tfs = pick_tfs(&args.big_tfs, "--big-tfs")?;
+fn big_subject(path: &Path, args: &Config) -> Result<Subject> {
+    let tfs = transfer_functions(&args.big_tfs, "--big-tfs")?;
     let mut sf = Vec::new();
     for (_, tf) in &tfs {
         sf.push(prepare::prepare_store(path, tf, &PrepareOptions::default())?);
@@ -561,7 +468,7 @@ fn big_subject(path: &Path, args: &BenchScalingArgs) -> Result<Subject> {
         name,
         preps: tfs.iter().zip(sf).zip(sl).map(|(((n, _), f), l)| (*n, f, l)).collect(),
         units: args.big_units.clone(),
-        cameras: rotation(world_bounds(&h), args.big_frames, args.big_degrees)?,
+        cameras: rotation(world_bounds(&h), args.big_frames, args.big_degrees),
         step_degrees: rotation_step(args.big_frames, args.big_degrees),
         unit_memory: Some(args.unit_memory),
         note,
@@ -571,25 +478,20 @@ fn big_subject(path: &Path, args: &BenchScalingArgs) -> Result<Subject> {
 /// Sort-last frames of `cameras` on `n` sequential units, RLE on; rank 0's reports.
 fn sort_last_reports(
     prep: &Prepared,
-    size: (usize, usize),
+    view: &View,
     cameras: &[Camera],
     method: CompositeMethod,
     n: usize,
 ) -> Result<Vec<SortLastReport>> {
-    let mut reports = Vec::with_capacity(cameras.len());
-    let view = View::new(size.0, size.1);
-    let distribution = Distribution::SortLast(SortLastOptions { method, rle: true });
-    run_frames(prep, &view, cameras, &distribution, Units::new(Backend::Sequential, n), |frame| {
-        if let Report::SortLast(r) = frame.report {
-            reports.push(r);
-        }
-        Ok(())
-    })?;
-    Ok(reports)
+    let pick = |r| match r {
+        Report::SortLast(r) => Some(r),
+        _ => None,
+    };
+    reports(prep, view, cameras, &Distribution::SortLast(SortLastOptions { method, rle: true }), sequential(n), pick)
 }
 
 fn report(
-    args: &BenchScalingArgs,
+    args: &Config,
     (w, h): (usize, usize),
     subjects: &[Subject],
     rows: &[Row],
@@ -615,8 +517,8 @@ fn report(
             " --units {} --frames {} --tfs {} --head-dims {}",
             join(&args.units),
             args.frames,
-            args.tfs.join(","),
-            args.head_dims
+            tf_names(&args.tfs),
+            args.head.dims
         );
     }
     if let Some(b) = &args.big {
@@ -626,7 +528,7 @@ fn report(
             b.display(),
             join(&args.big_units),
             args.big_frames,
-            args.big_tfs.join(","),
+            tf_names(&args.big_tfs),
             human_bytes(args.unit_memory).replace(' ', "")
         );
         if let Some(d) = args.big_degrees {
@@ -646,7 +548,7 @@ fn report(
          Sort-first: `{}` (cost grid factor {DEFAULT_COST_FACTOR}). Sort-last: `--distribution sort-last --composite direct-send|binary-swap --rle`. \
          The view rotates around the volume in evenly spaced steps from the default view (front right, the bounding sphere filling the image); each configuration ran {} times, the methods taking turns; every figure is, per view, the median over the runs, then the median over the views (the first, cold view included).\n",
         sortfirst_render::DEFAULT_ERT_THRESHOLD,
-        sort_first_flags(args.chunks, None).join(" "),
+        sort_first_flags(&sort_first(args.chunks, None)),
         args.repeats
     );
     for sub in subjects {

@@ -20,16 +20,14 @@
 //! wall time (which also holds the occlusion tests between chunks, timed by neither), their
 //! speed-up against culling off, and the bricks culled and loads skipped.
 
-use super::plot::{line_plot, Series};
-use super::render::upsampled_head;
-use super::scaling::{check_units, pick_tfs, rotation, sort_first_reports};
-use super::{machine, median};
-use crate::cluster_run::parse_memory;
+use crate::flags::{parse_memory, parse_size};
 use crate::output::write_text;
-use crate::pipeline;
+use crate::plot::{line_plot, Series};
+use crate::runs::{check_units, sequential, sort_first, sort_first_reports};
+use crate::subjects::{rotation, tf_names, transfer_functions, BenchTf, UpsampledHead};
+use crate::{check_report, machine, median};
 use anyhow::{bail, Result};
-use clap::Args;
-use sortfirst::{PrepareOptions, Prepared, DEFAULT_BRICK_SIZE};
+use sortfirst::{PrepareOptions, Prepared, View, DEFAULT_BRICK_SIZE};
 use sortfirst_cluster::{FrameReport, UnitFrameStats};
 use sortfirst_render::RenderParams;
 use sortfirst_scene::Camera;
@@ -39,20 +37,17 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-#[derive(Args)]
-pub struct BenchCullingArgs {
-    /// The MRI head (default: $SORTFIRST_TEST_DATA/mni152_t1_1mm.nii.gz, then data/).
-    #[arg(long)]
-    pub head: Option<PathBuf>,
-    /// The head is upsampled so its longest axis has this many samples.
-    #[arg(long, default_value_t = 512)]
-    pub head_dims: usize,
+/// What `sortfirst bench culling` measures; the fields are its flags.
+#[derive(clap::Args, Clone, Debug)]
+pub struct Config {
+    #[command(flatten)]
+    pub head: UpsampledHead,
     /// Sort-first units (sequential virtual cluster).
     #[arg(long, default_value_t = 1)]
     pub units: usize,
     /// Image size (1 megapixel by default: the low-opacity runs ray-cast every sample).
-    #[arg(long, default_value = "1024x768")]
-    pub size: String,
+    #[arg(long, default_value = "1024x768", value_parser = parse_size)]
+    pub size: (usize, usize),
     /// Chunk counts: occlusion tests per frame are one fewer (1: culling off, the baseline).
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,6,8,12,16,28")]
     pub chunks: Vec<usize>,
@@ -64,7 +59,7 @@ pub struct BenchCullingArgs {
     pub repeats: usize,
     /// Transfer functions: high (occluding), low (almost transparent: the tests' overhead).
     #[arg(long, value_delimiter = ',', default_value = "high,low")]
-    pub tfs: Vec<String>,
+    pub tfs: Vec<BenchTf>,
     /// Each unit's brick budget (default: --budget-fraction of the non-empty bricks' bytes).
     #[arg(long, value_parser = parse_memory)]
     pub unit_memory: Option<u64>,
@@ -83,7 +78,7 @@ pub struct BenchCullingArgs {
 
 /// One configuration: chunks (1 = culling off) and whether rays terminate early.
 #[derive(Clone, Copy, PartialEq)]
-struct Config {
+struct Setting {
     chunks: usize,
     ert: bool,
 }
@@ -91,7 +86,7 @@ struct Config {
 /// A configuration's results: per view the median over the repeats, then the mean over views.
 struct Row {
     tf: &'static str,
-    config: Config,
+    config: Setting,
     m: Measures,
 }
 
@@ -135,7 +130,8 @@ fn per_frame(r: &FrameReport) -> Measures {
     }
 }
 
-fn check_args(args: &BenchCullingArgs) -> Result<()> {
+fn check_args(args: &Config) -> Result<()> {
+    check_report(args.output.as_deref())?;
     check_units(&[args.units], "--units")?;
     if args.frames == 0 || args.repeats == 0 {
         bail!("--frames and --repeats must be at least 1");
@@ -146,20 +142,18 @@ fn check_args(args: &BenchCullingArgs) -> Result<()> {
     if !(args.budget_fraction.is_finite() && args.budget_fraction > 0.0) {
         bail!("--budget-fraction {}: must be positive", args.budget_fraction);
     }
-    if args.head_dims < 2 {
-        bail!("--head-dims {}: give at least 2 samples", args.head_dims);
-    }
+    args.head.check()?;
     Ok(())
 }
 
-pub fn run(args: BenchCullingArgs) -> Result<()> {
-    check_args(&args)?;
-    let size = pipeline::parse_size(&args.size)?;
-    let tfs = pick_tfs(&args.tfs, "--tfs")?;
+pub fn run(args: &Config) -> Result<()> {
+    check_args(args)?;
+    let size = args.size;
+    let tfs = transfer_functions(&args.tfs, "--tfs")?;
     let load_before = machine::load_average();
     let t_all = Instant::now();
-    let head = upsampled_head(args.head.as_deref(), args.head_dims)?;
-    let cameras = rotation(head.world_bounds(), args.frames, None)?;
+    let head = args.head.volume()?;
+    let cameras = rotation(head.world_bounds(), args.frames, None);
     let d = head.dims();
     let volume = format!("MRI head {}x{}x{}", d[0], d[1], d[2]);
     // The baseline first, so every speed-up has it.
@@ -173,13 +167,13 @@ pub fn run(args: BenchCullingArgs) -> Result<()> {
     let mut budgets = Vec::new();
     for (tf_name, tf) in &tfs {
         let prep = sortfirst::prepare::prepare(&head, tf, &PrepareOptions::default())?;
-        let budget = budget(&prep, &args);
+        let budget = budget(&prep, args);
         budgets.push((*tf_name, budget, prep.visibility.n_nonempty(), prep.source.grid().n_bricks()));
-        let mut configs: Vec<Config> = chunks.iter().map(|&c| Config { chunks: c, ert: true }).collect();
+        let mut configs: Vec<Setting> = chunks.iter().map(|&c| Setting { chunks: c, ert: true }).collect();
         if !args.no_ert_off {
             // High: the baseline without any visibility culling; low: the tests' overhead.
             let ert_off = if *tf_name == "high" { &chunks[..1] } else { &chunks[..] };
-            configs.extend(ert_off.iter().map(|&c| Config { chunks: c, ert: false }));
+            configs.extend(ert_off.iter().map(|&c| Setting { chunks: c, ert: false }));
         }
         // Repeats round-robin over the configurations, so that a busy spell of the machine
         // slows them alike rather than one configuration's runs.
@@ -215,7 +209,7 @@ pub fn run(args: BenchCullingArgs) -> Result<()> {
         }
     }
     let load = (load_before, machine::load_average());
-    let report = report(&args, size, &volume, &budgets, &rows, &load, t_all.elapsed().as_secs_f64());
+    let report = report(args, size, &volume, &budgets, &rows, &load, t_all.elapsed().as_secs_f64());
     println!("{report}");
     if let Some(p) = &args.output {
         write_text(p, &report)?;
@@ -225,7 +219,7 @@ pub fn run(args: BenchCullingArgs) -> Result<()> {
 }
 
 /// Each unit's budget in bytes: --unit-memory, or the fraction of the non-empty bricks' bytes.
-fn budget(prep: &Prepared, args: &BenchCullingArgs) -> u64 {
+fn budget(prep: &Prepared, args: &Config) -> u64 {
     args.unit_memory.unwrap_or_else(|| {
         let src = &prep.source;
         let nonempty: usize =
@@ -237,27 +231,24 @@ fn budget(prep: &Prepared, args: &BenchCullingArgs) -> u64 {
 /// One run of the rotation in `config` on fresh units (fresh caches): per view, [`per_frame`].
 fn run_once(
     prep: &Prepared,
-    config: Config,
+    config: Setting,
     budget: u64,
     cameras: &[Camera],
     size: (usize, usize),
     units: usize,
 ) -> Result<Vec<Measures>> {
-    let mut flags: Vec<String> = ["--cluster", "sequential", "--balance", "cost"].map(String::from).to_vec();
-    flags.extend(["--unit-memory".into(), format!("{budget}B")]);
-    if config.chunks > 1 {
-        flags.extend(["--occlusion-culling".into(), "on".into(), "--chunks".into(), config.chunks.to_string()]);
-    }
     let params = RenderParams {
         ert_threshold: if config.ert { sortfirst_render::DEFAULT_ERT_THRESHOLD } else { 1.0 },
         ..RenderParams::default()
     };
-    Ok(sort_first_reports(prep, params, size, cameras, &flags, units)?.iter().map(per_frame).collect())
+    let view = View { width: size.0, height: size.1, params };
+    let sf = sort_first(config.chunks, Some(budget));
+    Ok(sort_first_reports(prep, &view, cameras, sf, sequential(units))?.iter().map(per_frame).collect())
 }
 
 /// A configuration's row from its runs (`runs[repeat][view]`): per view the median over the
 /// runs, then the mean over the views.
-fn summarise(tf: &'static str, config: Config, runs: &[Vec<Measures>]) -> Row {
+fn summarise(tf: &'static str, config: Setting, runs: &[Vec<Measures>]) -> Row {
     let views = runs.iter().map(Vec::len).min().unwrap_or(0).max(1);
     let value = |f: fn(&Measures) -> f64| -> f64 {
         (0..views).map(|v| median(runs.iter().filter_map(|r| r.get(v)).map(f).collect())).sum::<f64>() / views as f64
@@ -278,11 +269,11 @@ fn summarise(tf: &'static str, config: Config, runs: &[Vec<Measures>]) -> Row {
 
 /// The culling-off row of `tf` with the same early ray termination (the baseline).
 fn baseline<'a>(rows: &'a [Row], tf: &str, ert: bool) -> Option<&'a Row> {
-    rows.iter().find(|r| r.tf == tf && r.config == Config { chunks: 1, ert })
+    rows.iter().find(|r| r.tf == tf && r.config == Setting { chunks: 1, ert })
 }
 
 fn report(
-    args: &BenchCullingArgs,
+    args: &Config,
     (w, h): (usize, usize),
     volume: &str,
     budgets: &[(&'static str, u64, usize, usize)],
@@ -306,8 +297,8 @@ fn report(
         args.chunks.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(","),
         args.frames,
         args.repeats,
-        args.tfs.join(","),
-        args.head_dims,
+        tf_names(&args.tfs),
+        args.head.dims,
         match args.unit_memory {
             Some(b) => format!(" --unit-memory {b}B"),
             None => format!(" --budget-fraction {}", args.budget_fraction),
