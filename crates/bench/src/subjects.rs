@@ -38,10 +38,10 @@ pub fn read_head(explicit: Option<&Path>) -> Result<(Volume, PathBuf)> {
 #[derive(clap::Args, Clone, Debug)]
 pub struct UpsampledHead {
     /// The MRI head (default: $SORTFIRST_TEST_DATA/mni152_t1_1mm.nii.gz, then data/).
-    #[arg(long = "head")]
+    #[arg(long = "head", value_name = "HEAD")]
     pub path: Option<PathBuf>,
     /// The head is upsampled so its longest axis has this many samples.
-    #[arg(long = "head-dims", default_value_t = 512)]
+    #[arg(long = "head-dims", value_name = "HEAD_DIMS", default_value_t = 512)]
     pub dims: usize,
 }
 
