@@ -23,8 +23,14 @@
 //!   percentage of frames whose misses exceed a threshold.
 //! - [`simulate`] (`sim.rs`): a frame sequence replayed synchronously, without values.
 //!
-//! Generic: bricks are `usize` indices, values are `Arc<V>` for any `V`; the crate knows
-//! nothing of volumes or renderers.
+//! - [`source`] (`source.rs`): [`VolumeSource`] (a volume bricked in memory or a brick store),
+//!   [`SourceLoader`] (its bricks for a cache) and [`Resident`] (the bricks of one render pass):
+//!   where every distribution's units (sort-first, sort-last, shadows) take their bricks from.
+//! - [`CacheRecord`] (`stats.rs`): a frame's cache account as the reports give it.
+//!
+//! Generic: bricks are `usize` indices, values are `Arc<V>` for any `V`; only [`source`] knows
+//! volumes (it depends on `sortfirst-volume` and `sortfirst-store`), and nothing here knows a
+//! renderer.
 //!
 //! # A render unit's frame
 //!
@@ -65,6 +71,7 @@ pub mod cone;
 pub mod loader;
 pub mod policy;
 pub mod sim;
+pub mod source;
 pub mod stats;
 
 pub use budget::Budget;
@@ -73,4 +80,5 @@ pub use cone::{BrickLayout, Cone, Cylinder, ViewBound};
 pub use loader::Loader;
 pub use policy::{Policy, UnknownPolicy};
 pub use sim::{simulate, SizeOnlyLoader};
-pub use stats::{percent_frames_above, FrameStats};
+pub use source::{Resident, SourceCache, SourceLoader, VolumeSource};
+pub use stats::{percent_frames_above, CacheRecord, FrameStats};

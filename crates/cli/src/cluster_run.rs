@@ -6,9 +6,9 @@
 use crate::pipeline::Switch;
 use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
-use sortfirst::{CacheChoice, SortFirst, SortLastOptions, Units};
+use sortfirst::{CacheChoice, SortFirst, SortLastOptions, UnitMemory, Units};
 use sortfirst_balance::{Balancer, DEFAULT_COST_FACTOR};
-use sortfirst_cache::Policy;
+use sortfirst_cache::{CacheRecord, Policy};
 use sortfirst_cluster::{Backend, FrameOptions, FrameReport};
 use sortfirst_comm::{NetworkChoice, NetworkModel};
 use sortfirst_sortlast::CompositeMethod;
@@ -176,6 +176,11 @@ impl ClusterArgs {
         Ok(SortFirst { frame, cache, show_partition: self.show_partition })
     }
 
+    /// The brick budget of sort-last and shadowed units (`--unit-memory`, `--loader-threads`).
+    pub fn unit_memory(&self) -> UnitMemory {
+        UnitMemory { unit_memory: self.unit_memory, loader_threads: self.loader_threads }
+    }
+
     /// The sort-last settings of the flags.
     pub fn sort_last_options(&self) -> SortLastOptions {
         SortLastOptions { method: self.composite, rle: self.rle }
@@ -243,21 +248,7 @@ fn print_cache_lines(report: &FrameReport) {
     for u in &report.units {
         let mut line = String::new();
         if let Some(c) = &u.cache {
-            line += &format!(
-                "cache {} hits, {} misses, {} precached, {} evicted; loads {:.1} ms on the loader threads, the unit \
-                 waited {:.1} ms; high water {} of {}",
-                c.hits,
-                c.misses,
-                c.precached,
-                c.evictions,
-                c.load_ms,
-                c.wait_ms,
-                human_bytes(c.high_water_bytes as u64),
-                human_bytes(c.budget_bytes as u64)
-            );
-            if c.streamed {
-                line += &format!("; STREAMED (the frame's bricks exceed the budget) in {} passes", c.groups);
-            }
+            line += &cache_line(c);
         }
         if u.chunks > 1 {
             line += &format!(
@@ -272,4 +263,27 @@ fn print_cache_lines(report: &FrameReport) {
             println!("{:>4} {line}", u.rank);
         }
     }
+}
+
+/// A unit's cache in one frame, in a line: hits and loads, load and wait times, the high-water
+/// mark against the budget, and whether its bricks streamed through it.
+pub fn cache_line(c: &CacheRecord) -> String {
+    let mut line = format!(
+        "cache {} hits, {} misses, {} precached, {} evicted; loads {:.1} ms on the loader threads, the unit waited \
+         {:.1} ms; high water {} of {}",
+        c.hits,
+        c.misses,
+        c.precached,
+        c.evictions,
+        c.load_ms,
+        c.wait_ms,
+        human_bytes(c.high_water_bytes as u64),
+        human_bytes(c.budget_bytes as u64)
+    );
+    if c.streamed && c.groups == 0 {
+        line += "; STREAMED (the frame's bricks exceed the budget): taken and released as the slices passed";
+    } else if c.streamed {
+        line += &format!("; STREAMED (the frame's bricks exceed the budget) in {} passes", c.groups);
+    }
+    line
 }

@@ -8,7 +8,7 @@ use crate::shadow_run::ShadowArgs;
 use anyhow::{bail, Result};
 use clap::parser::ValueSource;
 use clap::ArgMatches;
-use sortfirst::{Distribution, Units};
+use sortfirst::{Distribution, Shadows, SortLast, Units};
 
 /// What a command renders with.
 pub struct Mode {
@@ -16,9 +16,11 @@ pub struct Mode {
     pub units: Units,
 }
 
-/// Flags (clap ids) that only sort-first units honour.
-const SORT_FIRST_ONLY: &[&str] =
-    &["balance", "show_partition", "unit_memory", "cache", "precache", "loader_threads", "occlusion_culling", "chunks"];
+/// Flags (clap ids) that only sort-first units honour. (`--unit-memory` and `--loader-threads`
+/// are every distribution's on units: their bricks come through a cache.)
+const SORT_FIRST_ONLY: &[&str] = &["balance", "show_partition", "cache", "precache", "occlusion_culling", "chunks"];
+/// Flags of units' brick caches: every distribution on units honours them.
+const UNIT_MEMORY: &[&str] = &["unit_memory", "loader_threads"];
 /// Flags that only sort-last units honour.
 const SORT_LAST_ONLY: &[&str] = &["composite", "rle"];
 /// Flags that only the shadowed renderer honours.
@@ -61,19 +63,29 @@ pub fn mode(
         if given("ert") && look.ert < 1.0 {
             bail!("--ert {}: --shadows renders by half-angle slicing, which has no early ray termination; give --ert 1 or leave it out", look.ert);
         }
-        refuse(SORT_FIRST_ONLY, "is for sort-first units; --shadows balances its own light-space partition")?;
+        refuse(
+            SORT_FIRST_ONLY,
+            "is for sort-first units; --shadows balances its own light-space partition and sweeps its bricks in slice \
+             order (--unit-memory and --loader-threads apply)",
+        )?;
         refuse(SORT_LAST_ONLY, "is for sort-last units (--distribution sort-last), not --shadows")?;
         refuse(&["network"], "prices sort-first and sort-last traffic; --shadows reports measured times")?;
         if n == 1 {
             refuse(&["piece_weight"], "balances the light partition of several units; give --units N")?;
         }
-        return Ok(Mode { distribution: Distribution::Shadows(shadow.shadows(cluster.cost_factor)), units });
+        let shadows = Shadows { memory: cluster.unit_memory(), ..shadow.shadows(cluster.cost_factor) };
+        return Ok(Mode { distribution: Distribution::Shadows(shadows), units });
     }
     refuse(SHADOWS_ONLY, "is for shadowed frames; add --shadows")?;
     if cluster.sort_last() {
-        refuse(SORT_FIRST_ONLY, "is for sort-first units, not --distribution sort-last")?;
+        refuse(
+            SORT_FIRST_ONLY,
+            "is for sort-first units, not --distribution sort-last (its units cache their static region by LRU; \
+             --unit-memory and --loader-threads apply)",
+        )?;
         refuse(&["cost_factor"], "is for sort-first units (the cost grid), not --distribution sort-last")?;
-        return Ok(Mode { distribution: Distribution::SortLast(cluster.sort_last_options()), units });
+        let sort_last = SortLast { options: cluster.sort_last_options(), memory: cluster.unit_memory() };
+        return Ok(Mode { distribution: Distribution::SortLast(sort_last), units });
     }
     refuse(SORT_LAST_ONLY, "is for sort-last units; add --distribution sort-last")?;
     if is_store || cluster.needs_units() || fallback == Fallback::SortFirst {
@@ -81,6 +93,7 @@ pub fn mode(
     }
     let why = "is for render units; add --units N (or --unit-memory, --occlusion-culling on)";
     refuse(SORT_FIRST_ONLY, why)?;
+    refuse(UNIT_MEMORY, why)?;
     refuse(UNITS_ONLY, why)?;
     Ok(Mode { distribution: Distribution::Single, units })
 }

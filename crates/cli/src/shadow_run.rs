@@ -2,7 +2,7 @@
 //! one unit, or on the hybrid light-space partition of `--units N`.
 
 use clap::Args;
-use sortfirst::{ShadowReport, Shadows};
+use sortfirst::{ShadowReport, Shadows, UnitMemory};
 use sortfirst_shadows::{HybridParams, LightKind, ShadowParams};
 
 #[derive(Args, Clone)]
@@ -75,6 +75,7 @@ impl ShadowArgs {
             ambient: self.slicing.ambient,
             params: self.slicing.params(),
             hybrid: HybridParams { cost_factor, piece_weight: self.piece_weight },
+            memory: UnitMemory::default(),
         }
     }
 }
@@ -97,6 +98,11 @@ pub fn print_shadow_table(f: &ShadowReport) {
             u.composite_ms,
             u.composite_bytes_sent
         );
+    }
+    for u in &f.units {
+        if let Some(c) = &u.cache {
+            println!("{:>4} {}", u.rank, crate::cluster_run::cache_line(c));
+        }
     }
     if let Some(u) = f.units.first() {
         println!(

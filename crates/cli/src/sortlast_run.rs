@@ -23,6 +23,11 @@ pub fn print_sort_last_table(r: &SortLastReport, network: &NetworkChoice) {
             u.gather_bytes
         );
     }
+    for u in &r.units {
+        if let Some(c) = &u.cache {
+            println!("{:>4} {}", u.rank, crate::cluster_run::cache_line(c));
+        }
+    }
     let (slow, fast) = r.render_spread();
     println!(
         "sort-last ({}{}): {:.1} ms measured at the display unit; render slowest {slow:.1} ms, fastest {fast:.1} ms",

@@ -36,16 +36,16 @@ fn flags_a_mode_cannot_honour_are_refused() {
     refused(&["--units", "2", "--light", "dir:0,0,-1"], &["--light", "--shadows"]);
     refused(&["--ambient", "0.3"], &["--ambient", "--shadows"]);
     // Sort-last: sort-first's flags.
-    refused(
-        &["--units", "2", "--distribution", "sort-last", "--unit-memory", "1MiB"],
-        &["--unit-memory", "sort-first"],
-    );
+    refused(&["--units", "2", "--distribution", "sort-last", "--cache", "lru"], &["--cache", "sort-first", "LRU"]);
     refused(&["--units", "2", "--distribution", "sort-last", "--balance", "static"], &["--balance", "sort-first"]);
     refused(&["--units", "2", "--distribution", "sort-last", "--occlusion-culling", "on"], &["--occlusion-culling"]);
     // Shadows: ray casting's and the other distributions' flags.
     refused(&["--shadows", "--shade"], &["--shade", "half-angle slicing"]);
     refused(&["--shadows", "--ert", "0.5"], &["--ert", "--ert 1"]);
-    refused(&["--shadows", "--units", "2", "--unit-memory", "1MiB"], &["--unit-memory"]);
+    refused(&["--shadows", "--units", "2", "--precache", "2"], &["--precache", "sort-first"]);
+    // A budget smaller than one brick: named, with the fix.
+    refused(&["--units", "2", "--distribution", "sort-last", "--unit-memory", "1KiB"], &["unit memory", "one brick"]);
+    refused(&["--shadows", "--units", "2", "--unit-memory", "1KiB"], &["unit memory", "one brick"]);
     refused(&["--shadows", "--units", "2", "--distribution", "sort-last"], &["--shadows", "sort-last"]);
     refused(&["--shadows", "--piece-weight", "2"], &["--piece-weight", "--units"]);
 }
@@ -70,6 +70,9 @@ fn what_a_mode_honours_is_accepted() {
         &["--shadows", "--units", "2", "--piece-weight", "0.5", "--cost-factor", "2"],
         &["--units", "2", "--distribution", "sort-last", "--composite", "binary-swap", "--network", "ddr"],
         &["--units", "2", "--balance", "static", "--cache", "lru", "--unit-memory", "1MiB"],
+        // Every distribution's units load their bricks within a budget.
+        &["--units", "2", "--distribution", "sort-last", "--unit-memory", "1MiB", "--loader-threads", "0"],
+        &["--shadows", "--units", "2", "--unit-memory", "1MiB"],
         &["--ert", "0.9", "--shade", "--background", "0.1,0.2,0.3"],
     ] {
         let (ok, err) = render(extra);

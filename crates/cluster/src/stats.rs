@@ -2,7 +2,7 @@
 //! network model beside the measured times.
 
 use serde::{Deserialize, Serialize};
-use sortfirst_cache::FrameStats;
+pub use sortfirst_cache::CacheRecord;
 use sortfirst_comm::NetworkModel;
 
 /// One unit's record of one frame.
@@ -40,49 +40,6 @@ pub struct UnitFrameStats {
     /// Stage 3: bytes of this unit's sub-image and time inside the gather.
     pub gather_bytes: usize,
     pub gather_ms: f64,
-}
-
-/// A unit's brick cache in one frame (§4.2).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct CacheRecord {
-    pub budget_bytes: usize,
-    /// Requested bricks found resident, and loaded on request (Table 1's misses).
-    pub hits: usize,
-    pub misses: usize,
-    /// Bricks loaded ahead (proximity) and evicted.
-    pub precached: usize,
-    pub evictions: usize,
-    /// Time the loads took (summed over the loader threads), the time the unit waited for
-    /// bricks, and the difference (load time overlapped with rendering or with other loads).
-    pub load_ms: f64,
-    pub wait_ms: f64,
-    pub hidden_ms: f64,
-    pub resident_bytes: usize,
-    /// The most bytes resident or being loaded at any instant (never above the budget).
-    pub high_water_bytes: usize,
-    /// The working set exceeded the budget: bricks were streamed through it. `groups`: the
-    /// batches (render passes) the bricks came in.
-    pub streamed: bool,
-    pub groups: usize,
-}
-
-impl CacheRecord {
-    pub fn new(s: &FrameStats, budget_bytes: usize) -> Self {
-        CacheRecord {
-            budget_bytes,
-            hits: s.hits,
-            misses: s.misses,
-            precached: s.precached,
-            evictions: s.evictions,
-            load_ms: s.load_time.as_secs_f64() * 1e3,
-            wait_ms: s.waited.as_secs_f64() * 1e3,
-            hidden_ms: s.hidden().as_secs_f64() * 1e3,
-            resident_bytes: s.resident_bytes,
-            high_water_bytes: s.high_water_bytes,
-            streamed: s.streamed,
-            groups: s.groups,
-        }
-    }
 }
 
 /// A frame as the display unit sees it.

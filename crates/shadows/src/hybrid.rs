@@ -24,6 +24,16 @@
 //! footprint of the region's samples), identically to the one-unit renderer, so a unit's
 //! samples are lit exactly as there.
 //!
+//! **Bricks.** A unit takes its pieces' bricks from a [`BrickSource`] holding them all
+//! ([`render_shadowed_unit`]), or from a brick cache within a memory budget
+//! ([`render_shadowed_unit_cached`]): the slices sweep the unit's light sub-frustum in order,
+//! and the points a brick's samples can be at (its box, widened by a voxel) lie between two
+//! planes normal to the slice axis, so each brick is needed by one contiguous range of slices.
+//! The cache serves the bricks in the order the sweep reaches them (loading ahead as the
+//! budget allows), and the sweep releases each brick once it has passed it; only the bricks of
+//! the slices at hand are held. Every slice samples the same bricks in the same order as with
+//! all of them held, so the image is the same bit for bit.
+//!
 //! The units' eye-space images are then composited by [`crate::composite`].
 
 use crate::composite::{direct_send, Fragment};
@@ -35,6 +45,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sortfirst_balance::{cost_partition_full, mesh_shape, CostGrid, GridDims, Partition, DEFAULT_COST_FACTOR};
+use sortfirst_cache::{CacheRecord, FrameRequest, FrameStats, Resident, ServedBrick, SourceCache, VolumeSource};
 use sortfirst_comm::Communicator;
 use sortfirst_composite::Rect;
 use sortfirst_render::cost::cell_costs;
@@ -42,7 +53,7 @@ use sortfirst_render::dda::{intersect_box, Dda};
 use sortfirst_render::frustum::{brick_footprint, frustum_bricks};
 use sortfirst_render::{Classifier, Image, Visibility};
 use sortfirst_scene::camera::CameraFrame;
-use sortfirst_volume::BrickSource;
+use sortfirst_volume::{Brick, BrickSource};
 use std::time::Instant;
 
 /// How the light plane is balanced among the units.
@@ -168,6 +179,9 @@ pub struct UnitStats {
     pub composite_bytes_received: u64,
     /// Messages sent and received.
     pub composite_messages: u64,
+    /// The unit's brick cache in this frame, if its bricks come through one
+    /// ([`render_shadowed_unit_cached`]). Waiting for bricks is part of `render_ms`.
+    pub cache: Option<CacheRecord>,
 }
 
 /// Bytes a frame of `width` × `height` pixels takes at most in a process running `units_here`
@@ -196,6 +210,53 @@ pub fn render_shadowed_unit<S: BrickSource + ?Sized>(
     params: &ShadowParams,
     hybrid: &HybridParams,
 ) -> Result<UnitFrame, ShadowError> {
+    let slice = |slicer: &Slicer, eye: &RayRows, region: Rect| {
+        slicer.check_holds(source)?;
+        Ok((slicer.run(source, eye, Some(region)), None))
+    };
+    unit_frame(comm, source, vis, cls, frame, light, params, hybrid, slice)
+}
+
+/// [`render_shadowed_unit`] with the unit's bricks loaded from `source` through `cache` as the
+/// sweep of slices reaches them, and released once it has passed them (see the module docs):
+/// the same image bit for bit, holding at most the cache's budget. Fails with
+/// [`ShadowError::Budget`] (before rendering) if the bricks some slice needs at once exceed it.
+#[allow(clippy::too_many_arguments)]
+pub fn render_shadowed_unit_cached(
+    comm: &dyn Communicator,
+    source: &VolumeSource,
+    cache: &mut SourceCache,
+    vis: &Visibility,
+    cls: &Classifier,
+    frame: &CameraFrame,
+    light: &Light,
+    params: &ShadowParams,
+    hybrid: &HybridParams,
+) -> Result<UnitFrame, ShadowError> {
+    let slice = |slicer: &Slicer, eye: &RayRows, region: Rect| {
+        let (out, stats) = sweep_cached(source, cache, slicer, eye, region)?;
+        let budget = cache.budget();
+        Ok((out, Some(CacheRecord::new(&stats, budget))))
+    };
+    unit_frame(comm, source, vis, cls, frame, light, params, hybrid, slice)
+}
+
+type Sliced = ((Vec<Fragment>, ShadowStats), Option<CacheRecord>);
+
+/// One unit's frame, its slice loop run by `slice` (given the loop, the eye rays and the unit's
+/// light region).
+#[allow(clippy::too_many_arguments)]
+fn unit_frame<S: BrickSource + ?Sized>(
+    comm: &dyn Communicator,
+    source: &S,
+    vis: &Visibility,
+    cls: &Classifier,
+    frame: &CameraFrame,
+    light: &Light,
+    params: &ShadowParams,
+    hybrid: &HybridParams,
+    slice: impl FnOnce(&Slicer, &RayRows, Rect) -> Result<Sliced, ShadowError>,
+) -> Result<UnitFrame, ShadowError> {
     let start = Instant::now();
     let geom = SliceGeometry::new(source, cls, frame, light, params)?;
     let partition = light_partition(source, vis, &geom, comm.size(), hybrid)?;
@@ -211,14 +272,15 @@ pub fn render_shadowed_unit<S: BrickSource + ?Sized>(
         let pieces = frustum_bricks(source, vis, lf, region);
         stats.pieces = pieces.len();
         let apron = widen(region, lf.width, lf.height);
-        let slicer = Slicer::new(source, vis, cls, &geom, light, params.shadows, apron)?;
-        stats.bricks_read = slicer.bricks;
+        let slicer = Slicer::new(source, vis, cls, &geom, light, params.shadows, apron);
+        stats.bricks_read = slicer.needed.len();
         // Every sample the unit takes lies in one of its pieces: eye rays outside their screen
         // footprints take none, so the unit does not set them up.
         let pixels = pieces.iter().fold(Rect::default(), |r, &b| r.bounding(&brick_footprint(source, frame, b)));
         let eye = RayRows::eye(&geom, frame, cls.sample_distance(), Some(&margin_bounds(region, lf)), pixels);
-        let (fragments, slicing) = slicer.run(&eye, Some(region));
+        let ((fragments, slicing), cache) = slice(&slicer, &eye, region)?;
         stats.slicing = slicing;
+        stats.cache = cache;
         fragments
     };
     stats.render_ms = ms_since(start);
@@ -233,6 +295,92 @@ pub fn render_shadowed_unit<S: BrickSource + ?Sized>(
     stats.composite_bytes_received = traffic.bytes_received;
     stats.composite_messages = traffic.messages_sent + traffic.messages_received;
     Ok(UnitFrame { image, partition, stats })
+}
+
+/// The slices of brick `b` that can sample it: those whose plane meets its box widened by one
+/// voxel (a sample is located in the brick whose owned cells hold it, up to rounding), with a
+/// slice to spare either side; as `first..end` within `0..n_slices`.
+fn brick_slices(source: &VolumeSource, geom: &SliceGeometry, b: usize) -> (u32, u32) {
+    let grid = source.grid();
+    let (lo, hi) = grid.world_box(grid.coords(b), source.origin(), source.spacing(), 1.0);
+    let (lo, hi) = (Vec3::from(lo), Vec3::from(hi));
+    let (s_lo, s_hi) = crate::light::corners(lo, hi)
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), c| (a.min(geom.axis.dot(*c)), b.max(geom.axis.dot(*c))));
+    let n = geom.n_slices as f32;
+    let first = (((s_lo - geom.first) / geom.spacing).floor() - 1.0).clamp(0.0, n);
+    let end = (((s_hi - geom.first) / geom.spacing).ceil() + 2.0).clamp(0.0, n);
+    (first as u32, end as u32)
+}
+
+/// The slice loop of `slicer` with its bricks from `cache`: one cache frame whose request is the
+/// bricks in the order the sweep reaches them; before each run of slices the bricks it reaches
+/// are taken ([`sortfirst_cache::Frame::next_ready`]) and those it has passed released.
+fn sweep_cached(
+    source: &VolumeSource,
+    cache: &mut SourceCache,
+    slicer: &Slicer,
+    eye: &RayRows,
+    region: Rect,
+) -> Result<((Vec<Fragment>, ShadowStats), FrameStats), ShadowError> {
+    let geom = slicer.geom();
+    let range = slicer.slice_range(eye);
+    // Each needed brick's slices within the loop's; bricks it never reaches are not requested.
+    let mut bricks: Vec<(u32, u32, usize)> = slicer
+        .needed
+        .iter()
+        .map(|&b| {
+            let (first, end) = brick_slices(source, geom, b);
+            (first.max(range.start), end.min(range.end), b)
+        })
+        .filter(|&(first, end, _)| first < end)
+        .collect();
+    bricks.sort_unstable();
+    // Runs of slices start where a brick enters; the bricks held in a run are those live at its
+    // first slice (no brick enters later in the run).
+    let mut starts: Vec<u32> = bricks.iter().map(|&(first, _, _)| first).collect();
+    starts.dedup();
+    // The most bytes live at once (at the start of a run) is the smallest budget that works.
+    let live = |k: u32| -> usize {
+        bricks.iter().filter(|&&(first, end, _)| first <= k && k < end).map(|&(_, _, b)| source.brick_bytes(b)).sum()
+    };
+    let (peak_slice, peak) = starts.iter().map(|&k| (k, live(k))).max_by_key(|&(_, bytes)| bytes).unwrap_or((0, 0));
+    let budget = cache.budget();
+    if peak > budget {
+        return Err(ShadowError::Budget { slice: peak_slice as usize, needed: peak as u64, budget: budget as u64 });
+    }
+
+    let mut sweep = slicer.begin(eye);
+    let request = FrameRequest::new(bricks.iter().map(|&(_, _, b)| b).collect()).without_precache();
+    let mut served = cache.begin_frame(&request)?;
+    let mut held: Vec<(u32, ServedBrick<Brick>)> = Vec::new();
+    let mut next = 0;
+    let mut k = range.start;
+    while k < range.end {
+        // Release what the sweep has passed, take what it reaches.
+        held.retain(|(end, s)| {
+            let keep = *end > k;
+            if !keep {
+                served.release(s.brick);
+            }
+            keep
+        });
+        while next < bricks.len() && bricks[next].0 <= k {
+            let (_, end, b) = bricks[next];
+            let brick = served.next_ready()?.expect("every requested brick is served");
+            debug_assert_eq!(brick.brick, b);
+            held.push((end, brick));
+            next += 1;
+        }
+        let stop = bricks.get(next).map_or(range.end, |&(first, _, _)| first.min(range.end));
+        let resident = Resident::new(source, held.iter().map(|(_, s)| (s.brick, &*s.value)));
+        if let Some(brick) = slicer.slices(&mut sweep, &resident, eye, Some(region), k..stop) {
+            return Err(ShadowError::MissingBrick { brick });
+        }
+        k = stop;
+    }
+    drop(held);
+    Ok((slicer.finish(sweep), served.finish()))
 }
 
 fn ms_since(t: Instant) -> f64 {

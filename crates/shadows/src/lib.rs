@@ -57,15 +57,17 @@ pub mod slicing;
 
 pub use bench::{time_units, UnitTiming};
 pub use hybrid::{
-    frame_bytes as shadow_frame_bytes, light_costs, light_partition, render_shadowed_unit, HybridParams, UnitFrame,
-    UnitStats,
+    frame_bytes as shadow_frame_bytes, light_costs, light_partition, render_shadowed_unit, render_shadowed_unit_cached,
+    HybridParams, UnitFrame, UnitStats,
 };
 pub use light::{Light, LightKind};
 pub use single::{render_shadowed, ShadowParams, ShadowStats};
 pub use slicing::SliceGeometry;
 
 use sortfirst_balance::GridError;
+use sortfirst_cache::CacheError;
 use sortfirst_comm::CommError;
+use sortfirst_store::StoreError;
 use thiserror::Error;
 
 /// Why a shadowed frame cannot be rendered.
@@ -84,6 +86,17 @@ pub enum ShadowError {
     /// A brick the unit's light sub-frustum needs is not in its brick source.
     #[error("brick {brick} is needed by this unit's light sub-frustum but is not resident")]
     MissingBrick { brick: usize },
+    /// The bricks some slice of the unit's sweep needs at once do not fit its cache budget
+    /// (`needed`: the most any slice needs, the smallest budget that works).
+    #[error(
+        "slice {slice} of this unit's sweep needs {needed} bytes of bricks at once, more than its memory budget of \
+         {budget} bytes: give a larger --unit-memory (at least {needed} bytes), more units, or smaller bricks"
+    )]
+    Budget { slice: usize, needed: u64, budget: u64 },
+    /// The unit's brick cache could not serve a brick (a store read failed).
+    /// Boxed: a store error is large, and every frame's result carries the variant.
+    #[error("brick cache: {0}")]
+    Cache(Box<CacheError<StoreError>>),
     #[error("light-space cost grid: {0}")]
     Grid(#[from] GridError),
     #[error(transparent)]
@@ -91,4 +104,10 @@ pub enum ShadowError {
     /// A compositing or gather message from another unit does not decode.
     #[error("malformed compositing message from unit {from}: {what}")]
     Malformed { from: usize, what: String },
+}
+
+impl From<CacheError<StoreError>> for ShadowError {
+    fn from(e: CacheError<StoreError>) -> Self {
+        ShadowError::Cache(Box::new(e))
+    }
 }

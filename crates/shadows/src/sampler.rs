@@ -8,6 +8,7 @@
 use glam::Vec3;
 use sortfirst_render::Visibility;
 use sortfirst_volume::{with_voxels, BrickSource, Scalar};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 pub(crate) struct Sampler<'a, S: ?Sized> {
     source: &'a S,
@@ -18,6 +19,8 @@ pub(crate) struct Sampler<'a, S: ?Sized> {
     far: Vec3,
     inv_brick: f32,
     last_brick: Vec3,
+    /// A non-empty brick a sample fell in that `source` does not hold (`usize::MAX`: none).
+    missing: AtomicUsize,
 }
 
 impl<'a, S: BrickSource + ?Sized> Sampler<'a, S> {
@@ -32,7 +35,15 @@ impl<'a, S: BrickSource + ?Sized> Sampler<'a, S> {
             far: v3(grid.dims()) - 1.0,
             inv_brick: 1.0 / grid.brick_size() as f32,
             last_brick: v3(grid.counts()) - 1.0,
+            missing: AtomicUsize::new(usize::MAX),
         }
+    }
+
+    /// A non-empty brick some sample fell in that the source does not hold, if any (its samples
+    /// were taken as transparent).
+    pub fn missing(&self) -> Option<usize> {
+        let b = self.missing.load(Ordering::Relaxed);
+        (b != usize::MAX).then_some(b)
     }
 
     /// The brick holding world point `p` (clamped to the volume) and `p` in voxel coordinates.
@@ -44,14 +55,18 @@ impl<'a, S: BrickSource + ?Sized> Sampler<'a, S> {
     }
 
     /// The trilinear value at world point `p`, or `None` where the brick holding it is empty
-    /// for the transfer function or not resident (the caller checks residency up front).
+    /// for the transfer function or not resident (the caller checks residency up front, or
+    /// afterwards by [`Sampler::missing`]).
     #[inline]
     pub fn value(&self, p: Vec3) -> Option<f32> {
         let (b, q) = self.locate(p);
         if !self.vis.brick_nonempty[b] {
             return None;
         }
-        let brick = self.source.brick(b)?;
+        let Some(brick) = self.source.brick(b) else {
+            self.missing.store(b, Ordering::Relaxed);
+            return None;
+        };
         let dims = brick.stored_dims;
         let local = q - Vec3::new(brick.stored_lo[0] as f32, brick.stored_lo[1] as f32, brick.stored_lo[2] as f32);
         let mut cell = [0usize; 3];

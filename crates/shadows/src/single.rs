@@ -86,9 +86,10 @@ pub fn render_shadowed<S: BrickSource + ?Sized>(
     let geom = SliceGeometry::new(source, cls, frame, light, params)?;
     let res = params.light_resolution;
     let light_rect = Rect::full(res, res);
-    let slicer = Slicer::new(source, vis, cls, &geom, light, params.shadows, light_rect)?;
+    let slicer = Slicer::new(source, vis, cls, &geom, light, params.shadows, light_rect);
+    slicer.check_holds(source)?;
     let eye = RayRows::eye(&geom, frame, cls.sample_distance(), None, Rect::full(frame.width, frame.height));
-    let (fragments, stats) = slicer.run(&eye, None);
+    let (fragments, stats) = slicer.run(source, &eye, None);
     let pixels = fragments.iter().map(|f| f.rgba).collect();
     Ok((Image { width: frame.width, height: frame.height, pixels }, stats))
 }
@@ -166,52 +167,65 @@ impl RayRows {
     }
 }
 
-/// The slice loop over one set of eye rays and light texels.
-pub(crate) struct Slicer<'a, S: ?Sized> {
-    sampler: Sampler<'a, S>,
+/// The slice loop over one set of eye rays and light texels. It reads no brick itself: each run
+/// of slices samples the [`BrickSource`] it is given, so a unit may hold every brick it needs
+/// for the whole loop ([`Slicer::run`]) or only those of the slices at hand ([`Sweep`]).
+pub(crate) struct Slicer<'a> {
+    vis: &'a Visibility,
     cls: &'a Classifier,
     geom: &'a SliceGeometry,
     light: &'a Light,
     shadows: bool,
     light_rows: RayRows,
-    /// Bricks met by the light sub-frustum of the light texels computed.
-    pub bricks: usize,
+    /// The non-empty bricks the light sub-frustum of the light texels computed meets (every
+    /// brick a sample of the loop can fall in), in brick order.
+    pub needed: Vec<usize>,
 }
 
-impl<'a, S: BrickSource + ?Sized> Slicer<'a, S> {
-    /// A slice loop computing the light texels of `light_rect`; every non-empty brick their
-    /// light sub-frustum touches must be in `source`.
-    pub(crate) fn new(
-        source: &'a S,
+/// A slice loop in progress: the light buffer and the eye fragments between runs of slices.
+pub(crate) struct Sweep {
+    light_buf: Vec<f32>,
+    fragments: Vec<Fragment>,
+    eye_samples: u64,
+    light_samples: u64,
+}
+
+impl<'a> Slicer<'a> {
+    /// A slice loop computing the light texels of `light_rect`, over the bricks of `source`'s
+    /// grid.
+    pub(crate) fn new<S: BrickSource + ?Sized>(
+        source: &S,
         vis: &'a Visibility,
         cls: &'a Classifier,
         geom: &'a SliceGeometry,
         light: &'a Light,
         shadows: bool,
         light_rect: Rect,
-    ) -> Result<Self, ShadowError> {
+    ) -> Self {
         let needed = frustum_bricks(source, vis, &geom.light_frame, light_rect);
-        if let Some(&brick) = needed.iter().find(|&&b| source.brick(b).is_none()) {
-            return Err(ShadowError::MissingBrick { brick });
-        }
         let light_rows = if shadows {
             RayRows::light(geom, cls.sample_distance(), light_rect)
         } else {
             RayRows::from_rows(0, Vec::new())
         };
-        Ok(Self { sampler: Sampler::new(source, vis), cls, geom, light, shadows, light_rows, bricks: needed.len() })
+        Self { vis, cls, geom, light, shadows, light_rows, needed }
     }
 
-    /// Runs every slice: the eye rays `eye` composite into one fragment per pixel. With
-    /// `owner`, only samples projecting into that light region are taken (one unit's share).
-    pub(crate) fn run(&self, eye: &RayRows, owner: Option<Rect>) -> (Vec<Fragment>, ShadowStats) {
-        let geom = self.geom;
-        let res = geom.light_frame.width;
-        let mut light_buf = vec![0.0f32; res * res];
-        let mut fragments = vec![Fragment::EMPTY; eye.width * eye.rows.len()];
-        let eye_samples = AtomicU64::new(0);
-        let light_samples = AtomicU64::new(0);
-        // Only the slices some eye ray or light texel samples (a unit's share is a part).
+    pub(crate) fn geom(&self) -> &SliceGeometry {
+        self.geom
+    }
+
+    /// [`ShadowError::MissingBrick`] unless `source` holds every brick the loop needs.
+    pub(crate) fn check_holds<S: BrickSource + ?Sized>(&self, source: &S) -> Result<(), ShadowError> {
+        match self.needed.iter().find(|&&b| source.brick(b).is_none()) {
+            Some(&brick) => Err(ShadowError::MissingBrick { brick }),
+            None => Ok(()),
+        }
+    }
+
+    /// The slices some eye ray of `eye` or some light texel samples (a unit's share is a part
+    /// of the volume's).
+    pub(crate) fn slice_range(&self, eye: &RayRows) -> std::ops::Range<u32> {
         let (first, end) = eye.slices.iter().chain(&self.light_rows.slices).fold((u32::MAX, 0), |(a, b), &(k0, k1)| {
             if k0 < k1 {
                 (a.min(k0), b.max(k1))
@@ -219,8 +233,53 @@ impl<'a, S: BrickSource + ?Sized> Slicer<'a, S> {
                 (a, b)
             }
         });
-        for k in first..end.min(geom.n_slices as u32) {
-            let lb = &light_buf;
+        first..end.min(self.geom.n_slices as u32)
+    }
+
+    /// Runs every slice with the bricks of `source` (which holds all of them): the eye rays
+    /// `eye` composite into one fragment per pixel. With `owner`, only samples projecting into
+    /// that light region are taken (one unit's share).
+    pub(crate) fn run<S: BrickSource + ?Sized>(
+        &self,
+        source: &S,
+        eye: &RayRows,
+        owner: Option<Rect>,
+    ) -> (Vec<Fragment>, ShadowStats) {
+        let mut sweep = self.begin(eye);
+        self.slices(&mut sweep, source, eye, owner, self.slice_range(eye));
+        self.finish(sweep)
+    }
+
+    /// A loop before its first slice.
+    pub(crate) fn begin(&self, eye: &RayRows) -> Sweep {
+        let res = self.geom.light_frame.width;
+        Sweep {
+            light_buf: vec![0.0f32; res * res],
+            fragments: vec![Fragment::EMPTY; eye.width * eye.rows.len()],
+            eye_samples: 0,
+            light_samples: 0,
+        }
+    }
+
+    /// The slices `ks`, in order, sampling `source`; a run of slices after another performs the
+    /// very operations of one loop over both. Returns a brick a sample fell in that `source`
+    /// does not hold (a sample taken as transparent), if any: `source` must hold every
+    /// non-empty brick the slices meet.
+    pub(crate) fn slices<S: BrickSource + ?Sized>(
+        &self,
+        sweep: &mut Sweep,
+        source: &S,
+        eye: &RayRows,
+        owner: Option<Rect>,
+        ks: std::ops::Range<u32>,
+    ) -> Option<usize> {
+        let sampler = Sampler::new(source, self.vis);
+        let res = self.geom.light_frame.width;
+        let eye_samples = AtomicU64::new(0);
+        let light_samples = AtomicU64::new(0);
+        let Sweep { light_buf, fragments, .. } = sweep;
+        for k in ks {
+            let lb = &*light_buf;
             fragments
                 .par_chunks_mut(eye.width.max(1))
                 .zip(eye.rows.par_iter().zip(&eye.slices))
@@ -228,7 +287,7 @@ impl<'a, S: BrickSource + ?Sized> Slicer<'a, S> {
                 .for_each(|(out, (rays, _))| {
                     let mut n = 0;
                     for (x, ray) in rays.iter().filter(|(_, r)| r.samples(k)) {
-                        n += u64::from(self.eye_sample(ray, k, lb, owner, &mut out[*x as usize]));
+                        n += u64::from(self.eye_sample(&sampler, ray, k, lb, owner, &mut out[*x as usize]));
                     }
                     eye_samples.fetch_add(n, Ordering::Relaxed);
                 });
@@ -240,25 +299,40 @@ impl<'a, S: BrickSource + ?Sized> Slicer<'a, S> {
                     .for_each(|(out, (rays, _))| {
                         let mut n = 0;
                         for (x, ray) in rays.iter().filter(|(_, r)| r.samples(k)) {
-                            n += u64::from(self.light_sample(ray, k, &mut out[*x as usize]));
+                            n += u64::from(self.light_sample(&sampler, ray, k, &mut out[*x as usize]));
                         }
                         light_samples.fetch_add(n, Ordering::Relaxed);
                     });
             }
         }
+        sweep.eye_samples += eye_samples.into_inner();
+        sweep.light_samples += light_samples.into_inner();
+        sampler.missing()
+    }
+
+    /// The fragments and statistics of a finished loop.
+    pub(crate) fn finish(&self, sweep: Sweep) -> (Vec<Fragment>, ShadowStats) {
         let stats = ShadowStats {
-            slices: geom.n_slices,
-            back_to_front: geom.back_to_front,
-            eye_samples: eye_samples.into_inner(),
-            light_samples: light_samples.into_inner(),
+            slices: self.geom.n_slices,
+            back_to_front: self.geom.back_to_front,
+            eye_samples: sweep.eye_samples,
+            light_samples: sweep.light_samples,
         };
-        (fragments, stats)
+        (sweep.fragments, stats)
     }
 
     /// Slice `k`'s sample on the eye ray `ray`, lit through `light_buf` and composited into
     /// `frag`; whether a sample was interpolated.
     #[inline]
-    fn eye_sample(&self, ray: &SliceRay, k: u32, light_buf: &[f32], owner: Option<Rect>, frag: &mut Fragment) -> bool {
+    fn eye_sample<S: BrickSource + ?Sized>(
+        &self,
+        sampler: &Sampler<S>,
+        ray: &SliceRay,
+        k: u32,
+        light_buf: &[f32],
+        owner: Option<Rect>,
+        frag: &mut Fragment,
+    ) -> bool {
         let p = self.geom.point(ray, k);
         let lf = &self.geom.light_frame;
         let (lx, ly) = if self.shadows || owner.is_some() { lf.to_pixel(p, PixelOrder::Ndc) } else { (0.0, 0.0) };
@@ -267,7 +341,7 @@ impl<'a, S: BrickSource + ?Sized> Slicer<'a, S> {
                 return false;
             }
         }
-        let Some(v) = self.sampler.value(p) else {
+        let Some(v) = sampler.value(p) else {
             return false;
         };
         let Some((rgb, alpha)) = classify(self.cls, v, ray.exponent) else {
@@ -282,8 +356,8 @@ impl<'a, S: BrickSource + ?Sized> Slicer<'a, S> {
 
     /// Slice `k`'s sample on the light ray `ray`, attenuating the texel's opacity `a`.
     #[inline]
-    fn light_sample(&self, ray: &SliceRay, k: u32, a: &mut f32) -> bool {
-        let Some(v) = self.sampler.value(self.geom.point(ray, k)) else {
+    fn light_sample<S: BrickSource + ?Sized>(&self, sampler: &Sampler<S>, ray: &SliceRay, k: u32, a: &mut f32) -> bool {
+        let Some(v) = sampler.value(self.geom.point(ray, k)) else {
             return false;
         };
         if let Some((_, alpha)) = classify(self.cls, v, ray.exponent) {

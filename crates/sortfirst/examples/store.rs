@@ -25,7 +25,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let image = from_store.render(&camera, 512, 512)?;
     if let Some(Report::SortFirst(report)) = from_store.last_report() {
         for u in &report.units {
-            let c = u.cache.clone().unwrap_or_default();
+            let c = u.cache.unwrap_or_default();
             println!(
                 "unit {}: {} bricks loaded ({} B), high water {} B",
                 u.rank, u.bricks_loaded, u.bytes_loaded, c.high_water_bytes

@@ -58,7 +58,7 @@ pub use renderer::{Options, Renderer};
 pub use rgba_image::{rgb_of, write_png_rgb, RgbaImage};
 pub use run::{
     run_frames, CacheChoice, Distribution, Frame, Report, ShadowReport, ShadowUnitRecord, Shadows, SingleReport,
-    SortFirst, Units, View,
+    SortFirst, SortLast, UnitMemory, Units, View,
 };
 
 pub use sortfirst_balance::Balancer;

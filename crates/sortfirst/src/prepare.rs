@@ -135,8 +135,9 @@ pub fn open(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) -> Result
 }
 
 /// [`open`], but every brick of a brick store is read into memory (after checking the bricks
-/// fit the memory limit; the volume is never whole and unbricked): for renderers that hold
-/// every brick, sort-last and the shadowed one.
+/// fit the memory limit; the volume is never whole and unbricked): for a caller that wants
+/// every brick in memory (every distribution also renders a store brick by brick, within its
+/// units' budgets, from [`open`]).
 pub fn open_in_memory(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared, Error> {
     if !is_store(path) {
         return open(path, tf, opts);

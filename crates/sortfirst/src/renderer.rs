@@ -58,13 +58,12 @@ pub struct Renderer {
 }
 
 impl Renderer {
-    /// Opens a volume file (read whole) or a brick store (read brick by brick by sort-first
-    /// units; whole by sort-last and shadows). A store always renders on units: with
-    /// [`Distribution::Single`] it renders on one sort-first unit.
+    /// Opens a volume file (read whole) or a brick store (read brick by brick by every
+    /// distribution's units, each within its memory budget). A store always renders on units:
+    /// with [`Distribution::Single`] it renders on one sort-first unit.
     pub fn open(path: impl AsRef<Path>, tf: TransferFunction, mut options: Options) -> Result<Self, Error> {
         let path = path.as_ref();
-        let open = if options.distribution.holds_every_brick() { prepare::open_in_memory } else { prepare::open };
-        let prepared = open(path, &tf, &options.prepare)?;
+        let prepared = prepare::open(path, &tf, &options.prepare)?;
         if prepared.is_store() && options.distribution == Distribution::Single {
             options.distribution = Distribution::SortFirst(SortFirst::default());
             options.units = Units::new(Backend::Threads, 1);

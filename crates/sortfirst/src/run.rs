@@ -8,19 +8,21 @@ use crate::prepare::Prepared;
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 use sortfirst_balance::Partition;
-use sortfirst_cache::{Budget, CacheConfig, Policy};
+use sortfirst_cache::{Budget, CacheConfig, CacheRecord, Policy, SourceCache};
 use sortfirst_cluster::image_gather::draw_partition;
 use sortfirst_cluster::{run_units, Backend, ClusterError, FrameOptions, FrameReport, Scene, UnitState};
 use sortfirst_comm::Communicator;
 use sortfirst_composite::over;
 use sortfirst_render::{render, Image, RenderParams, RenderStats};
 use sortfirst_scene::Camera;
-use sortfirst_shadows::{render_shadowed_unit, HybridParams, Light, LightKind, ShadowError, ShadowParams, UnitStats};
+use sortfirst_shadows::{
+    render_shadowed_unit, render_shadowed_unit_cached, HybridParams, Light, LightKind, ShadowError, ShadowParams,
+    UnitStats,
+};
 use sortfirst_sortlast::{
     render_frame_sort_last, SortLastError, SortLastOptions, SortLastReport, SortLastScene, SortLastState,
 };
 use sortfirst_volume::memory::human_bytes;
-use sortfirst_volume::BrickSource;
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -52,19 +54,16 @@ pub enum Distribution {
     /// Sort-first units (the paper's system): the screen split among them by a balancer.
     SortFirst(SortFirst),
     /// Sort-last units (the baseline): a static k-d split of the bricks, partial images
-    /// composited in visibility order. Every brick in memory.
-    SortLast(SortLastOptions),
-    /// Volumetric shadows by half-angle slicing, on the hybrid light-space partition (one
-    /// unit: the single-unit slicer). Every brick in memory.
+    /// composited in visibility order. Each unit holds its region's bricks, from memory or
+    /// through a cache within its budget.
+    SortLast(SortLast),
+    /// Volumetric shadows by half-angle slicing, on the hybrid light-space partition. Each unit
+    /// holds its light sub-frustum's bricks, from memory or, within its budget, those of the
+    /// slices at hand.
     Shadows(Shadows),
 }
 
 impl Distribution {
-    /// Whether the distribution holds every brick in memory (so a store is read whole).
-    pub fn holds_every_brick(&self) -> bool {
-        matches!(self, Distribution::SortLast(_) | Distribution::Shadows(_))
-    }
-
     /// The name used in reports and messages.
     pub fn name(&self) -> &'static str {
         match self {
@@ -109,6 +108,39 @@ impl Default for CacheChoice {
     }
 }
 
+/// Sort-last settings: compositing, and each unit's brick budget.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SortLast {
+    /// Direct send or binary swap, run-length encoding.
+    pub options: SortLastOptions,
+    /// Each unit's memory for its region's bricks.
+    pub memory: UnitMemory,
+}
+
+impl From<SortLastOptions> for SortLast {
+    fn from(options: SortLastOptions) -> Self {
+        Self { options, memory: UnitMemory::default() }
+    }
+}
+
+/// The brick cache of a sort-last or shadowed unit: its budget and loader threads. The policy
+/// is LRU: a sort-last unit's region is static (after the first frame its bricks stay resident
+/// when they fit), and a shadowed unit's sweep releases each brick once past it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UnitMemory {
+    /// Each unit's memory budget for bricks. `None`: no cache for a volume in memory (every
+    /// unit holds its bricks); for a store, the memory limit shared among the units.
+    pub unit_memory: Option<u64>,
+    /// Background threads loading bricks while the unit renders.
+    pub loader_threads: usize,
+}
+
+impl Default for UnitMemory {
+    fn default() -> Self {
+        Self { unit_memory: None, loader_threads: sortfirst_cache::DEFAULT_THREADS }
+    }
+}
+
 /// The light and the slicing of shadowed frames.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Shadows {
@@ -125,6 +157,8 @@ pub struct Shadows {
     pub params: ShadowParams,
     /// How the light plane is balanced among units.
     pub hybrid: HybridParams,
+    /// Each unit's memory for its bricks.
+    pub memory: UnitMemory,
 }
 
 impl Default for Shadows {
@@ -136,6 +170,7 @@ impl Default for Shadows {
             ambient: 0.15,
             params: ShadowParams::default(),
             hybrid: HybridParams::default(),
+            memory: UnitMemory::default(),
         }
     }
 }
@@ -255,6 +290,8 @@ pub struct ShadowUnitRecord {
     pub render_ms: f64,
     pub composite_ms: f64,
     pub composite_bytes_sent: u64,
+    /// The unit's brick cache, if its bricks came through one.
+    pub cache: Option<CacheRecord>,
 }
 
 impl From<&UnitStats> for ShadowUnitRecord {
@@ -271,6 +308,7 @@ impl From<&UnitStats> for ShadowUnitRecord {
             render_ms: u.render_ms,
             composite_ms: u.composite_ms,
             composite_bytes_sent: u.composite_bytes_sent,
+            cache: u.cache,
         }
     }
 }
@@ -288,12 +326,6 @@ pub fn run_frames(
 ) -> Result<(), Error> {
     sortfirst_cluster::check_units(units.backend, units.count, view.width * view.height)
         .map_err(|e| Error::Unsupported(e.to_string()))?;
-    if distribution.holds_every_brick() && prep.is_store() {
-        return Err(Error::Unsupported(format!(
-            "{} holds every brick in memory: open the store with `open_in_memory`",
-            distribution.name()
-        )));
-    }
     match distribution {
         Distribution::Single => run_single(prep, view, cameras, sink),
         Distribution::SortFirst(s) => run_sort_first(prep, view, cameras, s, units, sink),
@@ -359,7 +391,7 @@ fn run_sort_first(
     if s.frame.occlusion_chunks == Some(0) {
         return Err(Error::Setting { name: "occlusion culling chunks", message: "0: must be at least 1".into() });
     }
-    let cache = cache_config(prep, &s.cache, units.count)?;
+    let cache = cache_config(prep, s.cache.unit_memory, s.cache.policy, s.cache.loader_threads, units.count)?;
     let resumable = cache.is_some() || s.frame.occlusion_chunks.is_some();
     check_frame_memory(view, units.count, "sort-first", sortfirst_cluster::frame_bytes(width, height, resumable))?;
     let start = |comm: &dyn Communicator| {
@@ -416,14 +448,19 @@ fn on_units<S>(
 
 /// Each unit's cache, if it has one: with a unit memory budget, or for a brick store (then the
 /// memory limit divided among the `n` units). The budget must hold the largest brick.
-fn cache_config(prep: &Prepared, choice: &CacheChoice, n: usize) -> Result<Option<CacheConfig>, Error> {
-    let budget = match choice.unit_memory {
+fn cache_config(
+    prep: &Prepared,
+    unit_memory: Option<u64>,
+    policy: Policy,
+    loader_threads: usize,
+    n: usize,
+) -> Result<Option<CacheConfig>, Error> {
+    let budget = match unit_memory {
         Some(b) => b,
         None if prep.is_store() => sortfirst_volume::memory::limit_bytes() / n.max(1) as u64,
         None => return Ok(None),
     };
-    let source = &prep.source;
-    let largest = (0..source.grid().n_bricks()).map(|b| source.brick_bytes(b)).max().unwrap_or(0);
+    let largest = prep.source.largest_brick_bytes();
     if budget < largest as u64 {
         return Err(Error::Setting {
             name: "unit memory",
@@ -435,29 +472,37 @@ fn cache_config(prep: &Prepared, choice: &CacheChoice, n: usize) -> Result<Optio
         });
     }
     let budget = Budget::bytes(usize::try_from(budget).unwrap_or(usize::MAX));
-    Ok(Some(CacheConfig::new(budget, choice.policy).with_threads(choice.loader_threads)))
+    Ok(Some(CacheConfig::new(budget, policy).with_threads(loader_threads)))
 }
 
 fn run_sort_last(
     prep: &Prepared,
     view: &View,
     cameras: &[Camera],
-    opts: &SortLastOptions,
+    s: &SortLast,
     units: Units,
     sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
 ) -> Result<(), Error> {
     let (width, height) = (view.width, view.height);
+    let opts = &s.options;
     let scene = SortLastScene {
-        volume: prep.bricked(),
+        volume: &prep.source,
         visibility: &prep.visibility,
         classifier: &prep.classifier,
         params: view.params,
         width,
         height,
     };
-    let bytes = sortfirst_sortlast::sort_last_frame_bytes(width, height, units.here());
+    let cache = cache_config(prep, s.memory.unit_memory, Policy::Lru, s.memory.loader_threads, units.count)?;
+    let bytes = sortfirst_sortlast::sort_last_frame_bytes(width, height, units.here(), cache.is_some());
     check_frame_memory(view, units.count, "sort-last", bytes)?;
-    let start = |comm: &dyn Communicator| SortLastState::new(&scene, comm.size(), comm.rank()).map_err(sort_last_error);
+    let start = |comm: &dyn Communicator| {
+        match cache {
+            Some(c) => SortLastState::with_cache(&scene, comm.size(), comm.rank(), c),
+            None => SortLastState::new(&scene, comm.size(), comm.rank()),
+        }
+        .map_err(sort_last_error)
+    };
     let frame = |comm: &dyn Communicator, state: &mut SortLastState, camera: &Camera| {
         let out = render_frame_sort_last(comm, &scene, state, camera, opts).map_err(sort_last_error)?;
         Ok(out.map(|out| Rendered { rgba: out.image, report: Report::SortLast(out.report), partition: None }))
@@ -488,20 +533,22 @@ fn run_shadowed(
     let (width, height) = (view.width, view.height);
     let bytes = sortfirst_shadows::shadow_frame_bytes(width, height, units.here(), s.params.light_resolution);
     check_frame_memory(view, units.count, "shadows", bytes)?;
-    let frame = |comm: &dyn Communicator, _: &mut (), camera: &Camera| {
+    let cache = cache_config(prep, s.memory.unit_memory, Policy::Lru, s.memory.loader_threads, units.count)?;
+    let start = |_: &dyn Communicator| Ok(cache.map(|c| prep.source.cache(c)));
+    let frame = |comm: &dyn Communicator, cache: &mut Option<SourceCache>, camera: &Camera| {
         let t = Instant::now();
         let frame = camera.frame(width, height);
         let light = s.light(camera);
-        let out = render_shadowed_unit(
-            comm,
-            prep.bricked(),
-            &prep.visibility,
-            &prep.classifier,
-            &frame,
-            &light,
-            &s.params,
-            &s.hybrid,
-        )
+        let (vis, cls) = (&prep.visibility, &prep.classifier);
+        let out = match (cache.as_mut(), prep.in_memory()) {
+            (Some(cache), _) => {
+                render_shadowed_unit_cached(comm, &prep.source, cache, vis, cls, &frame, &light, &s.params, &s.hybrid)
+            }
+            (None, Some(bricked)) => {
+                render_shadowed_unit(comm, bricked, vis, cls, &frame, &light, &s.params, &s.hybrid)
+            }
+            (None, None) => unreachable!("a store's units always have a cache"),
+        }
         .map_err(shadow_error)?;
         let record = serde_json::to_vec(&ShadowUnitRecord::from(&out.stats)).expect("stats serialise");
         let records = comm.gather(&record, 0)?;
@@ -515,7 +562,7 @@ fn run_shadowed(
         let rgba = over_background(&image, view.params.background);
         Ok(Some(Rendered { rgba, report: Report::Shadows(report), partition: None }))
     };
-    on_units(units, "shadows", view, cameras, |_| Ok(()), frame, sink)
+    on_units(units, "shadows", view, cameras, start, frame, sink)
 }
 
 /// The shadowed image (premultiplied, transparent where no volume is) over `background`, as

@@ -50,7 +50,7 @@ fn sort_last_renders_the_one_process_image_within_one_step() {
     let camera = one.default_camera();
     let want = one.render(&camera, 50, 40).unwrap();
     for method in [CompositeMethod::DirectSend, CompositeMethod::BinarySwap] {
-        let sl = Distribution::SortLast(SortLastOptions { method, rle: true });
+        let sl = Distribution::SortLast(SortLastOptions { method, rle: true }.into());
         let mut r = Renderer::from_volume(&vol, tf("ct-skin"), no_ert(with(sl, Backend::Threads, 3))).unwrap();
         let got = r.render(&camera, 50, 40).unwrap();
         let diff = got.pixels.iter().zip(&want.pixels).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
@@ -122,13 +122,18 @@ fn a_store_renders_on_units_as_the_volume_in_memory() {
     let want = Renderer::from_volume(&vol, tf("ct-bone"), options.clone()).unwrap().render(&camera, 45, 33).unwrap();
     assert_eq!(got, want);
     let want = Renderer::from_volume(&vol, tf("ct-bone"), no_ert(options)).unwrap().render(&camera, 45, 33).unwrap();
-    // Sort-last holds every brick: the store is read whole.
-    let sl = Distribution::SortLast(SortLastOptions { method: CompositeMethod::DirectSend, rle: false });
-    let mut whole = Renderer::open(&store, tf("ct-bone"), no_ert(with(sl, Backend::Sequential, 2))).unwrap();
-    assert!(!whole.prepared().is_store());
-    let got = whole.render(&camera, 45, 33).unwrap();
+    // Sort-last units read the store brick by brick too, within their budgets (the memory
+    // limit shared among them), and give the in-memory sort-last image bit for bit.
+    let sl = Distribution::SortLast(SortLastOptions { method: CompositeMethod::DirectSend, rle: false }.into());
+    let mut streamed = Renderer::open(&store, tf("ct-bone"), no_ert(with(sl.clone(), Backend::Sequential, 2))).unwrap();
+    assert!(streamed.prepared().is_store());
+    let got = streamed.render(&camera, 45, 33).unwrap();
     let diff = got.pixels.iter().zip(&want.pixels).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
     assert!(diff <= 1, "sort-last from the store differs by {diff}/255");
+    let mut options = no_ert(with(sl, Backend::Sequential, 2));
+    options.prepare.brick_size = 16;
+    let in_memory = Renderer::from_volume(&vol, tf("ct-bone"), options).unwrap().render(&camera, 45, 33).unwrap();
+    assert_eq!(got, in_memory, "sort-last from the store equals sort-last from memory");
 }
 
 #[test]

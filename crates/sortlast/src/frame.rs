@@ -2,7 +2,12 @@
 //! scene, camera and options, in the same order of frames, each with its own [`SortLastState`].
 //!
 //! 1. **render**: the unit ray-casts its static region's bricks into its screen bounding box, a
-//!    premultiplied partial image over black;
+//!    premultiplied partial image over black: borrowed from a volume in memory in one pass, or,
+//!    with a brick cache (a memory budget, or a brick store), served by the cache in front-to-back
+//!    order and rendered pass by pass, each ray carrying its state to the next pass
+//!    ([`sortfirst_render::passes`]). An LRU cache whose budget holds the region keeps it
+//!    resident after the first frame (the region is static); a smaller budget streams the
+//!    region's bricks through it every frame, in groups, without changing a bit of the image;
 //! 2. **composite**: direct send or binary swap ([`crate::composite`]) leaves each unit with the
 //!    composite of one part of the screen;
 //! 3. **gather**: the parts, background applied and in 8 bits, go to rank 0, which pastes them
@@ -16,13 +21,14 @@ use crate::unit::{content_box, restrict};
 use crate::wire;
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
+use sortfirst_cache::{CacheConfig, CacheRecord, FrameRequest, FrameStats, Resident, SourceCache, VolumeSource};
 use sortfirst_comm::Communicator;
 use sortfirst_composite::{gather_records, GatherError, Rect, Rgba};
-use sortfirst_render::frustum::screen_footprint;
-use sortfirst_render::{render_region, Classifier, RenderParams, RenderStats, Visibility};
+use sortfirst_render::frustum::{screen_footprint, sort_front_to_back};
+use sortfirst_render::{render_pass, render_region, Classifier, RegionRays, RenderParams, RenderStats, Visibility};
 use sortfirst_scene::camera::CameraFrame;
 use sortfirst_scene::Camera;
-use sortfirst_volume::{BrickSource, BrickedVolume};
+use sortfirst_volume::BrickSource;
 use std::fmt;
 use std::str::FromStr;
 use std::time::Instant;
@@ -30,7 +36,8 @@ use std::time::Instant;
 /// What every unit renders: the same volume, classification and settings.
 #[derive(Clone, Copy)]
 pub struct SortLastScene<'a> {
-    pub volume: &'a BrickedVolume,
+    /// The bricks: in memory, or a brick store read through each unit's cache.
+    pub volume: &'a VolumeSource,
     pub visibility: &'a Visibility,
     pub classifier: &'a Classifier,
     /// `background` is applied once, after compositing; the units render over black.
@@ -87,13 +94,51 @@ pub struct SortLastState {
     visibility: Visibility,
     /// Every unit's world box of non-empty bricks, by rank.
     content: Vec<Option<[Vec3; 2]>>,
-    bricks_held: usize,
+    /// The non-empty bricks of this unit's region, in brick order, and their stored bytes.
+    held: Vec<usize>,
     bytes_held: u64,
+    /// The unit's brick cache, if it has a memory budget (a brick store needs one).
+    cache: Option<SourceCache>,
 }
 
+/// Passes per frame aimed at when the cache serves the region (more when the budget holds fewer
+/// bricks at once): each lets the renderer start on bricks that have arrived while later ones
+/// load, and each costs a sweep over the open rays.
+const MAX_PASSES: usize = 16;
+
 impl SortLastState {
-    /// The distribution of `scene` among `n_units` units, for unit `rank`.
+    /// The distribution of `scene` among `n_units` units, for unit `rank`, its bricks borrowed
+    /// from the volume in memory (a brick store needs [`SortLastState::with_cache`]).
     pub fn new(scene: &SortLastScene, n_units: usize, rank: usize) -> Result<Self, SortLastError> {
+        if scene.volume.in_memory().is_none() {
+            return Err(SortLastError::Config(format!(
+                "{} is read brick by brick through a cache: give the units a memory budget (--unit-memory)",
+                scene.volume.describe()
+            )));
+        }
+        Self::build(scene, n_units, rank)
+    }
+
+    /// [`SortLastState::new`], the unit's region loaded through a brick cache of `config` (its
+    /// budget: the bytes the unit may hold; LRU suffices, the region being static).
+    pub fn with_cache(
+        scene: &SortLastScene,
+        n_units: usize,
+        rank: usize,
+        config: CacheConfig,
+    ) -> Result<Self, SortLastError> {
+        let largest = scene.volume.largest_brick_bytes();
+        if config.budget.get() < largest {
+            return Err(SortLastError::Config(format!(
+                "a unit budget of {} bytes is smaller than one brick ({largest} bytes): give a larger --unit-memory",
+                config.budget.get()
+            )));
+        }
+        let state = Self::build(scene, n_units, rank)?;
+        Ok(Self { cache: Some(scene.volume.cache(config)), ..state })
+    }
+
+    fn build(scene: &SortLastScene, n_units: usize, rank: usize) -> Result<Self, SortLastError> {
         let volume = scene.volume;
         let grid = volume.grid();
         let vis = scene.visibility;
@@ -114,15 +159,8 @@ impl SortLastState {
         let content = tree.regions().iter().map(|r| content_box(volume, vis, r)).collect();
         let region = tree.region(rank);
         let held: Vec<usize> = region.bricks(grid).filter(|&b| vis.brick_nonempty[b]).collect();
-        let bytes_held = held.iter().map(|&b| volume.bricks()[b].size_bytes() as u64).sum();
-        Ok(Self {
-            visibility: restrict(volume, vis, &region),
-            tree,
-            rank,
-            content,
-            bricks_held: held.len(),
-            bytes_held,
-        })
+        let bytes_held = held.iter().map(|&b| volume.brick_bytes(b) as u64).sum();
+        Ok(Self { visibility: restrict(volume, vis, &region), tree, rank, content, held, bytes_held, cache: None })
     }
 
     pub fn tree(&self) -> &KdTree {
@@ -136,6 +174,16 @@ impl SortLastState {
     /// The scene's visibility restricted to this unit's region (what it renders with).
     pub fn visibility(&self) -> &Visibility {
         &self.visibility
+    }
+
+    /// The non-empty bricks of this unit's region (all it ever holds), in brick order.
+    pub fn held(&self) -> &[usize] {
+        &self.held
+    }
+
+    /// The unit's brick cache, if it has one.
+    pub fn cache(&self) -> Option<&SourceCache> {
+        self.cache.as_ref()
     }
 
     /// Every unit's screen bounding box for `frame`, by rank (empty for a unit with nothing
@@ -158,18 +206,20 @@ fn rect_array(r: Rect) -> [usize; 4] {
 
 /// Bytes a frame of `width` × `height` pixels takes at most in a process running `units_here`
 /// units, beyond their bricks: each unit's partial image may cover the whole screen, with its
-/// pieces on the wire (u16 RGBA), and rank 0 assembles the RGBA8 image. Checked against the
+/// pieces on the wire (u16 RGBA) and, when its bricks come through a cache (`resumable`), the
+/// state of each ray between passes; rank 0 assembles the RGBA8 image. Checked against the
 /// memory limit before the units start.
-pub fn frame_bytes(width: usize, height: usize, units_here: usize) -> u64 {
+pub fn frame_bytes(width: usize, height: usize, units_here: usize, resumable: bool) -> u64 {
     let px = width as u64 * height as u64;
-    px * (units_here as u64 * (std::mem::size_of::<Rgba>() as u64 + 8) + 4)
+    let ray = if resumable { sortfirst_render::passes::RAY_BYTES as u64 } else { 0 };
+    px * (units_here as u64 * (std::mem::size_of::<Rgba>() as u64 + 8 + ray) + 4)
 }
 
 /// Renders one sort-last frame on this unit; returns `Some` on rank 0, `None` elsewhere.
 pub fn render_frame_sort_last(
     comm: &dyn Communicator,
     scene: &SortLastScene,
-    state: &SortLastState,
+    state: &mut SortLastState,
     camera: &Camera,
     opts: &SortLastOptions,
 ) -> Result<Option<SortLastOutput>, SortLastError> {
@@ -198,10 +248,16 @@ pub fn render_frame_sort_last(
     let t = Instant::now();
     let bbox = layout.bboxes[rank];
     let params = RenderParams { background: [0.0; 3], ..scene.params };
-    let (pixels, rstats) = if bbox.is_empty() {
-        (Vec::new(), RenderStats::default())
+    let (pixels, rstats, cache) = if bbox.is_empty() {
+        (Vec::new(), RenderStats::default(), None)
+    } else if let Some(cache) = state.cache.as_mut() {
+        let (pixels, rstats, stats) =
+            render_cached(scene, &state.visibility, &state.held, cache, &frame, bbox, &params)?;
+        (pixels, rstats, Some(CacheRecord::new(&stats, cache.budget())))
     } else {
-        render_region(volume, &state.visibility, scene.classifier, &frame, bbox, &params)
+        let held = Resident::of_memory(volume, &state.held);
+        let (pixels, rstats) = render_region(&held, &state.visibility, scene.classifier, &frame, bbox, &params);
+        (pixels, rstats, None)
     };
     let render_s = t.elapsed().as_secs_f64();
 
@@ -237,7 +293,7 @@ pub fn render_frame_sort_last(
         rank,
         region: state.tree.region(rank),
         work: state.tree.work(rank),
-        bricks_held: state.bricks_held,
+        bricks_held: state.held.len(),
         bytes_held: state.bytes_held,
         bbox: rect_array(bbox),
         bbox_pixels: bbox.area(),
@@ -253,6 +309,7 @@ pub fn render_frame_sort_last(
         final_rect: rect_array(done.piece.rect),
         gather_bytes: payload.len(),
         gather_ms: gather_comm.comm_time_s * 1e3,
+        cache,
     };
     // Reporting, outside the timed stages.
     let records = gather_records(comm, &me).map_err(|e| match e {
@@ -263,4 +320,51 @@ pub fn render_frame_sort_last(
         return Ok(None);
     };
     Ok(Some(SortLastOutput { image, report: SortLastReport { method: opts.method, rle: opts.rle, units, wall_ms } }))
+}
+
+/// The unit's region rendered into `bbox` from the bricks its cache serves: the region's bricks
+/// front to back, pass by pass as they arrive (in groups the budget holds when they do not all
+/// fit), then any brick a ray still waits for (none, for a front-to-back order). Each ray carries
+/// its state between passes, so the pixels equal [`render_region`]'s bit for bit.
+fn render_cached(
+    scene: &SortLastScene,
+    vis: &Visibility,
+    held: &[usize],
+    cache: &mut SourceCache,
+    frame: &CameraFrame,
+    bbox: Rect,
+    params: &RenderParams,
+) -> Result<(Vec<Rgba>, RenderStats, FrameStats), SortLastError> {
+    let mut order = held.to_vec();
+    sort_front_to_back(scene.volume, frame, &mut order);
+    let mut rays = RegionRays::new(bbox, params.tile_size);
+    let mut rstats = RenderStats::default();
+    let mut stats: Option<FrameStats> = None;
+    let mut request = FrameRequest::new(order);
+    loop {
+        let min_batch = request.bricks.len().div_ceil(MAX_PASSES).max(1);
+        let mut served = cache.begin_frame(&request)?;
+        let mut passes = 0;
+        while let Some(group) = served.next_batch(min_batch)? {
+            let resident = Resident::new(scene.volume, group.iter().map(|s| (s.brick, &*s.value)));
+            rstats.add(&render_pass(&mut rays, &resident, vis, scene.classifier, frame, params));
+            passes += 1;
+        }
+        let s = served.finish();
+        if passes == 0 {
+            // No brick to wait for: the rays cross empty space only.
+            let none = Resident::new(scene.volume, std::iter::empty());
+            rstats.add(&render_pass(&mut rays, &none, vis, scene.classifier, frame, params));
+        }
+        match &mut stats {
+            Some(all) => all.merge(&s),
+            None => stats = Some(s),
+        }
+        if rays.open() == 0 {
+            break;
+        }
+        request = FrameRequest::new(rays.awaited_bricks());
+    }
+    let pixels = rays.into_pixels().expect("no open ray is left");
+    Ok((pixels, rstats, stats.unwrap_or_default()))
 }

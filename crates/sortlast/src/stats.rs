@@ -6,6 +6,7 @@ use crate::composite::RoundTraffic;
 use crate::frame::CompositeMethod;
 use crate::kd::BrickBox;
 use serde::{Deserialize, Serialize};
+use sortfirst_cache::CacheRecord;
 use sortfirst_comm::NetworkModel;
 
 /// One unit's record of one frame.
@@ -39,6 +40,9 @@ pub struct SortLastUnitStats {
     pub final_rect: [usize; 4],
     pub gather_bytes: usize,
     pub gather_ms: f64,
+    /// The unit's brick cache in this frame (a memory budget, or a brick store): hits, loads,
+    /// the budget and its high-water mark. Waiting for bricks is part of `render_ms`.
+    pub cache: Option<CacheRecord>,
 }
 
 impl SortLastUnitStats {

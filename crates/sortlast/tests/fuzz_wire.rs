@@ -17,6 +17,7 @@
 //! `SORTFIRST_FUZZ_CASES=N` runs N cases (see `docs/fuzzing.md`).
 
 use proptest::prelude::*;
+use sortfirst_cache::VolumeSource;
 use sortfirst_comm::{run_threads, CallRecorder, CommError, Communicator, UnitError};
 use sortfirst_fuzz::mutate::{apply_all, mutations, At, Mutation};
 use sortfirst_fuzz::{escape, fuzz, Outcome};
@@ -28,6 +29,7 @@ use sortfirst_sortlast::{
 use sortfirst_volume::generate::{self, GeneratorKind};
 use sortfirst_volume::{BrickedVolume, ScalarType};
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::sync::{Mutex, OnceLock};
 
 #[global_allocator]
@@ -100,7 +102,7 @@ impl Communicator for Tamper<'_> {
 }
 
 struct Fixture {
-    bv: BrickedVolume,
+    src: VolumeSource,
     cls: Classifier,
     vis: Visibility,
     camera: Camera,
@@ -114,7 +116,7 @@ fn fixture() -> Fixture {
     let vis = Visibility::classify(&bv, &cls);
     let (lo, hi) = vol.world_bounds();
     let camera = Camera::looking_at_box(lo, hi, [1.0, 0.5, 0.4], [0.0, 0.0, 1.0], 30.0);
-    Fixture { bv, cls, vis, camera }
+    Fixture { src: VolumeSource::memory(Arc::new(bv)), cls, vis, camera }
 }
 
 /// A frame's configuration, and how many messages each unit sends in an honest frame.
@@ -137,7 +139,7 @@ fn frame(
     mutations: &[Mutation],
 ) -> (Vec<Result<usize, UnitError<SortLastError>>>, Vec<usize>, Option<Vec<u8>>) {
     let scene = SortLastScene {
-        volume: &fx.bv,
+        volume: &fx.src,
         visibility: &fx.vis,
         classifier: &fx.cls,
         params: RenderParams { ert_threshold: 1.0, background: [0.1, 0.2, 0.3], ..Default::default() },
@@ -149,8 +151,8 @@ fn frame(
     let outcomes = run_threads(n, |comm| {
         let target = if comm.rank() == tamperer { target } else { None };
         let t = Tamper::new(comm, target, mutations);
-        let state = SortLastState::new(&scene, n, comm.rank())?;
-        let result = render_frame_sort_last(&t, &scene, &state, &fx.camera, &opts);
+        let mut state = SortLastState::new(&scene, n, comm.rank())?;
+        let result = render_frame_sort_last(&t, &scene, &mut state, &fx.camera, &opts);
         sent.lock().expect("not poisoned")[comm.rank()] = t.sent.load(Ordering::SeqCst);
         if let Some(bad) = t.tampered.lock().expect("not poisoned").take() {
             *tampered.lock().expect("not poisoned") = Some(bad);

@@ -10,6 +10,7 @@
 //! every sample the single ray does, plus samples behind it whose total weight is at most the
 //! transmittance left, `1 − 0.99`: within `1 − 0.99 + 1/255`.
 
+use sortfirst_cache::VolumeSource;
 use sortfirst_comm::{run_sequential, run_threads, Communicator, NetworkModel, UnitOutcome};
 use sortfirst_render::{render, Classifier, RenderParams, Shading, Visibility};
 use sortfirst_scene::{Camera, TransferFunction};
@@ -19,12 +20,14 @@ use sortfirst_sortlast::{
 };
 use sortfirst_volume::generate::{self, GeneratorKind};
 use sortfirst_volume::{BrickedVolume, ScalarType, Volume};
+use std::sync::Arc;
 
 const UNITS: [usize; 6] = [1, 2, 3, 5, 7, 8];
 
 struct Fixture {
     vol: Volume,
     bv: BrickedVolume,
+    src: VolumeSource,
     cls: Classifier,
     vis: Visibility,
 }
@@ -35,7 +38,7 @@ fn fixture(kind: GeneratorKind, dims: [usize; 3], brick_size: usize) -> Fixture 
     let tf = TransferFunction::builtin("grey-ramp").unwrap();
     let cls = Classifier::new(&tf, vol.value_range(), vol.value_scale(), bv.mapping(), 0.5, 1.0);
     let vis = Visibility::classify(&bv, &cls);
-    Fixture { vol, bv, cls, vis }
+    Fixture { vol, src: VolumeSource::memory(Arc::new(bv.clone())), bv, cls, vis }
 }
 
 /// Perspective: outside the volume, and inside it (every box reaching behind the eye takes the
@@ -74,10 +77,10 @@ fn sort_last(
     sequential: bool,
 ) -> Vec<SortLastOutput> {
     let outcomes = run(sequential, n, |comm| {
-        let state = SortLastState::new(scene, comm.size(), comm.rank())?;
+        let mut state = SortLastState::new(scene, comm.size(), comm.rank())?;
         let mut out = Vec::new();
         for c in cams {
-            out.extend(render_frame_sort_last(comm, scene, &state, c, &opts)?);
+            out.extend(render_frame_sort_last(comm, scene, &mut state, c, &opts)?);
         }
         Ok(out)
     });
@@ -96,7 +99,8 @@ fn max_diff(a: &[u8], b: &[u8]) -> f32 {
 /// Every configuration against the single-process image, within `tol`.
 fn check_all(fx: &Fixture, params: RenderParams, tol: f32) {
     let (w, h) = (64, 48);
-    let scene = SortLastScene { volume: &fx.bv, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
+    let scene =
+        SortLastScene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
     for parallel in [false, true] {
         let cams = cameras(&fx.vol, parallel);
         let want: Vec<Vec<u8>> =
@@ -151,7 +155,8 @@ fn binary_swap_equals_direct_send() {
     let fx = fixture(GeneratorKind::SheppLogan, [48, 48, 48], 8);
     let (w, h) = (64, 48);
     let params = RenderParams { ert_threshold: 1.0, ..Default::default() };
-    let scene = SortLastScene { volume: &fx.bv, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
+    let scene =
+        SortLastScene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
     let cams = cameras(&fx.vol, false);
     for n in UNITS {
         let ds = sort_last(&scene, &cams, n, SortLastOptions { method: CompositeMethod::DirectSend, rle: true }, false);
@@ -167,7 +172,8 @@ fn the_background_is_applied_once() {
     let fx = fixture(GeneratorKind::SheppLogan, [48, 48, 48], 16);
     let (w, h) = (64, 48);
     let params = RenderParams { ert_threshold: 1.0, background: [0.2, 0.5, 0.9], ..Default::default() };
-    let scene = SortLastScene { volume: &fx.bv, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
+    let scene =
+        SortLastScene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
     let cams = cameras(&fx.vol, false);
     let want = render(&fx.bv, &fx.vis, &fx.cls, &cams[0].frame(w, h), &params).0.to_rgba8();
     for n in [3, 8] {
@@ -185,7 +191,8 @@ fn units_render_only_their_bricks_inside_their_bounding_boxes() {
     let fx = fixture(GeneratorKind::SheppLogan, [48, 48, 48], 8);
     let (w, h) = (64, 48);
     let params = RenderParams { ert_threshold: 1.0, ..Default::default() };
-    let scene = SortLastScene { volume: &fx.bv, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
+    let scene =
+        SortLastScene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
     for n in [2, 5, 7] {
         let states: Vec<SortLastState> = (0..n).map(|r| SortLastState::new(&scene, n, r).unwrap()).collect();
         // The restricted visibilities split the non-empty bricks among the units.
@@ -223,7 +230,8 @@ fn reports_account_for_bricks_pixels_and_traffic() {
     let fx = fixture(GeneratorKind::SheppLogan, [48, 48, 48], 8);
     let (w, h) = (96, 72);
     let params = RenderParams::default();
-    let scene = SortLastScene { volume: &fx.bv, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
+    let scene =
+        SortLastScene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
     let cams = cameras(&fx.vol, false);
     let n = 5;
     for method in [CompositeMethod::DirectSend, CompositeMethod::BinarySwap] {
@@ -267,7 +275,7 @@ fn reports_account_for_bricks_pixels_and_traffic() {
 fn a_state_for_another_unit_count_is_refused() {
     let fx = fixture(GeneratorKind::Shells, [24, 24, 24], 8);
     let scene = SortLastScene {
-        volume: &fx.bv,
+        volume: &fx.src,
         visibility: &fx.vis,
         classifier: &fx.cls,
         params: RenderParams::default(),
@@ -277,8 +285,8 @@ fn a_state_for_another_unit_count_is_refused() {
     assert!(matches!(SortLastState::new(&scene, 2, 2), Err(SortLastError::Config(_))));
     let cams = cameras(&fx.vol, false);
     let outcomes = run_threads(3, |comm: &dyn Communicator| {
-        let state = SortLastState::new(&scene, 2, comm.rank().min(1))?;
-        render_frame_sort_last(comm, &scene, &state, &cams[0], &SortLastOptions::default()).map(|_| ())
+        let mut state = SortLastState::new(&scene, 2, comm.rank().min(1))?;
+        render_frame_sort_last(comm, &scene, &mut state, &cams[0], &SortLastOptions::default()).map(|_| ())
     });
     for o in outcomes {
         let e = o.result.unwrap_err().to_string();

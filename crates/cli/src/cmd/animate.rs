@@ -120,10 +120,8 @@ pub fn run(args: AnimateArgs, matches: &ArgMatches) -> Result<()> {
     let tf = args.look.transfer_function()?;
     let is_store = sortfirst::prepare::is_store(&args.volume);
     let mode = mode(matches, &args.look, &args.cluster, &args.shadow, (is_store, Fallback::SortFirst), size)?;
-    // Sort-last and the shadowed renderer hold the whole volume; sort-first units read a
-    // store brick by brick.
-    let open = if mode.distribution.holds_every_brick() { prepare::open_in_memory } else { prepare::open };
-    let prep = open(&args.volume, &tf, &args.look.prepare_options())?;
+    // Every distribution's units read a store brick by brick, within their budgets.
+    let prep = prepare::open(&args.volume, &tf, &args.look.prepare_options())?;
     let cams: Vec<Camera> =
         cameras(&prep.header, args.path.as_deref(), args.orbit, args.explore, args.camera.as_deref())?
             .into_iter()
@@ -163,7 +161,9 @@ pub fn run(args: AnimateArgs, matches: &ArgMatches) -> Result<()> {
         return Ok(());
     }
     let how = match &mode.distribution {
-        Distribution::SortLast(o) => format!("sort-last frames on {n} units ({}, {})", args.cluster.cluster, o.method),
+        Distribution::SortLast(o) => {
+            format!("sort-last frames on {n} units ({}, {})", args.cluster.cluster, o.options.method)
+        }
         Distribution::Shadows(_) => format!("shadowed frames on {n} unit(s) ({})", args.cluster.cluster),
         _ => format!("frames on {n} units ({}, {} balancing)", args.cluster.cluster, args.cluster.balance),
     };
@@ -257,7 +257,7 @@ const CSV_HEADER: &str = "frame,unit,x0,y0,width,height,balance_ms,balance_comm_
 fn sort_first_rows(csv: &mut String, r: &FrameReport, network: &NetworkChoice) {
     let modelled = network.model().map(|m| r.modelled_ms(m)).unwrap_or(r.wall_ms);
     for u in &r.units {
-        let c = u.cache.clone().unwrap_or_default();
+        let c = u.cache.unwrap_or_default();
         let _ = writeln!(
             csv,
             "{},{},{},{},{},{},{:.4},{:.4},{},{},{},{},{},{:.4},{:.4},{},{},{:.4},{:.4},{:.4},{},{},{},{},{},{},{:.4},{:.4},{},{}",

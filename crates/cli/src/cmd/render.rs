@@ -68,10 +68,8 @@ pub fn run(args: RenderArgs, matches: &ArgMatches) -> Result<()> {
     let mode =
         mode(matches, &args.look, &args.cluster, &args.shadow, (is_store(&args.volume), Fallback::OneProcess), (w, h))?;
     let tf = args.look.transfer_function()?;
-    // Sort-last and the shadowed renderer hold the whole volume; sort-first units read a
-    // store brick by brick.
-    let open = if mode.distribution.holds_every_brick() { prepare::open_in_memory } else { prepare::open };
-    let prep = open(&args.volume, &tf, &args.look.prepare_options())?;
+    // Every distribution's units read a store brick by brick, within their budgets.
+    let prep = prepare::open(&args.volume, &tf, &args.look.prepare_options())?;
     let camera = pipeline::camera(args.camera.as_deref(), prep.world_bounds())?;
     let view = View { width: w, height: h, params: args.look.render_params() };
     let n = mode.units.count;

@@ -4,4 +4,5 @@
 
 mod common;
 mod single;
+mod store;
 mod units;

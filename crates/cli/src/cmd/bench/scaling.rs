@@ -578,7 +578,7 @@ fn sort_last_reports(
 ) -> Result<Vec<SortLastReport>> {
     let mut reports = Vec::with_capacity(cameras.len());
     let view = View::new(size.0, size.1);
-    let distribution = Distribution::SortLast(SortLastOptions { method, rle: true });
+    let distribution = Distribution::SortLast(SortLastOptions { method, rle: true }.into());
     run_frames(prep, &view, cameras, &distribution, Units::new(Backend::Sequential, n), |frame| {
         if let Report::SortLast(r) = frame.report {
             reports.push(r);
