@@ -487,7 +487,14 @@ fn sort_last_reports(
         Report::SortLast(r) => Some(r),
         _ => None,
     };
-    reports(prep, view, cameras, &Distribution::SortLast(SortLastOptions { method, rle: true }), sequential(n), pick)
+    reports(
+        prep,
+        view,
+        cameras,
+        &Distribution::SortLast(SortLastOptions { method, rle: true }.into()),
+        sequential(n),
+        pick,
+    )
 }
 
 fn report(

@@ -653,7 +653,7 @@ fn report(args: &Config, head: &str, prep: &Prepared, geom: &SliceGeometry, res:
     );
     let _ = writeln!(
         s,
-        "{head}, TF `{}`, brick size {} ({} of {} bricks non-empty); {} slices {:.3} world units apart (the sample distance unless --slice-spacing), light buffer {}², ambient {}; the default camera of `render` turned by {}° per frame for {} frame(s), the light fixed in the world. Sequential virtual cluster: each unit is timed alone with the whole machine; the frame time is the slowest unit's balancing and rendering, then its compositing arithmetic, then its compositing and gather traffic over the {} model. Every number is the median over the frames.\n",
+        "{head}, TF `{}`, brick size {} ({} of {} bricks non-empty); {} slices {:.3} world units apart (the sample distance unless --slice-spacing), light buffer {}², ambient {}; the default camera of `render` turned by {}° per frame for {} frame(s), the light fixed in the world. Sequential virtual cluster: each unit is timed alone with the whole machine; the frame time is the sum of its stages (`sortfirst_comm::stages`): the slowest unit's balancing and rendering, then the slowest unit's compositing arithmetic plus its own traffic (sending and receiving at once) over the {} model. Every number is the median over the frames.\n",
         args.tf,
         args.brick_size,
         prep.visibility.n_nonempty(),
