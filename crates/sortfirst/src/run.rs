@@ -8,7 +8,7 @@ use crate::prepare::Prepared;
 use glam::Vec3;
 use serde::Serialize;
 use sortfirst_balance::Partition;
-use sortfirst_cache::{Budget, CacheConfig, CacheRecord, Policy, SourceCache};
+use sortfirst_cache::{Budget, CacheConfig, Policy, SourceCache};
 use sortfirst_cluster::image_gather::draw_partition;
 use sortfirst_cluster::{run_units, Backend, ClusterError, FrameOptions, FrameReport, Scene, UnitState};
 use sortfirst_comm::{stages, Communicator, NetworkModel, Stage};
