@@ -4,11 +4,14 @@
 
 use anyhow::{bail, Result};
 use sortfirst::{
-    run_frames, Backend, CacheChoice, Distribution, FrameOptions, Prepared, Report, SortFirst, Units, View,
+    run_frames, Backend, CacheChoice, Distribution, FrameOptions, Prepared, Report, RgbaImage, Shadows, SortFirst,
+    Units, View,
 };
 use sortfirst_balance::Balancer;
 use sortfirst_cluster::FrameReport;
+use sortfirst_comm::NetworkModel;
 use sortfirst_scene::Camera;
+use sortfirst_shadows::UnitStats;
 
 /// `n` units of the sequential virtual cluster.
 pub fn sequential(n: usize) -> Units {
@@ -83,4 +86,83 @@ pub fn check_units(units: &[usize], flag: &str) -> Result<()> {
         bail!("{flag}: give unit counts between 1 and 1024, e.g. 1,2,4,8");
     }
     Ok(())
+}
+
+/// One shadowed frame timed on N sequential units (the measurements of the paper's Fig. 12).
+pub struct ShadowTiming {
+    /// Mean and largest unit render time (ms).
+    pub avg_render_ms: f64,
+    pub max_render_ms: f64,
+    /// The modelled frame on the benchmark's network: the sum of its stages.
+    pub frame_ms: f64,
+    /// Brick pieces rendered by all units, and by the unit with the most.
+    pub total_pieces: usize,
+    pub max_pieces: usize,
+    /// Every unit's record, in rank order.
+    pub units: Vec<UnitStats>,
+    /// The frame as the display unit assembled it.
+    pub image: RgbaImage,
+}
+
+/// Renders `camera` with `shadows` at `width` × `height` on `n` sequential units and times it.
+pub fn time_shadowed(
+    prep: &Prepared,
+    camera: &Camera,
+    (width, height): (usize, usize),
+    shadows: &Shadows,
+    n: usize,
+    network: &NetworkModel,
+) -> Result<ShadowTiming> {
+    let mut out = None;
+    let distribution = Distribution::Shadows(*shadows);
+    run_frames(prep, &View::new(width, height), std::slice::from_ref(camera), &distribution, sequential(n), |f| {
+        out = Some((f.rgba, f.report));
+        Ok(())
+    })?;
+    let Some((pixels, report)) = out else { bail!("the shadowed frame on {n} units gave no image") };
+    let frame_ms = report.modelled_ms(network);
+    let Report::Shadows(report) = report else { bail!("a shadowed frame came back as another distribution's") };
+    let units = report.units;
+    let renders = units.iter().map(|u| u.render_ms);
+    Ok(ShadowTiming {
+        avg_render_ms: renders.clone().sum::<f64>() / units.len().max(1) as f64,
+        max_render_ms: renders.fold(0.0, f64::max),
+        frame_ms,
+        total_pieces: units.iter().map(|u| u.pieces).sum(),
+        max_pieces: units.iter().map(|u| u.pieces).max().unwrap_or(0),
+        units,
+        image: RgbaImage { width, height, pixels },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sortfirst::{PrepareOptions, Prepared};
+    use sortfirst_shadows::{HybridParams, ShadowParams};
+    use sortfirst_volume::generate::{generate, GeneratorKind};
+    use sortfirst_volume::ScalarType;
+
+    /// The shadow benchmark's timing runs and reports consistent times.
+    #[test]
+    fn time_shadowed_reports_render_and_frame_times() {
+        let vol = generate(GeneratorKind::Shells, [24, 24, 24], ScalarType::U8).unwrap();
+        let tf = sortfirst::TransferFunction::builtin("ct-bone").unwrap();
+        let prep: Prepared =
+            sortfirst::prepare::prepare(&vol, &tf, &PrepareOptions { brick_size: 8, ..Default::default() }).unwrap();
+        let camera = sortfirst::prepare::default_camera(prep.world_bounds());
+        for w in [0.0, 20.0] {
+            let shadows = Shadows {
+                light: Some(sortfirst_shadows::LightKind::Directional { dir: [0.2, 0.3, -1.0] }),
+                params: ShadowParams { light_resolution: 32, slice_spacing: Some(1.0), shadows: true },
+                hybrid: HybridParams { piece_weight: w, ..HybridParams::default() },
+                ..Shadows::default()
+            };
+            let t = time_shadowed(&prep, &camera, (24, 24), &shadows, 3, &NetworkModel::gigabit()).unwrap();
+            assert_eq!(t.units.len(), 3);
+            assert!(t.avg_render_ms <= t.max_render_ms && t.max_render_ms <= t.frame_ms);
+            assert_eq!(t.total_pieces, t.units.iter().map(|u| u.pieces).sum::<usize>());
+            assert_eq!((t.image.width, t.image.height), (24, 24));
+        }
+    }
 }

@@ -29,18 +29,18 @@
 use crate::flags::{light_name, parse_light, parse_size, transfer_function, SliceArgs};
 use crate::output::{write_png, write_text};
 use crate::plot::{line_plot, Series};
+use crate::runs::{time_shadowed, ShadowTiming};
 use crate::subjects::{read_head, upsampled_head};
 use crate::{check_report, machine, median};
 use anyhow::{bail, Context, Result};
 use sortfirst::prepare::default_camera;
-use sortfirst::{PrepareOptions, Prepared, DEFAULT_BRICK_SIZE};
+use sortfirst::{PrepareOptions, Prepared, Shadows, UnitMemory, DEFAULT_BRICK_SIZE};
 use sortfirst_comm::NetworkModel;
-use sortfirst_render::{render, Image, RenderParams};
+use sortfirst_render::{render, RenderParams};
 use sortfirst_scene::camera::CameraFrame;
 use sortfirst_scene::Camera;
 use sortfirst_shadows::{
-    light_costs, light_partition, render_shadowed, time_units, HybridParams, Light, LightKind, ShadowParams,
-    SliceGeometry, UnitTiming,
+    light_costs, light_partition, render_shadowed, HybridParams, Light, LightKind, ShadowParams, SliceGeometry,
 };
 use sortfirst_volume::Volume;
 use std::fmt::Write as _;
@@ -115,7 +115,7 @@ struct Run {
     n: usize,
     frame: usize,
     piece_weight: f32,
-    timing: UnitTiming,
+    timing: ShadowTiming,
     points: Vec<UnitPoint>,
 }
 
@@ -200,7 +200,7 @@ pub fn run(args: &Config) -> Result<()> {
         frames.len()
     );
 
-    let mut runs = timed_runs(&prep, &frames, &light, &params, args, 0.0)?;
+    let mut runs = timed_runs(&prep, &cameras, &light, &params, args, 0.0)?;
     let fit_cost = fit(&runs, |p| vec![p.cost, p.pieces, 1.0]).context("fitting render time to cost and pieces")?;
     let fit_samples =
         fit(&runs, |p| vec![p.msamples, p.pieces, 1.0]).context("fitting render time to samples and pieces")?;
@@ -217,7 +217,7 @@ pub fn run(args: &Config) -> Result<()> {
         fit_cost.se[2],
         fit_cost.r2,
     );
-    runs.extend(timed_runs(&prep, &frames, &light, &params, args, weight)?);
+    runs.extend(timed_runs(&prep, &cameras, &light, &params, args, weight)?);
 
     let diagonal = geom0.hi.distance(geom0.lo);
     let sens_weights = [weight, diagonal, 10.0 * diagonal, 100.0 * diagonal, 1000.0 * diagonal];
@@ -241,6 +241,19 @@ pub fn run(args: &Config) -> Result<()> {
         write_text(md, &text)?;
     }
     Ok(())
+}
+
+/// The facade's shadowed frames of `light` (fixed in the world), `params` and `hybrid`.
+fn shadows_of(light: &Light, params: &ShadowParams, hybrid: HybridParams) -> Shadows {
+    Shadows {
+        light: Some(light.kind),
+        light_color: light.color,
+        light_intensity: light.intensity,
+        ambient: light.ambient,
+        params: *params,
+        hybrid,
+        memory: UnitMemory::default(),
+    }
 }
 
 /// The MRI head as stored, or resampled to `dims` samples along its longest axis, and a name
@@ -270,7 +283,7 @@ fn cameras(prep: &Prepared, n: usize, degrees: f32) -> Vec<Camera> {
 /// Every unit count of `args` on every frame, with `piece_weight`.
 fn timed_runs(
     prep: &Prepared,
-    frames: &[CameraFrame],
+    cameras: &[Camera],
     light: &Light,
     params: &ShadowParams,
     args: &Config,
@@ -280,15 +293,15 @@ fn timed_runs(
     let unweighted = HybridParams { piece_weight: 0.0, ..hybrid };
     let source = prep.bricked();
     let mut runs = Vec::new();
-    for (fi, frame) in frames.iter().enumerate() {
+    for (fi, camera) in cameras.iter().enumerate() {
         // The balancer's ray-length cost of every light cell (without the piece term), to give
         // each unit its share of it.
-        let geom = SliceGeometry::new(source, &prep.classifier, frame, light, params)?;
+        let frame = camera.frame(args.size.0, args.size.1);
+        let geom = SliceGeometry::new(source, &prep.classifier, &frame, light, params)?;
         let costs = light_costs(source, &prep.visibility, &geom, &unweighted)?;
         for &n in &args.units {
-            let t =
-                time_units(source, &prep.visibility, &prep.classifier, frame, light, params, n, &hybrid, &args.network)
-                    .with_context(|| format!("frame {fi} on {n} units, piece weight {piece_weight}"))?;
+            let t = time_shadowed(prep, camera, args.size, &shadows_of(light, params, hybrid), n, &args.network)
+                .with_context(|| format!("frame {fi} on {n} units, piece weight {piece_weight}"))?;
             let points = t
                 .units
                 .iter()
@@ -458,7 +471,7 @@ fn summarise(runs: &[Run], units: &[usize]) -> Vec<Row> {
     for &w in &weights {
         for &n in units {
             let sel: Vec<&Run> = runs.iter().filter(|r| r.piece_weight == w && r.n == n).collect();
-            let med = |f: &dyn Fn(&UnitTiming) -> f64| median(sel.iter().map(|r| f(&r.timing)).collect());
+            let med = |f: &dyn Fn(&ShadowTiming) -> f64| median(sel.iter().map(|r| f(&r.timing)).collect());
             let region_change = (w != 0.0).then(|| {
                 sel.iter()
                     .filter_map(|r| {
@@ -491,7 +504,7 @@ fn summarise(runs: &[Run], units: &[usize]) -> Vec<Row> {
 
 /// The largest relative change of a unit's light-region area from `base` to `other` (the
 /// same frame and unit count).
-fn region_change(base: &UnitTiming, other: &UnitTiming) -> f64 {
+fn region_change(base: &ShadowTiming, other: &ShadowTiming) -> f64 {
     base.units
         .iter()
         .zip(&other.units)
@@ -528,7 +541,8 @@ fn piece_check(
     sizes: &[usize],
     repeats: usize,
 ) -> Result<(Vec<BrickRow>, Option<Fit>)> {
-    let frame = camera.frame(w.div_ceil(2), h.div_ceil(2));
+    let size = (w.div_ceil(2), h.div_ceil(2));
+    let shadows = shadows_of(light, params, HybridParams::default());
     let net = NetworkModel::gigabit();
     let preps = sizes
         .iter()
@@ -540,18 +554,8 @@ fn piece_check(
     let mut out: Vec<Option<BrickRow>> = sizes.iter().map(|_| None).collect();
     for _ in 0..repeats {
         for ((&bs, prep), row) in sizes.iter().zip(&preps).zip(&mut out) {
-            let t = time_units(
-                prep.bricked(),
-                &prep.visibility,
-                &prep.classifier,
-                &frame,
-                light,
-                params,
-                1,
-                &HybridParams::default(),
-                &net,
-            )
-            .with_context(|| format!("one unit at brick size {bs}"))?;
+            let t = time_shadowed(prep, camera, size, &shadows, 1, &net)
+                .with_context(|| format!("one unit at brick size {bs}"))?;
             let u = &t.units[0];
             eprintln!(
                 "culling off, brick size {bs:>3}: one unit {:.1} ms, {} pieces, {:.1} M samples",
@@ -888,8 +892,8 @@ fn images(
     let (plain, _) = render_shadowed(prep.bricked(), &prep.visibility, &prep.classifier, frame, light, &off)
         .context("the unshadowed sliced image")?;
     write_png(&at("shadows-unshadowed.png"), &plain)?;
-    let shadowed: &Image = &runs.iter().find(|r| r.frame == 0).context("no run of the first frame")?.timing.image;
-    write_png(&at("shadows-shadowed.png"), shadowed)?;
+    let shadowed = &runs.iter().find(|r| r.frame == 0).context("no run of the first frame")?.timing.image;
+    shadowed.save_png(at("shadows-shadowed.png"))?;
     Ok(())
 }
 

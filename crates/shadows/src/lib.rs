@@ -47,7 +47,6 @@
 //! [`Visibility`]: sortfirst_render::Visibility
 //! [`BrickedVolume`]: sortfirst_volume::BrickedVolume
 
-pub mod bench;
 pub mod composite;
 pub mod hybrid;
 pub mod light;
@@ -55,7 +54,6 @@ mod sampler;
 pub mod single;
 pub mod slicing;
 
-pub use bench::{time_units, UnitTiming};
 pub use hybrid::{
     frame_bytes as shadow_frame_bytes, frame_stages, light_costs, light_partition, render_shadowed_unit,
     render_shadowed_unit_cached, HybridParams, UnitFrame, UnitStats,

@@ -1,9 +1,9 @@
 use crate::common::{blobs, bounds, linear_extinction_tf, prepare};
-use sortfirst_comm::{run_sequential, run_threads, CommError, Communicator, NetworkModel};
+use sortfirst_comm::{run_sequential, run_threads, CommError, Communicator};
 use sortfirst_scene::Camera;
 use sortfirst_shadows::{
-    light_costs, render_shadowed, render_shadowed_unit, time_units, HybridParams, Light, ShadowError, ShadowParams,
-    SliceGeometry, UnitFrame,
+    light_costs, render_shadowed, render_shadowed_unit, HybridParams, Light, ShadowError, ShadowParams, SliceGeometry,
+    UnitFrame,
 };
 
 /// The N-unit image equals the one-unit image within 1/255 per channel, for N in
@@ -101,24 +101,4 @@ fn a_bad_peer_is_an_error() {
         render_shadowed_unit(comm, &bv, &vis, &cls, &frame, &light, &params, &HybridParams::default()).map(|_| ())
     });
     assert!(outcomes.iter().all(|o| o.result.is_err()));
-}
-
-/// The benchmark entry point runs and reports consistent timings.
-#[test]
-fn time_units_reports_render_and_frame_times() {
-    let vol = blobs(24);
-    let tf = linear_extinction_tf(0.7, 255.0, [1.0; 3]);
-    let (bv, cls, vis) = prepare(&vol, &tf, 8, 0.5);
-    let (lo, hi) = bounds(&bv);
-    let frame = Camera::looking_at_box(lo, hi, [0.0, -1.0, 0.2], [0.0, 0.0, 1.0], 30.0).frame(24, 24);
-    let params = ShadowParams { light_resolution: 32, slice_spacing: Some(1.0), shadows: true };
-    let light = Light::directional([0.2, 0.3, -1.0]);
-    for w in [0.0, 20.0] {
-        let hybrid = HybridParams { piece_weight: w, ..HybridParams::default() };
-        let t = time_units(&bv, &vis, &cls, &frame, &light, &params, 3, &hybrid, &NetworkModel::gigabit()).unwrap();
-        assert_eq!(t.units.len(), 3);
-        assert!(t.avg_render_ms <= t.max_render_ms && t.max_render_ms <= t.frame_ms);
-        assert_eq!(t.total_pieces, t.units.iter().map(|u| u.pieces).sum::<usize>());
-        assert_eq!((t.image.width, t.image.height), (24, 24));
-    }
 }
