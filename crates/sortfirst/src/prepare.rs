@@ -55,8 +55,11 @@ pub struct Prepared {
     pub load_time: Duration,
     /// Bricking (0 for a store).
     pub brick_time: Duration,
-    /// Classifying the bricks for the transfer function.
+    /// Classifying the bricks for the transfer function (the last time).
     pub classify_time: Duration,
+    /// How often the bricks were classified: 1 when prepared, one more for each
+    /// [`Prepared::reclassify`] (which never bricks again).
+    pub classifications: usize,
 }
 
 impl Prepared {
@@ -91,6 +94,7 @@ impl Prepared {
         self.classifier = classifier;
         self.visibility = visibility;
         self.classify_time = t.elapsed();
+        self.classifications += 1;
         Ok(())
     }
 }
@@ -209,6 +213,7 @@ fn classified(
         load_time: Duration::ZERO,
         brick_time,
         classify_time: t.elapsed(),
+        classifications: 1,
     })
 }
 

@@ -1,0 +1,156 @@
+"""Type stubs of the sortfirst package (the native module ``sortfirst._native``)."""
+
+from os import PathLike
+from typing import Any, Literal, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+StrPath = Union[str, PathLike[str]]
+Vec3 = Tuple[float, float, float]
+CameraLike = Union["Camera", Mapping[str, Any]]
+TransferFunctionLike = Union["TransferFunction", str, PathLike[str]]
+
+class Volume:
+    """A volume: samples on a regular grid, with spacing and origin in world units."""
+
+    def __init__(
+        self,
+        array: npt.ArrayLike,
+        spacing: Vec3 = (1.0, 1.0, 1.0),
+        origin: Vec3 = (0.0, 0.0, 0.0),
+        axes: Literal["zyx", "xyz"] = "zyx",
+    ) -> None:
+        """A volume from a 3-D uint8, uint16, int16 or float32 array whose axes are ``axes``
+        (first to last: "zyx", numpy's order with x fastest, or "xyz", nibabel's); ``spacing``
+        and ``origin`` in the same order. NaN or infinite samples raise ``ValueError``."""
+    @property
+    def dims(self) -> Tuple[int, int, int]:
+        """Samples along x, y, z."""
+    @property
+    def shape(self) -> Tuple[int, int, int]:
+        """``(z, y, x)``: the shape of ``to_numpy()``."""
+    @property
+    def spacing(self) -> Tuple[float, float, float]:
+        """World distance between samples along x, y, z."""
+    @property
+    def origin(self) -> Tuple[float, float, float]:
+        """World position of sample (0, 0, 0), in x, y, z."""
+    @property
+    def dtype(self) -> Literal["u8", "u16", "i16", "f32"]: ...
+    @property
+    def value_scale(self) -> Tuple[float, float]:
+        """``(slope, intercept)`` from stored values to data units."""
+    @property
+    def is_store(self) -> bool:
+        """Whether the samples are a brick store, read brick by brick."""
+    @property
+    def bounds(self) -> Tuple[Vec3, Vec3]:
+        """The world box from the first to the last sample."""
+    def to_numpy(self) -> np.ndarray:
+        """The samples as a new ``(z, y, x)`` array (not for a brick store)."""
+
+def open(path: StrPath) -> Volume:
+    """Opens a volume file (NIfTI, NRRD, MetaImage, VTK, raw + sidecar) or a brick store."""
+
+class TransferFunction:
+    """Colour and opacity nodes over data values, in ParaView's conventions."""
+
+    @staticmethod
+    def from_preset(name: str) -> TransferFunction:
+        """A built-in preset (``TransferFunction.presets()``)."""
+    @staticmethod
+    def from_file(path: StrPath, name: Optional[str] = None) -> TransferFunction:
+        """The preset ``name`` (default: the first) of a ParaView preset JSON file."""
+    @staticmethod
+    def from_points(
+        rgb_points: Sequence[float],
+        points: Sequence[float],
+        color_space: Literal["RGB", "HSV", "Lab", "Diverging"] = "RGB",
+        name: str = "",
+    ) -> TransferFunction:
+        """ParaView's flat lists: ``x, r, g, b, ...`` and ``x, opacity, midpoint, sharpness, ...``."""
+    @staticmethod
+    def presets() -> list[str]: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def rgb_points(self) -> list[float]: ...
+    @property
+    def points(self) -> list[float]: ...
+    @property
+    def x_range(self) -> Tuple[float, float]: ...
+    def rescaled(self, src: Tuple[float, float], dst: Tuple[float, float]) -> TransferFunction:
+        """The same function with its nodes moved from the data range ``src`` to ``dst``."""
+
+class Camera:
+    """VTK's camera: position, focal point, view up, vertical view angle (degrees)."""
+
+    position: Vec3
+    focal_point: Vec3
+    view_up: Vec3
+    view_angle: float
+    parallel_projection: bool
+    parallel_scale: float
+    def __init__(
+        self,
+        position: Vec3,
+        focal_point: Vec3,
+        view_up: Vec3 = (0.0, 0.0, 1.0),
+        view_angle: float = 30.0,
+        parallel_projection: bool = False,
+        parallel_scale: float = 1.0,
+    ) -> None: ...
+    @staticmethod
+    def from_dict(value: Mapping[str, Any]) -> Camera: ...
+    @staticmethod
+    def from_file(path: StrPath) -> Camera: ...
+    def to_dict(self) -> dict[str, Any]: ...
+    def to_json(self) -> str: ...
+    @property
+    def distance(self) -> float: ...
+    def azimuth(self, degrees: float) -> Camera: ...
+    def elevation(self, degrees: float) -> Camera: ...
+    def roll(self, degrees: float) -> Camera: ...
+    def dolly(self, factor: float) -> Camera: ...
+    def zoom(self, factor: float) -> Camera: ...
+    def pan(self, dx: float, dy: float) -> Camera: ...
+
+class Renderer:
+    """A volume bricked once, rendered for any camera and size."""
+
+    tf: TransferFunctionLike
+    shade: bool
+    ert: float
+    background: Vec3
+    def __init__(
+        self,
+        volume: Volume,
+        tf: Optional[TransferFunctionLike] = None,
+        *,
+        units: int = 1,
+        cluster: Literal["threads", "sequential"] = "threads",
+        distribution: Optional[Literal["single", "sort-first", "sort-last", "shadows"]] = None,
+        balance: Optional[Literal["cost", "performance", "static"]] = None,
+        shade: bool = False,
+        ert: Optional[float] = None,
+        background: Vec3 = (0.0, 0.0, 0.0),
+        brick_size: int = 32,
+        sample_distance: Optional[float] = None,
+        unit_distance: Optional[float] = None,
+        culling: bool = True,
+        unit_memory: Optional[Union[int, str]] = None,
+    ) -> None: ...
+    def render(self, camera: Optional[CameraLike] = None, size: Tuple[int, int] = (512, 512)) -> npt.NDArray[np.uint8]:
+        """A ``(height, width, 4)`` uint8 RGBA image of ``camera`` (default: ``default_camera()``)."""
+    def default_camera(self) -> Camera: ...
+    @property
+    def distribution(self) -> str: ...
+    @property
+    def units(self) -> int: ...
+    @property
+    def prepare_stats(self) -> dict[str, Any]: ...
+    @property
+    def last_stats(self) -> Optional[dict[str, Any]]: ...
