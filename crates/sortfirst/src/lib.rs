@@ -57,8 +57,8 @@ pub use prepare::{PrepareOptions, Prepared, DEFAULT_BRICK_SIZE};
 pub use renderer::{Options, Renderer};
 pub use rgba_image::{rgb_of, write_png_rgb, RgbaImage};
 pub use run::{
-    run_frames, CacheChoice, Distribution, Frame, Report, ShadowReport, Shadows, SingleReport, SortFirst, SortLast,
-    UnitMemory, Units, View,
+    run_frames, run_frames_kept, CacheChoice, Distribution, Frame, KeptUnits, Report, ShadowReport, Shadows,
+    SingleReport, SortFirst, SortLast, UnitMemory, Units, View,
 };
 
 pub use sortfirst_balance::Balancer;

@@ -4,7 +4,7 @@
 use crate::error::{Error, SinkError};
 use crate::prepare::{self, default_camera, PrepareOptions, Prepared};
 use crate::rgba_image::RgbaImage;
-use crate::run::{run_frames, Distribution, Frame, Report, SortFirst, Units, View};
+use crate::run::{run_frames_kept, Distribution, Frame, KeptUnits, Report, SortFirst, Units, View};
 use sortfirst_cluster::Backend;
 use sortfirst_render::RenderParams;
 use sortfirst_scene::{Camera, TransferFunction};
@@ -55,6 +55,8 @@ pub struct Renderer {
     tf: TransferFunction,
     options: Options,
     last: Option<Report>,
+    /// The units' states (partitions, brick caches) from the last call.
+    kept: KeptUnits,
 }
 
 impl Renderer {
@@ -68,13 +70,13 @@ impl Renderer {
             options.distribution = Distribution::SortFirst(SortFirst::default());
             options.units = Units::new(Backend::Threads, 1);
         }
-        Ok(Self { prepared, tf, options, last: None })
+        Ok(Self { prepared, tf, options, last: None, kept: KeptUnits::default() })
     }
 
     /// Bricks a volume already in memory.
     pub fn from_volume(volume: &Volume, tf: TransferFunction, options: Options) -> Result<Self, Error> {
         let prepared = prepare::prepare(volume, &tf, &options.prepare)?;
-        Ok(Self { prepared, tf, options, last: None })
+        Ok(Self { prepared, tf, options, last: None, kept: KeptUnits::default() })
     }
 
     /// The volume's dims, spacing, origin and value scale.
@@ -136,8 +138,9 @@ impl Renderer {
     }
 
     /// Renders `cameras` in order at `width` × `height` pixels; `sink` receives each frame
-    /// (under MPI at rank 0 only). Sort-first units keep their brick caches and partitions
-    /// from frame to frame within one call.
+    /// (under MPI at rank 0 only). Units keep their brick caches and partitions from frame to
+    /// frame, and from call to call while the size, the options and the transfer function
+    /// stay the same.
     pub fn render_frames(
         &mut self,
         cameras: &[Camera],
@@ -147,7 +150,8 @@ impl Renderer {
     ) -> Result<(), Error> {
         let view = View { width, height, params: self.options.params };
         let mut last = None;
-        run_frames(&self.prepared, &view, cameras, &self.options.distribution, self.options.units, |frame| {
+        let (distribution, units) = (&self.options.distribution, self.options.units);
+        run_frames_kept(&self.prepared, &view, cameras, distribution, units, &mut self.kept, |frame| {
             last = Some(frame.report.clone());
             sink(frame)
         })?;

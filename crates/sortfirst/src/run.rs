@@ -303,13 +303,110 @@ pub fn run_frames(
     units: Units,
     sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
 ) -> Result<(), Error> {
+    run_frames_kept(prep, view, cameras, distribution, units, &mut KeptUnits::default(), sink)
+}
+
+/// [`run_frames`], with each unit's state (partition, last render time, brick cache) taken
+/// from `kept` when its last call rendered the same prepared classification, image size,
+/// distribution and units, and left there for the next call: a caller rendering one frame
+/// per call (a viewer, a script) keeps its caches and its balancing from call to call.
+pub fn run_frames_kept(
+    prep: &Prepared,
+    view: &View,
+    cameras: &[Camera],
+    distribution: &Distribution,
+    units: Units,
+    kept: &mut KeptUnits,
+    sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
+) -> Result<(), Error> {
     sortfirst_cluster::check_units(units.backend, units.count, view.width * view.height)
         .map_err(|e| Error::Unsupported(e.to_string()))?;
-    match distribution {
+    let key = KeptKey {
+        classifications: prep.classifications,
+        size: (view.width, view.height),
+        distribution: distribution.clone(),
+        units,
+    };
+    if kept.key.as_ref() != Some(&key) {
+        *kept = KeptUnits { key: Some(key), states: KeptStates::None };
+    }
+    let here = units.here();
+    let result = match distribution {
         Distribution::Single => run_single(prep, view, cameras, sink),
-        Distribution::SortFirst(s) => run_sort_first(prep, view, cameras, s, units, sink),
-        Distribution::SortLast(s) => run_sort_last(prep, view, cameras, s, units, sink),
-        Distribution::Shadows(s) => run_shadowed(prep, view, cameras, s, units, sink),
+        Distribution::SortFirst(s) => run_sort_first(prep, view, cameras, s, units, kept.states.sort_first(here), sink),
+        Distribution::SortLast(s) => run_sort_last(prep, view, cameras, s, units, kept.states.sort_last(here), sink),
+        Distribution::Shadows(s) => run_shadowed(prep, view, cameras, s, units, kept.states.shadows(here), sink),
+    };
+    if result.is_err() {
+        // Units that failed kept nothing; the others' states must not meet fresh ones (every
+        // unit computes the same partition from the same previous one).
+        *kept = KeptUnits::default();
+    }
+    result
+}
+
+/// Unit states kept between calls of [`run_frames_kept`] (empty: every unit starts afresh).
+#[derive(Default)]
+pub struct KeptUnits {
+    key: Option<KeptKey>,
+    states: KeptStates,
+}
+
+/// What the kept states were made for.
+#[derive(PartialEq)]
+struct KeptKey {
+    classifications: usize,
+    size: (usize, usize),
+    distribution: Distribution,
+    units: Units,
+}
+
+/// One slot per unit of this process, each taken by its unit at the start of a call and put
+/// back at its end.
+type Slots<S> = Mutex<Vec<Option<S>>>;
+
+#[derive(Default)]
+enum KeptStates {
+    #[default]
+    None,
+    SortFirst(Slots<UnitState>),
+    SortLast(Slots<SortLastState>),
+    Shadows(Slots<Option<SourceCache>>),
+}
+
+fn slots<S>(n: usize) -> Slots<S> {
+    Mutex::new((0..n).map(|_| None).collect())
+}
+
+impl KeptStates {
+    fn sort_first(&mut self, n: usize) -> &Slots<UnitState> {
+        if !matches!(self, KeptStates::SortFirst(_)) {
+            *self = KeptStates::SortFirst(slots(n));
+        }
+        match self {
+            KeptStates::SortFirst(s) => s,
+            _ => unreachable!("set above"),
+        }
+    }
+
+    fn sort_last(&mut self, n: usize) -> &Slots<SortLastState> {
+        if !matches!(self, KeptStates::SortLast(_)) {
+            *self = KeptStates::SortLast(slots(n));
+        }
+        match self {
+            KeptStates::SortLast(s) => s,
+            _ => unreachable!("set above"),
+        }
+    }
+
+    fn shadows(&mut self, n: usize) -> &Slots<Option<SourceCache>> {
+        if !matches!(self, KeptStates::Shadows(_)) {
+            *self = KeptStates::Shadows(slots(n));
+        }
+        match self {
+            KeptStates::Shadows(s) => s,
+            _ => unreachable!("set above"),
+        }
     }
 }
 
@@ -356,6 +453,7 @@ fn run_sort_first(
     cameras: &[Camera],
     s: &SortFirst,
     units: Units,
+    kept: &Slots<UnitState>,
     sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
 ) -> Result<(), Error> {
     let (width, height) = (view.width, view.height);
@@ -388,7 +486,7 @@ fn run_sort_first(
         }
         Ok(Some(Rendered { rgba: out.image, report: Report::SortFirst(out.report), partition: Some(out.partition) }))
     };
-    on_units(units, "sort-first", view, cameras, start, frame, sink)
+    on_units(units, "sort-first", view, cameras, kept, start, frame, sink)
 }
 
 /// The display unit's share of a frame on units.
@@ -398,20 +496,29 @@ struct Rendered {
     partition: Option<Partition>,
 }
 
-/// Runs `cameras` on `units`: each unit starts its state with `start`, then renders each
-/// camera with `frame`, which gives the image at the display unit; `sink` receives them.
-fn on_units<S>(
+/// Runs `cameras` on `units`: each unit takes its state from its slot of `kept` or starts one
+/// with `start`, renders each camera with `frame`, which gives the image at the display unit
+/// (`sink` receives them), and puts its state back when every frame succeeded.
+#[allow(clippy::too_many_arguments)]
+fn on_units<S: Send>(
     units: Units,
     what: &'static str,
     view: &View,
     cameras: &[Camera],
+    kept: &Slots<S>,
     start: impl Fn(&dyn Communicator) -> Result<S, ClusterError> + Sync,
     frame: impl Fn(&dyn Communicator, &mut S, &Camera) -> Result<Option<Rendered>, ClusterError> + Sync,
     sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
 ) -> Result<(), Error> {
     let sink = Mutex::new(sink);
+    // Under MPI this process holds one unit, whatever its rank.
+    let slot = |comm: &dyn Communicator| if units.backend == Backend::Mpi { 0 } else { comm.rank() };
     run_units(units.backend, units.count, |comm| {
-        let mut state = start(comm)?;
+        let taken = kept.lock().expect("kept states lock")[slot(comm)].take();
+        let mut state = match taken {
+            Some(state) => state,
+            None => start(comm)?,
+        };
         for (index, camera) in cameras.iter().enumerate() {
             if let Some(r) = frame(comm, &mut state, camera)? {
                 let (width, height) = (view.width, view.height);
@@ -420,6 +527,7 @@ fn on_units<S>(
                 (*sink)(frame).map_err(|e| ClusterError::Sink(e.to_string()))?;
             }
         }
+        kept.lock().expect("kept states lock")[slot(comm)] = Some(state);
         Ok(())
     })
     .map_err(|source| Error::Units { what, units: units.count, backend: units.backend, source: source.into() })
@@ -460,6 +568,7 @@ fn run_sort_last(
     cameras: &[Camera],
     s: &SortLast,
     units: Units,
+    kept: &Slots<SortLastState>,
     sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
 ) -> Result<(), Error> {
     let (width, height) = (view.width, view.height);
@@ -486,7 +595,7 @@ fn run_sort_last(
         let out = render_frame_sort_last(comm, &scene, state, camera, opts).map_err(sort_last_error)?;
         Ok(out.map(|out| Rendered { rgba: out.image, report: Report::SortLast(out.report), partition: None }))
     };
-    on_units(units, "sort-last", view, cameras, start, frame, sink)
+    on_units(units, "sort-last", view, cameras, kept, start, frame, sink)
 }
 
 fn sort_last_error(e: SortLastError) -> ClusterError {
@@ -502,6 +611,7 @@ fn run_shadowed(
     cameras: &[Camera],
     s: &Shadows,
     units: Units,
+    kept: &Slots<Option<SourceCache>>,
     sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
 ) -> Result<(), Error> {
     if view.params.shading.is_some() {
@@ -537,7 +647,7 @@ fn run_shadowed(
         let rgba = over_background(&image, view.params.background);
         Ok(Some(Rendered { rgba, report: Report::Shadows(report), partition: None }))
     };
-    on_units(units, "shadows", view, cameras, start, frame, sink)
+    on_units(units, "shadows", view, cameras, kept, start, frame, sink)
 }
 
 /// The shadowed image (premultiplied, transparent where no volume is) over `background`, as

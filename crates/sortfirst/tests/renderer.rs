@@ -150,3 +150,53 @@ fn transfer_functions_from_lists_are_checked_as_files_are() {
         TransferFunction::from_points("bad", ColorSpace::Rgb, &[0.0, 0.0, 0.0], &[0.0, 0.0, 0.5, 0.0]).unwrap_err();
     assert!(err.to_string().contains("RGBPoints"), "{err}");
 }
+
+/// The region and bricks loaded of each unit of a sort-first frame.
+fn regions_and_loads(r: &Renderer) -> (Vec<[usize; 4]>, usize) {
+    let Some(Report::SortFirst(rep)) = r.last_report() else { panic!("a sort-first report") };
+    (rep.units.iter().map(|u| u.region).collect(), rep.units.iter().map(|u| u.bricks_loaded).sum())
+}
+
+#[test]
+fn units_keep_their_partitions_and_caches_from_call_to_call() {
+    let vol = volume();
+    let camera = Renderer::from_volume(&vol, tf("ct-bone"), Options::default()).unwrap().default_camera();
+    let want = Renderer::from_volume(&vol, tf("ct-bone"), Options::default()).unwrap().render(&camera, 64, 48).unwrap();
+    // Performance balancing splits by the previous frame's times: the first frame of a run is
+    // the uniform split, the next one moves it, also when the next frame is the next call.
+    let mut options = with(Distribution::SortFirst(Default::default()), Backend::Sequential, 4);
+    if let Distribution::SortFirst(s) = &mut options.distribution {
+        s.frame.balancer = sortfirst::Balancer::Performance;
+    }
+    let mut r = Renderer::from_volume(&vol, tf("ct-bone"), options).unwrap();
+    assert_eq!(r.render(&camera, 64, 48).unwrap(), want);
+    let (uniform, _) = regions_and_loads(&r);
+    assert_eq!(r.render(&camera, 64, 48).unwrap(), want);
+    let (balanced, _) = regions_and_loads(&r);
+    assert_ne!(balanced, uniform, "the second call balances by the first call's times");
+    // Another size starts afresh (the uniform split of that size).
+    r.render(&camera, 32, 24).unwrap();
+    let mut fresh = Renderer::from_volume(&vol, tf("ct-bone"), r.options().clone()).unwrap();
+    fresh.render(&camera, 32, 24).unwrap();
+    assert_eq!(regions_and_loads(&r).0, regions_and_loads(&fresh).0);
+
+    // A store's units keep their caches: the same view again loads no brick.
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("v.zarr");
+    sortfirst::store::convert_volume(&vol, &store, 16, Default::default(), &mut |_, _| {}).unwrap();
+    let mut r =
+        Renderer::open(&store, tf("ct-bone"), with(Distribution::SortFirst(Default::default()), Backend::Threads, 3))
+            .unwrap();
+    let first = r.render(&camera, 45, 33).unwrap();
+    let loads = regions_and_loads(&r).1;
+    assert!(loads >= 8, "the first frame loads its bricks ({loads})");
+    assert_eq!(r.render(&camera, 45, 33).unwrap(), first);
+    // (A brick precached ahead during the first call may still arrive during the second.)
+    let again = regions_and_loads(&r).1;
+    assert!(again * 4 <= loads, "the second call finds them in the units' caches: {again} loads after {loads}");
+    // A new transfer function classifies again, and the units start afresh with it.
+    r.set_transfer_function(tf("ct-skin")).unwrap();
+    let skin = r.render(&camera, 45, 33).unwrap();
+    let mut fresh = Renderer::open(&store, tf("ct-skin"), r.options().clone()).unwrap();
+    assert_eq!(skin, fresh.render(&camera, 45, 33).unwrap());
+}
