@@ -22,7 +22,9 @@ pub struct Classifier {
     /// `visible_prefix[e]` = number of entries before `e` with non-zero opacity.
     visible_prefix: Vec<u32>,
     /// The entries with non-zero opacity when they are one interval `[first, last]` (as most
-    /// transfer functions make them): a sample's visibility is then two comparisons.
+    /// transfer functions make them): a sample's visibility is then two comparisons (in the
+    /// x86-64 SIMD kernel).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     visible_interval: Option<(u32, u32)>,
     bins: BinMask,
     sample_distance: f32,

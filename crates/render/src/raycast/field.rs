@@ -16,7 +16,8 @@ pub(super) struct FieldGeometry {
     pub(super) max_cell: [usize; 3],
     pub(super) lim: Vec3,
     /// Whether voxel offsets (and so extents) fit `i32` lanes: any brick under 2^31 stored
-    /// voxels.
+    /// voxels (the x86-64 SIMD kernel's gathers).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     pub(super) offsets_fit_i32: bool,
 }
 
