@@ -3,6 +3,7 @@
 
 use crate::errors::{from_chain, value_error};
 use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyModule};
 use sortfirst::scene::ColorSpace;
 use sortfirst::TransferFunction;
 use std::path::{Path, PathBuf};
@@ -43,6 +44,13 @@ impl PyTransferFunction {
         })?;
         let tf = TransferFunction::from_points(name, space, &rgb_points, &points).map_err(|e| from_chain(&e))?;
         Ok(Self { tf })
+    }
+
+    /// A preset as a dict, as ParaView's JSON holds it (`RGBPoints`, `Points`, optional
+    /// `ColorSpace` and `Name`).
+    #[staticmethod]
+    fn from_dict(value: &Bound<'_, PyDict>) -> PyResult<Self> {
+        transfer_function(value.as_any()).map(|tf| Self { tf })
     }
 
     /// The names of the built-in presets.
@@ -96,15 +104,20 @@ impl PyTransferFunction {
     }
 }
 
-/// A transfer function argument: a `TransferFunction`, a built-in preset name, or the path of
-/// a ParaView preset file (the command line's `--tf`).
+/// A transfer function argument: a `TransferFunction`, a built-in preset name, the path of a
+/// ParaView preset file (the command line's `--tf`), or a preset as a dict (`RGBPoints`,
+/// `Points`, optional `ColorSpace`, `Name`: what ParaView's JSON holds).
 pub fn transfer_function(arg: &Bound<'_, PyAny>) -> PyResult<TransferFunction> {
     if let Ok(tf) = arg.cast::<PyTransferFunction>() {
         return Ok(tf.get().tf.clone());
     }
+    if arg.is_instance_of::<PyDict>() {
+        let json: String = PyModule::import(arg.py(), "json")?.call_method1("dumps", (arg,))?.extract()?;
+        return TransferFunction::from_json_str(&json, None, Path::new("tf")).map_err(|e| from_chain(&e));
+    }
     let text: PathBuf = arg.extract().map_err(|_| {
         value_error(format!(
-            "tf: expected a TransferFunction, a preset name or a preset file, got {}",
+            "tf: expected a TransferFunction, a preset name, a preset file or a preset dict, got {}",
             arg.get_type().name().map(|n| n.to_string()).unwrap_or_default()
         ))
     })?;

@@ -32,6 +32,24 @@ def test_a_new_transfer_function_classifies_the_same_bricks():
     assert np.array_equal(cloud, sf.Renderer(vol, tf="cloud", units=2).render(size=(64, 64)))
 
 
+def test_transfer_functions_from_dicts_lists_and_files(tmp_path):
+    ramp = {"Name": "ramp", "ColorSpace": "RGB", "RGBPoints": [0, 0, 0, 0, 255, 1, 0.5, 0.2], "Points": [30, 0, 0.5, 0, 255, 0.6, 0.5, 0]}
+    by_dict = sf.TransferFunction.from_dict(ramp)
+    by_lists = sf.TransferFunction.from_points(ramp["RGBPoints"], ramp["Points"], name="ramp")
+    path = tmp_path / "ramp.json"
+    path.write_text(__import__("json").dumps([ramp]))
+    by_file = sf.TransferFunction.from_file(path)
+    assert by_dict == by_lists == by_file and by_dict.points == ramp["Points"]
+    vol = sf.Volume(ball())
+    images = [sf.Renderer(vol, tf=t).render(size=(40, 40)) for t in (ramp, by_lists, str(path))]
+    assert all(np.array_equal(images[0], im) for im in images)
+    r = sf.Renderer(vol)
+    r.tf = ramp
+    assert np.array_equal(r.render(size=(40, 40)), images[0])
+    with pytest.raises(ValueError, match="RGBPoints"):
+        sf.Renderer(vol, tf={"Points": [0, 0, 0.5, 0]})
+
+
 def test_last_stats_has_stages_and_units():
     r = sf.Renderer(sf.Volume(ball()), units=3)
     assert r.last_stats is None

@@ -11,7 +11,7 @@ __version__: str
 StrPath = Union[str, PathLike[str]]
 Vec3 = Tuple[float, float, float]
 CameraLike = Union["Camera", Mapping[str, Any]]
-TransferFunctionLike = Union["TransferFunction", str, PathLike[str]]
+TransferFunctionLike = Union["TransferFunction", str, PathLike[str], Mapping[str, Any]]
 
 class Volume:
     """A volume: samples on a regular grid, with spacing and origin in world units."""
@@ -72,6 +72,9 @@ class TransferFunction:
         name: str = "",
     ) -> TransferFunction:
         """ParaView's flat lists: ``x, r, g, b, ...`` and ``x, opacity, midpoint, sharpness, ...``."""
+    @staticmethod
+    def from_dict(value: Mapping[str, Any]) -> TransferFunction:
+        """A preset as ParaView's JSON holds it: ``RGBPoints``, ``Points``, optional ``ColorSpace``, ``Name``."""
     @staticmethod
     def presets() -> list[str]: ...
     @property
