@@ -19,9 +19,7 @@ use sortfirst_shadows::{
     frame_stages, render_shadowed_unit, render_shadowed_unit_cached, HybridParams, Light, LightKind, ShadowError,
     ShadowParams, UnitStats,
 };
-use sortfirst_sortlast::{
-    render_frame_sort_last, SortLastError, SortLastOptions, SortLastReport, SortLastScene, SortLastState,
-};
+use sortfirst_sortlast::{render_frame_sort_last, SortLastError, SortLastOptions, SortLastReport, SortLastState};
 use sortfirst_volume::memory::human_bytes;
 use std::sync::Mutex;
 use std::time::Instant;
@@ -457,14 +455,7 @@ fn run_sort_first(
     sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
 ) -> Result<(), Error> {
     let (width, height) = (view.width, view.height);
-    let scene = Scene {
-        volume: &prep.source,
-        visibility: &prep.visibility,
-        classifier: &prep.classifier,
-        params: view.params,
-        width,
-        height,
-    };
+    let scene = scene(prep, view);
     if s.frame.occlusion_chunks == Some(0) {
         return Err(Error::Setting { name: "occlusion culling chunks", message: "0: must be at least 1".into() });
     }
@@ -487,6 +478,18 @@ fn run_sort_first(
         Ok(Some(Rendered { rgba: out.image, report: Report::SortFirst(out.report), partition: Some(out.partition) }))
     };
     on_units(units, "sort-first", view, cameras, kept, start, frame, sink)
+}
+
+/// What every unit of a frame of `view` renders.
+fn scene<'a>(prep: &'a Prepared, view: &View) -> Scene<'a> {
+    Scene {
+        volume: &prep.source,
+        visibility: &prep.visibility,
+        classifier: &prep.classifier,
+        params: view.params,
+        width: view.width,
+        height: view.height,
+    }
 }
 
 /// The display unit's share of a frame on units.
@@ -573,14 +576,7 @@ fn run_sort_last(
 ) -> Result<(), Error> {
     let (width, height) = (view.width, view.height);
     let opts = &s.options;
-    let scene = SortLastScene {
-        volume: &prep.source,
-        visibility: &prep.visibility,
-        classifier: &prep.classifier,
-        params: view.params,
-        width,
-        height,
-    };
+    let scene = scene(prep, view);
     let cache = cache_config(prep, s.memory.unit_memory, Policy::Lru, s.memory.loader_threads, units.count)?;
     let bytes = sortfirst_sortlast::sort_last_frame_bytes(width, height, units.here(), cache.is_some());
     check_frame_memory(view, units.count, "sort-last", bytes)?;

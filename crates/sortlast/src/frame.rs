@@ -21,30 +21,21 @@ use crate::unit::{content_box, restrict};
 use crate::wire;
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
-use sortfirst_cache::{CacheConfig, CacheRecord, FrameRequest, FrameStats, Resident, SourceCache, VolumeSource};
+use sortfirst_cache::{CacheConfig, CacheRecord, FrameRequest, FrameStats, Resident, SourceCache};
+/// What every unit renders (sort-first's scene): the volume, its classification, the render
+/// parameters and the image size. Sort-last units render over black; the background is
+/// composited once, behind the assembled image.
+pub use sortfirst_cluster::Scene;
 use sortfirst_comm::Communicator;
 use sortfirst_composite::{gather_records, GatherError, Rect, Rgba};
 use sortfirst_render::frustum::{screen_footprint, sort_front_to_back};
-use sortfirst_render::{render_pass, render_region, Classifier, RegionRays, RenderParams, RenderStats, Visibility};
+use sortfirst_render::{render_pass, render_region, RegionRays, RenderParams, RenderStats, Visibility};
 use sortfirst_scene::camera::CameraFrame;
 use sortfirst_scene::Camera;
 use sortfirst_volume::BrickSource;
 use std::fmt;
 use std::str::FromStr;
 use std::time::Instant;
-
-/// What every unit renders: the same volume, classification and settings.
-#[derive(Clone, Copy)]
-pub struct SortLastScene<'a> {
-    /// The bricks: in memory, or a brick store read through each unit's cache.
-    pub volume: &'a VolumeSource,
-    pub visibility: &'a Visibility,
-    pub classifier: &'a Classifier,
-    /// `background` is applied once, after compositing; the units render over black.
-    pub params: RenderParams,
-    pub width: usize,
-    pub height: usize,
-}
 
 /// How the partial images are composited.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -109,7 +100,7 @@ const MAX_PASSES: usize = 16;
 impl SortLastState {
     /// The distribution of `scene` among `n_units` units, for unit `rank`, its bricks borrowed
     /// from the volume in memory (a brick store needs [`SortLastState::with_cache`]).
-    pub fn new(scene: &SortLastScene, n_units: usize, rank: usize) -> Result<Self, SortLastError> {
+    pub fn new(scene: &Scene, n_units: usize, rank: usize) -> Result<Self, SortLastError> {
         if scene.volume.in_memory().is_none() {
             return Err(SortLastError::Config(format!(
                 "{} is read brick by brick through a cache: give the units a memory budget (--unit-memory)",
@@ -121,12 +112,7 @@ impl SortLastState {
 
     /// [`SortLastState::new`], the unit's region loaded through a brick cache of `config` (its
     /// budget: the bytes the unit may hold; LRU suffices, the region being static).
-    pub fn with_cache(
-        scene: &SortLastScene,
-        n_units: usize,
-        rank: usize,
-        config: CacheConfig,
-    ) -> Result<Self, SortLastError> {
+    pub fn with_cache(scene: &Scene, n_units: usize, rank: usize, config: CacheConfig) -> Result<Self, SortLastError> {
         let largest = scene.volume.largest_brick_bytes();
         if config.budget.get() < largest {
             return Err(SortLastError::Config(format!(
@@ -138,7 +124,7 @@ impl SortLastState {
         Ok(Self { cache: Some(scene.volume.cache(config)), ..state })
     }
 
-    fn build(scene: &SortLastScene, n_units: usize, rank: usize) -> Result<Self, SortLastError> {
+    fn build(scene: &Scene, n_units: usize, rank: usize) -> Result<Self, SortLastError> {
         let volume = scene.volume;
         let grid = volume.grid();
         let vis = scene.visibility;
@@ -218,7 +204,7 @@ pub fn frame_bytes(width: usize, height: usize, units_here: usize, resumable: bo
 /// Renders one sort-last frame on this unit; returns `Some` on rank 0, `None` elsewhere.
 pub fn render_frame_sort_last(
     comm: &dyn Communicator,
-    scene: &SortLastScene,
+    scene: &Scene,
     state: &mut SortLastState,
     camera: &Camera,
     opts: &SortLastOptions,
@@ -327,7 +313,7 @@ pub fn render_frame_sort_last(
 /// fit), then any brick a ray still waits for (none, for a front-to-back order). Each ray carries
 /// its state between passes, so the pixels equal [`render_region`]'s bit for bit.
 fn render_cached(
-    scene: &SortLastScene,
+    scene: &Scene,
     vis: &Visibility,
     held: &[usize],
     cache: &mut SourceCache,

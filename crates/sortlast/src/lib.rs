@@ -30,8 +30,8 @@ mod wire;
 pub use composite::{binary_swap, direct_send, Composited, Layout, Partial};
 pub use error::{SortLastError, UnknownMethod};
 pub use frame::{
-    frame_bytes as sort_last_frame_bytes, render_frame_sort_last, CompositeMethod, SortLastOptions, SortLastOutput,
-    SortLastScene, SortLastState,
+    frame_bytes as sort_last_frame_bytes, render_frame_sort_last, CompositeMethod, Scene, SortLastOptions,
+    SortLastOutput, SortLastState,
 };
 pub use kd::{brick_work, swap_groups, BrickBox, KdTree, Viewpoint};
 pub use stats::{SortLastReport, SortLastUnitStats};

@@ -24,7 +24,7 @@ use sortfirst_fuzz::{escape, fuzz, Outcome};
 use sortfirst_render::{Classifier, RenderParams, Visibility};
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_sortlast::{
-    render_frame_sort_last, CompositeMethod, SortLastError, SortLastOptions, SortLastScene, SortLastState,
+    render_frame_sort_last, CompositeMethod, Scene, SortLastError, SortLastOptions, SortLastState,
 };
 use sortfirst_volume::generate::{self, GeneratorKind};
 use sortfirst_volume::{BrickedVolume, ScalarType};
@@ -138,7 +138,7 @@ fn frame(
     target: Option<usize>,
     mutations: &[Mutation],
 ) -> (Vec<Result<usize, UnitError<SortLastError>>>, Vec<usize>, Option<Vec<u8>>) {
-    let scene = SortLastScene {
+    let scene = Scene {
         volume: &fx.src,
         visibility: &fx.vis,
         classifier: &fx.cls,

@@ -15,8 +15,7 @@ use sortfirst_comm::{run_sequential, run_threads, Communicator, NetworkModel, Un
 use sortfirst_render::{render, Classifier, RenderParams, Shading, Visibility};
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_sortlast::{
-    render_frame_sort_last, CompositeMethod, SortLastError, SortLastOptions, SortLastOutput, SortLastScene,
-    SortLastState,
+    render_frame_sort_last, CompositeMethod, Scene, SortLastError, SortLastOptions, SortLastOutput, SortLastState,
 };
 use sortfirst_volume::generate::{self, GeneratorKind};
 use sortfirst_volume::{BrickedVolume, ScalarType, Volume};
@@ -69,13 +68,7 @@ fn run<T: Send>(
 }
 
 /// Rank 0's outputs of one run of `cams` on `n` units.
-fn sort_last(
-    scene: &SortLastScene,
-    cams: &[Camera],
-    n: usize,
-    opts: SortLastOptions,
-    sequential: bool,
-) -> Vec<SortLastOutput> {
+fn sort_last(scene: &Scene, cams: &[Camera], n: usize, opts: SortLastOptions, sequential: bool) -> Vec<SortLastOutput> {
     let outcomes = run(sequential, n, |comm| {
         let mut state = SortLastState::new(scene, comm.size(), comm.rank())?;
         let mut out = Vec::new();
@@ -99,8 +92,7 @@ fn max_diff(a: &[u8], b: &[u8]) -> f32 {
 /// Every configuration against the single-process image, within `tol`.
 fn check_all(fx: &Fixture, params: RenderParams, tol: f32) {
     let (w, h) = (64, 48);
-    let scene =
-        SortLastScene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
+    let scene = Scene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
     for parallel in [false, true] {
         let cams = cameras(&fx.vol, parallel);
         let want: Vec<Vec<u8>> =
@@ -155,8 +147,7 @@ fn binary_swap_equals_direct_send() {
     let fx = fixture(GeneratorKind::SheppLogan, [48, 48, 48], 8);
     let (w, h) = (64, 48);
     let params = RenderParams { ert_threshold: 1.0, ..Default::default() };
-    let scene =
-        SortLastScene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
+    let scene = Scene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
     let cams = cameras(&fx.vol, false);
     for n in UNITS {
         let ds = sort_last(&scene, &cams, n, SortLastOptions { method: CompositeMethod::DirectSend, rle: true }, false);
@@ -172,8 +163,7 @@ fn the_background_is_applied_once() {
     let fx = fixture(GeneratorKind::SheppLogan, [48, 48, 48], 16);
     let (w, h) = (64, 48);
     let params = RenderParams { ert_threshold: 1.0, background: [0.2, 0.5, 0.9], ..Default::default() };
-    let scene =
-        SortLastScene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
+    let scene = Scene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
     let cams = cameras(&fx.vol, false);
     let want = render(&fx.bv, &fx.vis, &fx.cls, &cams[0].frame(w, h), &params).0.to_rgba8();
     for n in [3, 8] {
@@ -191,8 +181,7 @@ fn units_render_only_their_bricks_inside_their_bounding_boxes() {
     let fx = fixture(GeneratorKind::SheppLogan, [48, 48, 48], 8);
     let (w, h) = (64, 48);
     let params = RenderParams { ert_threshold: 1.0, ..Default::default() };
-    let scene =
-        SortLastScene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
+    let scene = Scene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
     for n in [2, 5, 7] {
         let states: Vec<SortLastState> = (0..n).map(|r| SortLastState::new(&scene, n, r).unwrap()).collect();
         // The restricted visibilities split the non-empty bricks among the units.
@@ -230,8 +219,7 @@ fn reports_account_for_bricks_pixels_and_traffic() {
     let fx = fixture(GeneratorKind::SheppLogan, [48, 48, 48], 8);
     let (w, h) = (96, 72);
     let params = RenderParams::default();
-    let scene =
-        SortLastScene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
+    let scene = Scene { volume: &fx.src, visibility: &fx.vis, classifier: &fx.cls, params, width: w, height: h };
     let cams = cameras(&fx.vol, false);
     let n = 5;
     for method in [CompositeMethod::DirectSend, CompositeMethod::BinarySwap] {
@@ -274,7 +262,7 @@ fn reports_account_for_bricks_pixels_and_traffic() {
 #[test]
 fn a_state_for_another_unit_count_is_refused() {
     let fx = fixture(GeneratorKind::Shells, [24, 24, 24], 8);
-    let scene = SortLastScene {
+    let scene = Scene {
         volume: &fx.src,
         visibility: &fx.vis,
         classifier: &fx.cls,

@@ -9,8 +9,7 @@ use sortfirst_comm::{run_threads, Communicator};
 use sortfirst_render::{Classifier, RenderParams, Visibility};
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_sortlast::{
-    render_frame_sort_last, CompositeMethod, SortLastError, SortLastOptions, SortLastOutput, SortLastScene,
-    SortLastState,
+    render_frame_sort_last, CompositeMethod, Scene, SortLastError, SortLastOptions, SortLastOutput, SortLastState,
 };
 use sortfirst_store::{convert_volume, BrickStore, Codec};
 use sortfirst_volume::generate::{self, GeneratorKind};
@@ -45,13 +44,13 @@ fn cameras(vol: &Volume) -> Vec<Camera> {
     vec![c.clone(), c, other.clone(), other]
 }
 
-fn scene<'a>(fx: &'a Fixture, volume: &'a VolumeSource) -> SortLastScene<'a> {
+fn scene<'a>(fx: &'a Fixture, volume: &'a VolumeSource) -> Scene<'a> {
     let params = RenderParams { background: [0.1, 0.2, 0.3], ..RenderParams::default() };
-    SortLastScene { volume, visibility: &fx.vis, classifier: &fx.cls, params, width: W, height: H }
+    Scene { volume, visibility: &fx.vis, classifier: &fx.cls, params, width: W, height: H }
 }
 
 /// Rank 0's frames on `n` units, each unit with a cache of `budget` bytes (or none).
-fn frames(scene: &SortLastScene, cams: &[Camera], n: usize, budget: Option<usize>) -> Vec<SortLastOutput> {
+fn frames(scene: &Scene, cams: &[Camera], n: usize, budget: Option<usize>) -> Vec<SortLastOutput> {
     let opts = SortLastOptions { method: CompositeMethod::BinarySwap, rle: true };
     let outcomes = run_threads(n, |comm: &dyn Communicator| {
         let mut state = match budget {
