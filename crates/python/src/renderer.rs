@@ -5,7 +5,7 @@
 use crate::camera::PyCamera;
 use crate::errors::{to_py, value_error};
 use crate::transfer::{transfer_function, PyTransferFunction};
-use crate::volume::{PyVolume, Samples};
+use crate::volume::{with_array, PyVolume, Samples};
 use numpy::ndarray::Array3;
 use numpy::{IntoPyArray, PyArray3};
 use pyo3::prelude::*;
@@ -152,13 +152,21 @@ impl PyRenderer {
             units: Units::new(backend, units),
             params,
         };
-        let samples = volume.samples.clone();
-        let renderer = py
-            .detach(move || match samples {
-                Samples::Memory(v) => Renderer::from_volume(&v, tf, options),
-                Samples::Store(path) => Renderer::open(path, tf, options),
-            })
-            .map_err(to_py)?;
+        let renderer = match &volume.samples {
+            Samples::Memory(v) => {
+                let v = v.clone();
+                py.detach(move || Renderer::from_volume(&v, tf, options))
+            }
+            // Read in place, holding the GIL: no Python code writes the array meanwhile.
+            Samples::Array { array, xyz } => {
+                with_array(py, array, *xyz, &volume.header, |view| Renderer::from_view(view, tf, options))?
+            }
+            Samples::Store(path) => {
+                let path = path.clone();
+                py.detach(move || Renderer::open(path, tf, options))
+            }
+        }
+        .map_err(to_py)?;
         Ok(Self { renderer: Mutex::new(renderer) })
     }
 

@@ -3,24 +3,38 @@
 
 use crate::errors::{from_chain, to_py, value_error};
 use numpy::ndarray::{ArrayViewD, Axis};
-use numpy::{dtype, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
-use numpy::{Element, IntoPyArray};
-use numpy::{PyArrayDescrMethods, PyReadonlyArrayDyn};
+use numpy::{dtype, Element, IntoPyArray, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods};
+use numpy::{PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::PyModule;
+use pyo3::types::{IntoPyDict, PyModule};
 use sortfirst::volume::{formats, Scalar, ScalarType, ValueScale, VoxelData};
-use sortfirst::{Volume, VolumeHeader};
+use sortfirst::{Volume, VolumeHeader, VolumeView};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-/// Where a volume's samples are: in memory, or a brick store read brick by brick by the units.
-#[derive(Clone)]
+/// Where a volume's samples are: ours in memory, the caller's numpy array (read in place when
+/// bricking), or a brick store read brick by brick by the units.
 pub enum Samples {
     Memory(Arc<Volume>),
+    /// An array whose memory order is x fastest, y, then z; `xyz`: its axes are x, y, z.
+    Array {
+        array: Py<PyUntypedArray>,
+        xyz: bool,
+    },
     Store(PathBuf),
 }
 
 /// A volume: samples on a regular grid, with their spacing and origin in world units.
+///
+/// `Volume(array, spacing=(1, 1, 1), origin=(0, 0, 0), axes="zyx")`: a volume from a 3-D
+/// numpy array of uint8, uint16, int16 or float32 samples (NaN and infinities refused).
+/// `axes` names the array's axes from first to last: "zyx" (numpy's and zarr's order, x
+/// varying fastest) or "xyz" (nibabel's order); `spacing` and `origin` are given in the same
+/// order.
+/// Sample `(i, j, k)` (along x, y, z) lies at `origin + (i, j, k) * spacing`. An array
+/// whose memory order is x fastest (C-ordered "zyx", Fortran-ordered "xyz") is not copied:
+/// each `Renderer` made from the volume bricks it as it is then; another order is copied
+/// now.
 #[pyclass(module = "sortfirst", name = "Volume", frozen)]
 pub struct PyVolume {
     pub samples: Samples,
@@ -32,10 +46,6 @@ const AXES: &[&str] = &["zyx", "xyz"];
 
 #[pymethods]
 impl PyVolume {
-    /// A volume from a 3-D numpy array of uint8, uint16, int16 or float32 samples. `axes`
-    /// names the array's axes from first to last: "zyx" (numpy's and zarr's order, x varying
-    /// fastest) or "xyz" (nibabel's order); `spacing` and `origin` are given in the same order.
-    /// Sample `(i, j, k)` (along x, y, z) lies at `origin + (i, j, k) * spacing`.
     #[new]
     #[pyo3(signature = (array, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), axes="zyx"))]
     fn new(array: &Bound<'_, PyAny>, spacing: (f32, f32, f32), origin: (f32, f32, f32), axes: &str) -> PyResult<Self> {
@@ -46,9 +56,7 @@ impl PyVolume {
         };
         let in_xyz = |t: (f32, f32, f32)| if xyz { [t.0, t.1, t.2] } else { [t.2, t.1, t.0] };
         let array = as_ndarray(array)?;
-        let volume = from_array(&array, xyz, in_xyz(spacing), in_xyz(origin))?;
-        let header = volume.header();
-        Ok(Self { samples: Samples::Memory(Arc::new(volume)), header })
+        from_array(&array, xyz, in_xyz(spacing), in_xyz(origin))
     }
 
     /// Samples along x, y and z.
@@ -105,8 +113,17 @@ impl PyVolume {
 
     /// The samples as a new numpy array of shape `(z, y, x)` (not for a brick store).
     fn to_numpy<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let Samples::Memory(volume) = &self.samples else {
-            return Err(value_error("to_numpy: a brick store is read brick by brick, never whole"));
+        let volume = match &self.samples {
+            Samples::Memory(volume) => volume,
+            Samples::Array { array, xyz } => {
+                let a = array.bind(py).as_any().clone();
+                let zyx = if *xyz { a.call_method0("transpose")? } else { a };
+                let kwargs = [("copy", true)].into_py_dict(py)?;
+                return PyModule::import(py, "numpy")?.getattr("array")?.call((zyx,), Some(&kwargs));
+            }
+            Samples::Store(_) => {
+                return Err(value_error("to_numpy: a brick store is read brick by brick, never whole"));
+            }
         };
         let [x, y, z] = volume.dims();
         fn typed<'py, T: Element + Copy>(py: Python<'py>, v: &[T], shape: [usize; 3]) -> PyResult<Bound<'py, PyAny>> {
@@ -158,64 +175,109 @@ fn as_ndarray<'py>(value: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyUntypedAr
 }
 
 /// The volume of a 3-D array whose axes are x, y, z (`xyz`) or z, y, x, with `spacing` and
-/// `origin` in x, y, z.
-fn from_array(array: &Bound<'_, PyUntypedArray>, xyz: bool, spacing: [f32; 3], origin: [f32; 3]) -> PyResult<Volume> {
+/// `origin` in x, y, z: the array itself when x varies fastest in memory, else a copy.
+fn from_array(array: &Bound<'_, PyUntypedArray>, xyz: bool, spacing: [f32; 3], origin: [f32; 3]) -> PyResult<PyVolume> {
     if array.ndim() != 3 {
         return Err(value_error(format!("array: a volume needs a 3-D array, this one has shape {:?}", array.shape())));
     }
-    let py = array.py();
-    let dt = array.dtype();
-    if dt.is_equiv_to(&dtype::<u8>(py)) {
-        typed::<u8>(array, xyz, spacing, origin)
-    } else if dt.is_equiv_to(&dtype::<u16>(py)) {
-        typed::<u16>(array, xyz, spacing, origin)
-    } else if dt.is_equiv_to(&dtype::<i16>(py)) {
-        typed::<i16>(array, xyz, spacing, origin)
-    } else if dt.is_equiv_to(&dtype::<f32>(py)) {
-        typed::<f32>(array, xyz, spacing, origin)
-    } else {
-        Err(value_error(format!(
-            "array: dtype {dt} is not supported; use uint8, uint16, int16 or float32 (e.g. array.astype(numpy.float32))"
-        )))
-    }
+    let scalar_type = scalar_type(array)?;
+    let shape = array.shape();
+    let dims = if xyz { [shape[0], shape[1], shape[2]] } else { [shape[2], shape[1], shape[0]] };
+    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: ValueScale::default() };
+    header.validate_shape(Path::new("array"), "shape", "spacing").map_err(|e| from_chain(&e))?;
+    let copied = match scalar_type {
+        ScalarType::U8 => typed::<u8>(array, xyz, &header)?,
+        ScalarType::U16 => typed::<u16>(array, xyz, &header)?,
+        ScalarType::I16 => typed::<i16>(array, xyz, &header)?,
+        ScalarType::F32 => typed::<f32>(array, xyz, &header)?,
+    };
+    let samples = match copied {
+        Some(volume) => Samples::Memory(Arc::new(volume)),
+        None => Samples::Array { array: array.clone().unbind(), xyz },
+    };
+    Ok(PyVolume { samples, header })
 }
 
+/// The sample type of `array`, if it is one a volume holds.
+fn scalar_type(array: &Bound<'_, PyUntypedArray>) -> PyResult<ScalarType> {
+    let py = array.py();
+    let dt = array.dtype();
+    for (t, equiv) in [
+        (ScalarType::U8, dtype::<u8>(py)),
+        (ScalarType::U16, dtype::<u16>(py)),
+        (ScalarType::I16, dtype::<i16>(py)),
+        (ScalarType::F32, dtype::<f32>(py)),
+    ] {
+        if dt.is_equiv_to(&equiv) {
+            return Ok(t);
+        }
+    }
+    Err(value_error(format!(
+        "array: dtype {dt} is not supported; use uint8, uint16, int16 or float32 (e.g. array.astype(numpy.float32))"
+    )))
+}
+
+/// Checks the samples of `array` (finite floats); `None` when they can be read in place,
+/// else a copy in x-fastest order.
 fn typed<T: Scalar + Element>(
     array: &Bound<'_, PyUntypedArray>,
     xyz: bool,
-    spacing: [f32; 3],
-    origin: [f32; 3],
-) -> PyResult<Volume> {
+    header: &VolumeHeader,
+) -> PyResult<Option<Volume>> {
     let array: &Bound<'_, PyArrayDyn<T>> = array.cast().map_err(|e| value_error(format!("array: {e}")))?;
-    let readonly: PyReadonlyArrayDyn<'_, T> = array.readonly();
-    let view = readonly.as_array();
-    // Our order: x varies fastest, i.e. a C-ordered (z, y, x) array.
-    let zyx: ArrayViewD<'_, T> = if xyz { view.reversed_axes() } else { view };
-    let [nz, ny, nx] = [zyx.len_of(Axis(0)), zyx.len_of(Axis(1)), zyx.len_of(Axis(2))];
-    let header =
-        VolumeHeader { dims: [nx, ny, nz], spacing, origin, scalar_type: T::TYPE, value_scale: ValueScale::default() };
-    let origin_name = Path::new("array");
-    header.validate(origin_name, "shape", "spacing").map_err(|e| from_chain(&e))?;
-    let data: Vec<T> = match zyx.as_slice() {
-        Some(s) => s.to_vec(),
-        None => zyx.iter().copied().collect(),
-    };
-    if T::TYPE == ScalarType::F32 {
-        check_finite(&data, [nx, ny])?;
+    let readonly = array.readonly();
+    let zyx = in_memory_order(readonly.as_array(), xyz);
+    if let Some(s) = zyx.as_slice() {
+        VolumeView::new(header.clone(), T::wrap_slice(s)).map_err(|e| from_chain(&e))?;
+        return Ok(None);
     }
-    Volume::new(&header, T::wrap(data)).map_err(|e| from_chain(&e))
+    let memory =
+        || format!("array {:?} {} (a copy: its memory order is not x fastest)", header.dims, header.scalar_type);
+    sortfirst::volume::memory::check_fits(&memory(), header.data_bytes()).map_err(|e| from_chain(&e))?;
+    let data: Vec<T> = zyx.iter().copied().collect();
+    VolumeView::new(header.clone(), T::wrap_slice(&data)).map_err(|e| from_chain(&e))?;
+    Volume::new(header, T::wrap(data)).map(Some).map_err(|e| from_chain(&e))
 }
 
-/// Refuses samples that are NaN or infinite, naming how many and where the first is.
-fn check_finite<T: Scalar>(data: &[T], [nx, ny]: [usize; 2]) -> PyResult<()> {
-    let bad = data.iter().filter(|v| !v.to_f32().is_finite()).count();
-    if bad == 0 {
-        return Ok(());
+/// The array's axes as z, y, x: the order in which x varies fastest when it is C-contiguous.
+fn in_memory_order<T>(view: ArrayViewD<'_, T>, xyz: bool) -> ArrayViewD<'_, T> {
+    if xyz {
+        view.reversed_axes()
+    } else {
+        view
     }
-    let first = data.iter().position(|v| !v.to_f32().is_finite()).unwrap_or(0);
-    let (x, y, z) = (first % nx, first / nx % ny, first / (nx * ny));
-    Err(value_error(format!(
-        "array: {bad} samples are NaN or infinite (the first at x={x}, y={y}, z={z}); replace them first, e.g. \
-         numpy.nan_to_num(array, nan=array[numpy.isfinite(array)].min())"
-    )))
+}
+
+/// Runs `f` on the samples of an array read in place (the GIL held, so that no Python code
+/// writes them meanwhile), after checking it still has the volume's shape and layout.
+pub fn with_array<R>(
+    py: Python<'_>,
+    array: &Py<PyUntypedArray>,
+    xyz: bool,
+    header: &VolumeHeader,
+    f: impl FnOnce(&VolumeView) -> R,
+) -> PyResult<R> {
+    fn typed_view<T: Scalar + Element, R>(
+        array: &Bound<'_, PyUntypedArray>,
+        xyz: bool,
+        header: &VolumeHeader,
+        f: impl FnOnce(&VolumeView) -> R,
+    ) -> PyResult<R> {
+        let array: &Bound<'_, PyArrayDyn<T>> = array.cast().map_err(|e| value_error(format!("array: {e}")))?;
+        let readonly = array.readonly();
+        let zyx = in_memory_order(readonly.as_array(), xyz);
+        let dims = [zyx.len_of(Axis(2)), zyx.len_of(Axis(1)), zyx.len_of(Axis(0))];
+        let slice = zyx.as_slice().filter(|_| zyx.ndim() == 3 && dims == header.dims).ok_or_else(|| {
+            value_error("array: its shape or memory layout changed since the Volume was made; make a new Volume")
+        })?;
+        let view = VolumeView::new(header.clone(), T::wrap_slice(slice)).map_err(|e| from_chain(&e))?;
+        Ok(f(&view))
+    }
+    let a = array.bind(py);
+    match header.scalar_type {
+        ScalarType::U8 => typed_view::<u8, R>(a, xyz, header, f),
+        ScalarType::U16 => typed_view::<u16, R>(a, xyz, header, f),
+        ScalarType::I16 => typed_view::<i16, R>(a, xyz, header, f),
+        ScalarType::F32 => typed_view::<f32, R>(a, xyz, header, f),
+    }
 }

@@ -110,3 +110,31 @@ def test_every_scalar_type_equals_its_file(tmp_path, dtype):
     a = sf.Renderer(sf.open(path), tf=tf).render(size=(48, 48))
     b = sf.Renderer(sf.Volume(arr), tf=tf).render(size=(48, 48))
     assert np.array_equal(a, b) and a[..., 3].max() > 0
+
+
+def test_an_array_in_x_fastest_order_is_read_in_place():
+    """The Volume keeps the caller's array (no copy) and a Renderer bricks it as it is then;
+    an array in another memory order is copied when the Volume is made."""
+    ball = anisotropic_volume()
+    zyx = np.zeros_like(ball)
+    in_place = sf.Volume(zyx)  # C-ordered (z, y, x): x fastest
+    zyx[:] = ball
+    want = sf.Renderer(sf.Volume(ball)).render(size=(48, 48))
+    assert np.array_equal(sf.Renderer(in_place).render(size=(48, 48)), want)
+    xyz = np.zeros_like(ball.transpose(2, 1, 0), order="F")  # (x, y, z), x fastest
+    in_place = sf.Volume(xyz, axes="xyz")
+    xyz[:] = ball.transpose(2, 1, 0)
+    assert np.array_equal(sf.Renderer(in_place).render(size=(48, 48)), want)
+    copied_src = np.zeros(ball.transpose(2, 1, 0).shape, np.uint8, order="C")  # (x, y, z), z fastest
+    copied = sf.Volume(copied_src, axes="xyz")
+    copied_src[:] = ball.transpose(2, 1, 0)
+    assert sf.Renderer(copied).render(size=(48, 48))[..., 3].max() == 0, "a copy of the zeros"
+    assert np.array_equal(in_place.to_numpy(), ball) and in_place.to_numpy() is not xyz
+
+
+def test_an_array_that_changed_shape_is_refused():
+    arr = anisotropic_volume()
+    vol = sf.Volume(arr)
+    arr.shape = (arr.shape[0] * 2, arr.shape[1] // 2, arr.shape[2])
+    with pytest.raises(ValueError, match="shape or memory layout changed since the Volume was made"):
+        sf.Renderer(vol)

@@ -68,7 +68,7 @@ pub use sortfirst_render::{RenderParams, Shading};
 pub use sortfirst_scene::{Camera, TransferFunction};
 pub use sortfirst_shadows::{HybridParams, LightKind, ShadowParams};
 pub use sortfirst_sortlast::{CompositeMethod, SortLastOptions};
-pub use sortfirst_volume::{Volume, VolumeHeader};
+pub use sortfirst_volume::{Volume, VolumeHeader, VolumeView};
 
 /// Volume data: formats, bricks, generators, the memory limit and the output writer.
 pub use sortfirst_volume as volume;

@@ -7,7 +7,7 @@ use sortfirst_render::{Classifier, Visibility};
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_store::{BrickStore, ZarrInput};
 use sortfirst_volume::bricks::BinMapping;
-use sortfirst_volume::{formats, BrickSource, BrickedVolume, Volume, VolumeHeader};
+use sortfirst_volume::{formats, BrickSource, BrickedVolume, Volume, VolumeHeader, VolumeView};
 use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -163,9 +163,15 @@ pub fn read_store_bricked(path: &Path) -> Result<(BrickedVolume, VolumeHeader), 
 
 /// Bricks `volume` and classifies the bricks for `tf`.
 pub fn prepare(volume: &Volume, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared, Error> {
+    prepare_view(&volume.view(), tf, opts)
+}
+
+/// Bricks samples borrowed from elsewhere (read where they are, never copied whole) and
+/// classifies the bricks for `tf`.
+pub fn prepare_view(view: &VolumeView, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared, Error> {
     let t = Instant::now();
-    let bricked = BrickedVolume::from_volume(volume, opts.brick_size).map_err(|e| Error::Brick(e.into()))?;
-    prepare_bricked(Arc::new(bricked), volume.header(), tf, opts, t.elapsed())
+    let bricked = BrickedVolume::from_view(view, opts.brick_size).map_err(|e| Error::Brick(e.into()))?;
+    prepare_bricked(Arc::new(bricked), view.header().clone(), tf, opts, t.elapsed())
 }
 
 /// Classifies the bricks of `bricked` (the volume of `header`, bricked in `brick_time`) for `tf`.

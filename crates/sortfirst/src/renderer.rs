@@ -8,7 +8,7 @@ use crate::run::{run_frames_kept, Distribution, Frame, KeptUnits, Report, SortFi
 use sortfirst_cluster::Backend;
 use sortfirst_render::RenderParams;
 use sortfirst_scene::{Camera, TransferFunction};
-use sortfirst_volume::{Volume, VolumeHeader};
+use sortfirst_volume::{Volume, VolumeHeader, VolumeView};
 use std::path::Path;
 
 /// Everything a [`Renderer`] is configured with, each part with its documented default.
@@ -75,7 +75,13 @@ impl Renderer {
 
     /// Bricks a volume already in memory.
     pub fn from_volume(volume: &Volume, tf: TransferFunction, options: Options) -> Result<Self, Error> {
-        let prepared = prepare::prepare(volume, &tf, &options.prepare)?;
+        Self::from_view(&volume.view(), tf, options)
+    }
+
+    /// Bricks samples borrowed from another program's buffer (e.g. a numpy array): they are
+    /// read where they are into the bricks, and not needed afterwards.
+    pub fn from_view(view: &VolumeView, tf: TransferFunction, options: Options) -> Result<Self, Error> {
+        let prepared = prepare::prepare_view(view, &tf, &options.prepare)?;
         Ok(Self { prepared, tf, options, last: None, kept: KeptUnits::default() })
     }
 

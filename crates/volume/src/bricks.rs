@@ -17,8 +17,8 @@
 use crate::error::VolumeError;
 use crate::memory;
 use crate::scalar::{Scalar, VoxelData};
-use crate::volume::Volume;
-use crate::with_voxels;
+use crate::volume::{Volume, VolumeView};
+use crate::{with_voxel_slice, with_voxels};
 use rayon::prelude::*;
 
 /// Number of value bins of a [`BinMask`].
@@ -460,19 +460,26 @@ impl BrickedVolume {
     /// Bricks `volume` with `brick_size` cells per brick and [`DEFAULT_GHOST`] ghost layers,
     /// after checking the bricks fit in the memory limit.
     pub fn from_volume(volume: &Volume, brick_size: usize) -> Result<Self, VolumeError> {
-        let grid = BrickGrid::new(volume.dims(), brick_size, DEFAULT_GHOST)?;
+        Self::from_view(&volume.view(), brick_size)
+    }
+
+    /// [`BrickedVolume::from_volume`] for samples borrowed from elsewhere: they are read where
+    /// they are.
+    pub fn from_view(view: &VolumeView, brick_size: usize) -> Result<Self, VolumeError> {
+        let h = view.header();
+        let grid = BrickGrid::new(h.dims, brick_size, DEFAULT_GHOST)?;
         memory::check_fits(
-            &format!("bricks of size {brick_size} for a {:?} volume", volume.dims()),
-            Self::bytes_for(&grid, volume.scalar_type().size_bytes()),
+            &format!("bricks of size {brick_size} for a {:?} volume", h.dims),
+            Self::bytes_for(&grid, h.scalar_type.size_bytes()),
         )?;
-        crate::volume::check_renderable_range(volume.value_range())?;
-        let [min, max] = volume.value_range();
+        crate::volume::check_renderable_range(view.value_range())?;
+        let [min, max] = view.value_range();
         let mapping = BinMapping { min, max };
-        let bricks = (0..grid.n_bricks())
+        let bricks = with_voxel_slice!(view.data(), |v| (0..grid.n_bricks())
             .into_par_iter()
-            .map(|b| Brick::from_volume(volume, &grid, &mapping, grid.coords(b)))
-            .collect();
-        Ok(Self { grid, mapping, spacing: volume.spacing(), origin: volume.origin(), bricks })
+            .map(|b| Brick::from_slice(v, h.dims, &grid, &mapping, grid.coords(b)))
+            .collect());
+        Ok(Self { grid, mapping, spacing: h.spacing, origin: h.origin, bricks })
     }
 
     /// The bricked volume of `bricks`, brick `i` at grid coordinates `grid.coords(i)` (e.g.

@@ -20,5 +20,5 @@ pub mod volume;
 
 pub use bricks::{BinMask, Brick, BrickGrid, BrickSource, BrickedVolume, N_BINS};
 pub use error::VolumeError;
-pub use scalar::{Scalar, ScalarType, VoxelData};
-pub use volume::{ValueScale, Volume, VolumeHeader};
+pub use scalar::{Scalar, ScalarType, VoxelData, VoxelSlice};
+pub use volume::{ValueScale, Volume, VolumeHeader, VolumeView};

@@ -72,6 +72,8 @@ pub trait Scalar: Copy + Send + Sync + Default + PartialOrd + std::fmt::Debug + 
     fn wrap(data: Vec<Self>) -> VoxelData;
     /// The vector inside `data`, when it holds this type.
     fn slice(data: &VoxelData) -> Option<&[Self]>;
+    /// Wraps a borrowed slice of this type.
+    fn wrap_slice(data: &[Self]) -> VoxelSlice<'_>;
 }
 
 macro_rules! impl_scalar {
@@ -114,6 +116,9 @@ macro_rules! impl_scalar {
                     _ => None,
                 }
             }
+            fn wrap_slice(data: &[Self]) -> VoxelSlice<'_> {
+                VoxelSlice::$variant(data)
+            }
         }
     };
 }
@@ -130,6 +135,48 @@ pub enum VoxelData {
     U16(Vec<u16>),
     I16(Vec<i16>),
     F32(Vec<f32>),
+}
+
+/// Samples borrowed in their stored type (from a [`VoxelData`], or from another program's
+/// buffer such as a numpy array), `i` fastest, then `j`, then `k`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum VoxelSlice<'a> {
+    U8(&'a [u8]),
+    U16(&'a [u16]),
+    I16(&'a [i16]),
+    F32(&'a [f32]),
+}
+
+/// [`with_voxels!`] for a [`VoxelSlice`].
+#[macro_export]
+macro_rules! with_voxel_slice {
+    ($data:expr, |$v:ident| $body:expr) => {
+        match $data {
+            $crate::VoxelSlice::U8($v) => $body,
+            $crate::VoxelSlice::U16($v) => $body,
+            $crate::VoxelSlice::I16($v) => $body,
+            $crate::VoxelSlice::F32($v) => $body,
+        }
+    };
+}
+
+impl VoxelSlice<'_> {
+    pub fn scalar_type(&self) -> ScalarType {
+        match self {
+            VoxelSlice::U8(_) => ScalarType::U8,
+            VoxelSlice::U16(_) => ScalarType::U16,
+            VoxelSlice::I16(_) => ScalarType::I16,
+            VoxelSlice::F32(_) => ScalarType::F32,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        with_voxel_slice!(*self, |v| v.len())
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
 }
 
 /// Runs `$body` with `$v` bound to the typed slice inside a [`VoxelData`]; the body is
@@ -203,6 +250,11 @@ impl VoxelData {
     #[inline]
     pub fn get_f32(&self, idx: usize) -> f32 {
         with_voxels!(self, |v| v[idx].to_f32())
+    }
+
+    /// The samples, borrowed.
+    pub fn as_slice(&self) -> VoxelSlice<'_> {
+        with_voxels!(self, |v| Scalar::wrap_slice(v.as_slice()))
     }
 
     /// Bytes held in memory.

@@ -3,8 +3,8 @@
 
 use crate::error::VolumeError;
 use crate::memory;
-use crate::scalar::{Scalar, ScalarType, VoxelData};
-use crate::with_voxels;
+use crate::scalar::{Scalar, ScalarType, VoxelData, VoxelSlice};
+use crate::{with_voxel_slice, with_voxels};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -286,6 +286,65 @@ impl Volume {
     pub fn min_spacing(&self) -> f32 {
         self.spacing.iter().copied().fold(f32::INFINITY, f32::min)
     }
+
+    /// The volume as a [`VolumeView`] of its samples.
+    pub fn view(&self) -> VolumeView<'_> {
+        VolumeView { header: self.header(), data: self.data.as_slice(), value_range: self.value_range }
+    }
+}
+
+/// A volume whose samples are borrowed (e.g. from a numpy array, so that bricking reads them
+/// where they are), with what a [`Volume`] knows of them. Invariants as [`Volume`]'s: the
+/// header's dims and type match the samples, float samples are finite (they cannot be
+/// replaced in a buffer that is not ours, so a non-finite one is refused), `value_range` is
+/// the stored minimum and maximum.
+#[derive(Clone, Debug)]
+pub struct VolumeView<'a> {
+    header: VolumeHeader,
+    data: VoxelSlice<'a>,
+    value_range: [f32; 2],
+}
+
+impl<'a> VolumeView<'a> {
+    /// Checks `data` against `header` and computes the value range.
+    pub fn new(header: VolumeHeader, data: VoxelSlice<'a>) -> Result<Self, VolumeError> {
+        let expected = header.voxel_count();
+        if data.len() as u64 != expected || data.scalar_type() != header.scalar_type {
+            return Err(VolumeError::Invalid(format!(
+                "{} {} samples for dims {:?} of {} ({} expected)",
+                data.len(),
+                data.scalar_type(),
+                header.dims,
+                header.scalar_type,
+                expected
+            )));
+        }
+        if let VoxelSlice::F32(v) = data {
+            let bad = v.iter().filter(|x| !x.is_finite()).count();
+            if let Some(first) = v.iter().position(|x| !x.is_finite()) {
+                let [nx, ny, _] = header.dims;
+                let (i, j, k) = (first % nx, first / nx % ny, first / (nx * ny));
+                return Err(VolumeError::Invalid(format!(
+                    "{bad} samples are NaN or infinite (the first at x={i}, y={j}, z={k}); replace them first"
+                )));
+            }
+        }
+        let value_range = with_voxel_slice!(data, |v| min_max(v));
+        Ok(Self { header, data, value_range })
+    }
+
+    pub fn header(&self) -> &VolumeHeader {
+        &self.header
+    }
+
+    pub fn data(&self) -> VoxelSlice<'a> {
+        self.data
+    }
+
+    /// Stored minimum and maximum sample.
+    pub fn value_range(&self) -> [f32; 2] {
+        self.value_range
+    }
 }
 
 fn min_max<T: Scalar>(v: &[T]) -> [f32; 2] {
@@ -346,6 +405,21 @@ mod tests {
         assert_eq!(v.data(), &VoxelData::F32(vec![1.0, 1.0, 3.0, 3.0, 1.0]));
         assert_eq!(v.nonfinite_replaced(), 3);
         assert_eq!(v.value_range(), [1.0, 3.0]);
+    }
+
+    #[test]
+    fn a_view_checks_its_samples_and_refuses_non_finite_floats() {
+        let v = Volume::from_vec([3, 2, 1], [1.0; 3], vec![4u16, 9, 2, 7, 5, 3]).unwrap();
+        let view = v.view();
+        assert_eq!((view.value_range(), view.header()), ([2.0, 9.0], &v.header()));
+        let header = |t| VolumeHeader { scalar_type: t, ..v.header() };
+        let floats = [1.0f32, 2.0, f32::NAN, 3.0, f32::INFINITY, 0.5];
+        let err = VolumeView::new(header(ScalarType::F32), VoxelSlice::F32(&floats)).unwrap_err().to_string();
+        assert!(err.contains("2 samples are NaN or infinite (the first at x=2, y=0, z=0)"), "{err}");
+        let err = VolumeView::new(header(ScalarType::U8), VoxelSlice::U8(&[1, 2, 3])).unwrap_err().to_string();
+        assert!(err.contains("3 u8 samples for dims [3, 2, 1] of u8 (6 expected)"), "{err}");
+        let err = VolumeView::new(header(ScalarType::U8), VoxelSlice::U16(&[1; 6])).unwrap_err().to_string();
+        assert!(err.contains("6 u16 samples for dims [3, 2, 1] of u8"), "{err}");
     }
 
     #[test]
