@@ -68,6 +68,9 @@ pub struct LookArgs {
     /// Background colour r,g,b in [0, 1].
     #[arg(long, value_parser = parse_rgb, default_value = "0,0,0")]
     pub background: [f32; 3],
+    /// Which volume of a 4-D file (a series along time) to render, from 0.
+    #[arg(long)]
+    pub time: Option<usize>,
 }
 
 impl LookArgs {
@@ -81,6 +84,7 @@ impl LookArgs {
             sample_distance: self.sample_distance,
             unit_distance: self.unit_distance,
             culling: self.culling.is_on(),
+            time: self.time,
         }
     }
 

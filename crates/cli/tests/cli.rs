@@ -292,3 +292,40 @@ fn convert_removes_and_prints_stale_partials() {
     assert!(out.contains(&format!("removed stale partial store {}", stale.display())), "{out}");
     assert!(!stale.exists());
 }
+
+#[test]
+fn a_4d_file_renders_the_volume_that_time_picks() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    run_ok(&["generate", "shells", "--dims", "24,20,16", "-o", &path("a.nii")]);
+    run_ok(&["generate", "shepp-logan", "--dims", "24,20,16", "-o", &path("b.nii")]);
+    // The series [a, b]: a's header with dim[0] = 4 and dim[4] = 2, then both volumes' samples.
+    let mut series = std::fs::read(path("a.nii")).unwrap();
+    series[40..42].copy_from_slice(&4i16.to_le_bytes());
+    series[48..50].copy_from_slice(&2i16.to_le_bytes());
+    series.extend_from_slice(&std::fs::read(path("b.nii")).unwrap()[352..]);
+    std::fs::write(path("ab.nii"), series).unwrap();
+
+    let info = run_ok(&["info", &path("ab.nii"), "--time", "1"]);
+    assert!(info.contains("series:      2 volumes along time; this is volume 1"), "{info}");
+    let render = |input: &str, extra: &[&str], out: &str| {
+        let mut args = vec!["render", input, "--tf", "grey-ramp", "--size", "48x40", "-o", out];
+        args.extend_from_slice(extra);
+        run_ok(&args);
+        png_pixels(Path::new(out)).2
+    };
+    let b = render(&path("b.nii"), &[], &path("b.png"));
+    assert_eq!(render(&path("ab.nii"), &["--time", "1"], &path("ab1.png")), b);
+    let a = render(&path("a.nii"), &[], &path("a.png"));
+    assert_ne!(a, b);
+    run_ok(&["convert", &path("ab.nii"), "--time", "0", "-o", &path("a0.nrrd")]);
+    assert_eq!(render(&path("a0.nrrd"), &[], &path("a0.png")), a);
+
+    let out =
+        sortfirst().args(["render", &path("ab.nii"), "--tf", "grey-ramp", "-o", &path("x.png")]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("a 4-D series of 2 volumes; pick one (--time T"), "{err}");
+    let out = sortfirst().args(["info", &path("ab.nii"), "--time", "2"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("volume 2 asked for; the file holds 2"), "{err}");
+}

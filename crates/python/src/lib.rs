@@ -22,6 +22,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<transfer::PyTransferFunction>()?;
     m.add_class::<camera::PyCamera>()?;
     m.add_function(wrap_pyfunction!(volume::open, m)?)?;
+    m.add_function(wrap_pyfunction!(volume::time_points, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -150,19 +150,34 @@ impl PyVolume {
     }
 }
 
-/// Opens a volume file (NIfTI, NRRD, MetaImage, VTK, raw with a sidecar) or a brick store
-/// (`sortfirst convert`'s Zarr directory), as the command line does.
+/// Opens a volume file (NIfTI-1/-2 and their .hdr/.img pairs, Analyze 7.5, NRRD, MetaImage,
+/// raw with a JSON sidecar) or a brick store (`sortfirst convert`'s Zarr directory), as the
+/// command line does. `time` picks one volume of a 4-D file (from 0); without it such a file
+/// raises `ValueError` with its count (`time_points(path)` tells it).
 #[pyfunction]
-pub fn open(py: Python<'_>, path: PathBuf) -> PyResult<PyVolume> {
+#[pyo3(signature = (path, time=None))]
+pub fn open(py: Python<'_>, path: PathBuf, time: Option<usize>) -> PyResult<PyVolume> {
     if sortfirst::prepare::is_store(&path) {
+        if let Some(t) = time {
+            return Err(value_error(format!("time {t}: {} is a brick store, which holds one volume", path.display())));
+        }
         let header = sortfirst::prepare::read_header(&path).map_err(to_py)?;
         return Ok(PyVolume { samples: Samples::Store(path), header });
     }
     let volume = py
-        .detach(|| formats::read_volume(&path))
+        .detach(|| formats::read_volume_at(&path, time))
         .map_err(|e| to_py(sortfirst::Error::Read { path: path.clone(), source: e.into() }))?;
     let header = volume.header();
     Ok(PyVolume { samples: Samples::Memory(Arc::new(volume)), header })
+}
+
+/// How many volumes a file holds: 1, or the length of a 4-D series (1 for a brick store).
+#[pyfunction]
+pub fn time_points(path: PathBuf) -> PyResult<usize> {
+    if sortfirst::prepare::is_store(&path) {
+        return Ok(1);
+    }
+    formats::time_points(&path).map_err(|e| to_py(sortfirst::Error::Read { path, source: e.into() }))
 }
 
 /// `value` as a numpy array (`numpy.asarray` for other array-likes).

@@ -32,11 +32,14 @@ pub struct PrepareOptions {
     pub unit_distance: Option<f32>,
     /// Empty-space skipping by bricks and macrocells (never changes the image).
     pub culling: bool,
+    /// Which volume of a file holding a 4-D series to read (from 0); `None`: the file must
+    /// hold one volume. A brick store holds one.
+    pub time: Option<usize>,
 }
 
 impl Default for PrepareOptions {
     fn default() -> Self {
-        Self { brick_size: DEFAULT_BRICK_SIZE, sample_distance: None, unit_distance: None, culling: true }
+        Self { brick_size: DEFAULT_BRICK_SIZE, sample_distance: None, unit_distance: None, culling: true, time: None }
     }
 }
 
@@ -133,7 +136,8 @@ pub fn open(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) -> Result
         return prepare_store(path, tf, opts);
     }
     let t = Instant::now();
-    let vol = formats::read_volume(path).map_err(|source| Error::Read { path: path.into(), source: source.into() })?;
+    let vol = formats::read_volume_at(path, opts.time)
+        .map_err(|source| Error::Read { path: path.into(), source: source.into() })?;
     let load_time = t.elapsed();
     Ok(Prepared { load_time, ..prepare(&vol, tf, opts)? })
 }
@@ -146,10 +150,19 @@ pub fn open_in_memory(path: &Path, tf: &TransferFunction, opts: &PrepareOptions)
     if !is_store(path) {
         return open(path, tf, opts);
     }
+    one_volume(opts)?;
     let t = Instant::now();
     let (bricked, header) = read_store_bricked(path)?;
     let load_time = t.elapsed();
     Ok(Prepared { load_time, ..prepare_bricked(Arc::new(bricked), header, tf, opts, Duration::ZERO)? })
+}
+
+/// Refuses a time step for a brick store, which holds one volume.
+fn one_volume(opts: &PrepareOptions) -> Result<(), Error> {
+    match opts.time {
+        Some(t) => Err(Error::Setting { name: "time", message: format!("{t}: a brick store holds one volume") }),
+        None => Ok(()),
+    }
 }
 
 /// Every brick of the store at `path` in memory, and its header (the store's brick size).
@@ -188,6 +201,7 @@ pub fn prepare_bricked(
 /// Opens the brick store at `path` and classifies its bricks for `tf` from the bin masks in its
 /// metadata (no brick is read). Its brick size is the one it was converted with.
 pub fn prepare_store(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared, Error> {
+    one_volume(opts)?;
     // The store's decoded-chunk cache (shared by the units of a process, outside their
     // budgets): a brick's ghost layer comes from its neighbours' chunks, so loading neighbours
     // one after another decodes each chunk once rather than up to 27 times.

@@ -13,8 +13,8 @@ use sortfirst_store::{Codec, MirrorAxis};
 use sortfirst_volume::formats::{self, Format};
 use sortfirst_volume::generate::GeneratorKind;
 use sortfirst_volume::memory::human_bytes;
-use sortfirst_volume::{ScalarType, VolumeHeader};
-use std::path::PathBuf;
+use sortfirst_volume::{ScalarType, Volume, VolumeHeader};
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(Args)]
@@ -44,6 +44,9 @@ pub struct ConvertArgs {
     /// (`--dims 2048,1024,1878 --mirror y`).
     #[arg(long, value_enum, requires = "generate")]
     pub mirror: Option<MirrorAxis>,
+    /// Which volume of a 4-D input file (a series along time) to convert, from 0.
+    #[arg(long, conflicts_with = "generate")]
+    pub time: Option<usize>,
 }
 
 pub fn run(args: ConvertArgs) -> Result<()> {
@@ -66,9 +69,15 @@ pub fn run(args: ConvertArgs) -> Result<()> {
         return Ok(());
     }
     let (brick_size, codec) = (args.brick_size.unwrap_or(DEFAULT_BRICK_SIZE), args.codec.unwrap_or_default());
+    let converting = |input: &Path| format!("converting {} to {}", input.display(), args.output.display());
     let summary = match (&args.input, args.generate, args.dims) {
+        (Some(input), None, _) if args.time.is_some() => {
+            let vol = read_input(input, args.time)?;
+            sortfirst_store::convert_volume(&vol, &args.output, brick_size, codec, &mut progress)
+                .with_context(|| converting(input))?
+        }
         (Some(input), None, _) => sortfirst_store::convert(input, &args.output, brick_size, codec, &mut progress)
-            .with_context(|| format!("converting {} to {}", input.display(), args.output.display()))?,
+            .with_context(|| converting(input))?,
         (None, Some(kind), Some(dims)) => sortfirst_store::convert_generated(
             kind,
             dims,
@@ -122,9 +131,17 @@ fn to_volume_file(args: &ConvertArgs, progress: &mut dyn FnMut(usize, usize)) ->
         sortfirst_store::export(input, out, progress)
             .with_context(|| format!("converting {} to {}", input.display(), out.display()))?
     } else {
-        let vol = formats::read_volume(input).with_context(|| format!("reading {}", input.display()))?;
+        let vol = read_input(input, args.time)?;
         formats::write_volume(out, &vol).with_context(|| format!("writing {}", out.display()))?;
         vol.header()
     };
     Ok(header)
+}
+
+/// The input volume file read whole (volume `time` of a 4-D series).
+fn read_input(input: &Path, time: Option<usize>) -> Result<Volume> {
+    if time.is_some() && sortfirst::prepare::is_store(input) {
+        bail!("--time picks a volume of a 4-D file; {} is a store, which holds one", input.display());
+    }
+    formats::read_volume_at(input, time).with_context(|| format!("reading {}", input.display()))
 }

@@ -31,6 +31,9 @@ pub struct InfoArgs {
     /// masks culling relies on). A volume file is always read whole and checked.
     #[arg(long)]
     pub verify: bool,
+    /// Which volume of a 4-D file (a series along time) to describe, from 0 (default 0).
+    #[arg(long)]
+    pub time: Option<usize>,
 }
 
 /// Bins of the histogram summary.
@@ -38,11 +41,22 @@ const HIST_BINS: usize = 16;
 
 pub fn run(args: InfoArgs) -> Result<()> {
     if is_store(&args.file) {
+        if args.time.is_some() {
+            bail!("--time picks a volume of a 4-D file; {} is a store, which holds one", args.file.display());
+        }
         return run_zarr(&args);
     }
     let brick_size = args.brick_size.unwrap_or(DEFAULT_BRICK_SIZE);
-    let vol = formats::read_volume(&args.file).with_context(|| format!("reading {}", args.file.display()))?;
+    let read = || format!("reading {}", args.file.display());
+    let series = formats::time_points(&args.file).with_context(read)?;
+    let vol = formats::read_volume_at(&args.file, Some(args.time.unwrap_or(0))).with_context(read)?;
     println!("file:        {}", args.file.display());
+    if series > 1 {
+        println!(
+            "series:      {series} volumes along time; this is volume {} (--time T picks one)",
+            args.time.unwrap_or(0)
+        );
+    }
     print_header(&vol.header(), vol.value_range());
     println!("memory:      {}", human_bytes(vol.data().size_bytes() as u64));
     if vol.nonfinite_replaced() > 0 {

@@ -19,6 +19,6 @@ Errors are ``ValueError`` (arguments), ``OSError`` (files) and ``MemoryError`` (
 limit, ``SORTFIRST_MEMORY_LIMIT``), with the library's message.
 """
 
-from ._native import Camera, Renderer, TransferFunction, Volume, __version__, open
+from ._native import Camera, Renderer, TransferFunction, Volume, __version__, open, time_points
 
-__all__ = ["Camera", "Renderer", "TransferFunction", "Volume", "open", "__version__"]
+__all__ = ["Camera", "Renderer", "TransferFunction", "Volume", "open", "time_points", "__version__"]

@@ -52,8 +52,12 @@ class Volume:
     def to_numpy(self) -> np.ndarray:
         """The samples as a new ``(z, y, x)`` array (not for a brick store)."""
 
-def open(path: StrPath) -> Volume:
-    """Opens a volume file (NIfTI, NRRD, MetaImage, VTK, raw + sidecar) or a brick store."""
+def open(path: StrPath, time: Optional[int] = None) -> Volume:
+    """Opens a volume file (NIfTI-1/-2, .hdr/.img pairs, Analyze 7.5, NRRD, MetaImage, raw +
+    sidecar) or a brick store; ``time`` picks one volume of a 4-D file."""
+
+def time_points(path: StrPath) -> int:
+    """How many volumes a file holds: 1, or the length of a 4-D series."""
 
 class TransferFunction:
     """Colour and opacity nodes over data values, in ParaView's conventions."""

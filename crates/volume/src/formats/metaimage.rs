@@ -143,7 +143,14 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
     check_shape(&header, path, "DimSize", spacing_field)?;
     let start = if header_size == -1 { Start::FromEnd } else { Start::At(base + header_size as u64) };
     let payload = Payload { compression, stored_len, big_endian, ..Payload::raw(data_path, start, "DimSize") };
-    Ok(Layout { header_path: path.to_path_buf(), header, dims_field: "DimSize", spacing_field, payload })
+    Ok(Layout {
+        header_path: path.to_path_buf(),
+        header,
+        dims_field: "DimSize",
+        spacing_field,
+        payload,
+        time_points: 1,
+    })
 }
 
 /// Width of the zero-padded `CompressedDataSize` placeholder of an attached header.

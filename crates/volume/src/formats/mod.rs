@@ -1,4 +1,5 @@
-//! File formats: volumes in and out of raw + JSON sidecar, NIfTI-1, NRRD and MetaImage files.
+//! File formats: volumes in and out of raw + JSON sidecar, NIfTI (read: NIfTI-1, NIfTI-2,
+//! `.hdr`/`.img` pairs and Analyze 7.5; written: NIfTI-1), NRRD and MetaImage files.
 //!
 //! Every format is read and written for u8, u16, i16 and f32 samples, each kept in its own type
 //! (a 16-bit CT stays 16-bit; nothing is converted to f32). The format is chosen from the file
@@ -53,7 +54,8 @@ pub trait SlabWriter {
 pub enum Format {
     /// Headerless samples `X.raw` described by a JSON sidecar `X.raw.json` (or `X.json`).
     Raw,
-    /// NIfTI-1 single file, `.nii` or gzip-compressed `.nii.gz`.
+    /// NIfTI-1 or NIfTI-2 single file, `.nii` or gzip-compressed `.nii.gz` (written:
+    /// NIfTI-1); read also as a `.hdr`/`.img` pair, and Analyze 7.5 pairs.
     Nifti,
     /// NRRD, attached header `.nrrd` or detached header `.nhdr` plus data file.
     Nrrd,
@@ -71,7 +73,7 @@ impl Format {
         let ends = |suffixes: &[&str]| suffixes.iter().any(|s| name.ends_with(s));
         if ends(&[".raw", ".json"]) {
             Some(Format::Raw)
-        } else if ends(&[".nii", ".nii.gz"]) {
+        } else if ends(&[".nii", ".nii.gz", ".hdr", ".img"]) {
             Some(Format::Nifti)
         } else if ends(&[".nrrd", ".nhdr"]) {
             Some(Format::Nrrd)
@@ -86,7 +88,7 @@ impl Format {
     pub fn name(self) -> &'static str {
         match self {
             Format::Raw => "raw + JSON sidecar",
-            Format::Nifti => "NIfTI-1",
+            Format::Nifti => "NIfTI",
             Format::Nrrd => "NRRD",
             Format::MetaImage => "MetaImage",
         }
@@ -104,7 +106,10 @@ impl Format {
         let text = String::from_utf8_lossy(&head);
         if head.starts_with(b"NRRD") {
             Ok(Format::Nrrd)
-        } else if head.starts_with(&[0x1f, 0x8b]) || head.get(344..348) == Some(b"n+1\0") {
+        } else if head.starts_with(&[0x1f, 0x8b])
+            || head.get(344..348) == Some(b"n+1\0")
+            || head.get(4..8) == Some(b"n+2\0")
+        {
             Ok(Format::Nifti)
         } else if ["ObjectType", "NDims"].iter().any(|k| text.trim_start().starts_with(k)) {
             Ok(Format::MetaImage)
@@ -117,7 +122,7 @@ impl Format {
 fn unknown_format(path: &Path) -> VolumeError {
     VolumeError::Unsupported {
         path: path.to_path_buf(),
-        message: "unknown file format; use .raw (+ .raw.json sidecar), .nii, .nii.gz, .nrrd, \
+        message: "unknown file format; use .raw (+ .raw.json sidecar), .nii, .nii.gz, .hdr/.img, .nrrd, \
                   .nhdr, .mhd or .mha"
             .into(),
     }
@@ -154,7 +159,34 @@ pub(crate) struct Layout {
     pub dims_field: &'static str,
     /// The header field that set the spacing.
     pub spacing_field: &'static str,
+    /// Where the samples of volume 0 are (and how many bytes of later volumes follow).
     pub payload: payload::Payload,
+    /// Volumes in the file: 1, or a 4-D series' length (NIfTI `dim[4]`), one after another.
+    pub time_points: usize,
+}
+
+impl Layout {
+    /// The layout of volume `t` of the series.
+    fn at(mut self, t: usize) -> Result<Self, VolumeError> {
+        if t >= self.time_points {
+            return Err(VolumeError::field(
+                &self.header_path,
+                self.dims_field,
+                format!("volume {t} asked for; the file holds {} (0 to {})", self.time_points, self.time_points - 1),
+            ));
+        }
+        let bytes = self.header.data_bytes();
+        let before = bytes.saturating_mul(t as u64);
+        let p = &mut self.payload;
+        match (p.compression, p.start) {
+            (Compression::None, payload::Start::At(offset)) => {
+                p.start = payload::Start::At(offset.saturating_add(before))
+            }
+            _ => p.skip_decoded = p.skip_decoded.saturating_add(before),
+        }
+        p.after = bytes.saturating_mul((self.time_points - 1 - t) as u64);
+        Ok(self)
+    }
 }
 
 /// Checks a header's shape, spacing, origin and value scale ([`VolumeHeader::validate_shape`]),
@@ -206,10 +238,38 @@ pub fn read_header(path: &Path) -> Result<VolumeHeader, VolumeError> {
     Ok(layout(path)?.header)
 }
 
+/// How many volumes a file holds: 1, or the length of a 4-D series (NIfTI `dim[4]`).
+pub fn time_points(path: &Path) -> Result<usize, VolumeError> {
+    Ok(layout(path)?.time_points)
+}
+
 /// Reads a whole volume into memory, in its stored type. The format comes from the name (and
-/// the first bytes when the name has no known extension).
+/// the first bytes when the name has no known extension). A file holding a series of volumes
+/// is refused with their count: pick one with [`read_volume_at`].
 pub fn read_volume(path: &Path) -> Result<Volume, VolumeError> {
+    read_volume_at(path, None)
+}
+
+/// [`read_volume`], or with `Some(t)` volume `t` (from 0) of a file holding a series of
+/// volumes (a 4-D NIfTI; a 3-D file holds volume 0).
+pub fn read_volume_at(path: &Path, time: Option<usize>) -> Result<Volume, VolumeError> {
     let l = layout(path)?;
+    match time {
+        Some(t) => read_layout(l.at(t)?),
+        None if l.time_points > 1 => Err(VolumeError::field(
+            &l.header_path,
+            l.dims_field,
+            format!(
+                "a 4-D series of {} volumes; pick one (--time T, T from 0 to {})",
+                l.time_points,
+                l.time_points - 1
+            ),
+        )),
+        None => read_layout(l),
+    }
+}
+
+fn read_layout(l: Layout) -> Result<Volume, VolumeError> {
     l.header.validate(&l.header_path, l.dims_field, l.spacing_field)?;
     let data = payload::read_samples(&l.payload, &l.header)?;
     Volume::new(&l.header, data)

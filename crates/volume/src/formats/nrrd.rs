@@ -217,7 +217,7 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
         _ => Payload { compression, skip_decoded: skip, ..Payload::raw(data_path, Start::At(base), "sizes") },
     };
     payload.big_endian = big_endian;
-    Ok(Layout { header_path: path.to_path_buf(), header, dims_field: "sizes", spacing_field, payload })
+    Ok(Layout { header_path: path.to_path_buf(), header, dims_field: "sizes", spacing_field, payload, time_points: 1 })
 }
 
 pub(super) fn writer(path: &Path, header: &VolumeHeader, options: WriteOptions) -> Result<StreamSpec, VolumeError> {

@@ -36,8 +36,11 @@ pub(crate) struct Payload {
     /// `CompressedDataSize`), with the field's name.
     pub stored_len: Option<(u64, &'static str)>,
     /// Bytes to discard after decompression, before the samples (NIfTI `vox_offset` inside a
-    /// `.nii.gz`, NRRD `byte skip` with gzip encoding).
+    /// `.nii.gz`, NRRD `byte skip` with gzip encoding, earlier volumes of a series).
     pub skip_decoded: u64,
+    /// Bytes the data holds after the samples read (the later volumes of a series): present,
+    /// not read into memory.
+    pub after: u64,
     pub big_endian: bool,
     /// The header field whose values set the data size, named when the size disagrees.
     pub size_field: &'static str,
@@ -52,6 +55,7 @@ impl Payload {
             compression: Compression::None,
             stored_len: None,
             skip_decoded: 0,
+            after: 0,
             big_endian: false,
             size_field,
         }
@@ -86,7 +90,7 @@ pub(crate) fn read_samples(payload: &Payload, header: &VolumeHeader) -> Result<V
     let stored = file_len.saturating_sub(start);
     let read_len = match payload.compression {
         Compression::None => {
-            let needed = payload.skip_decoded.saturating_add(expected);
+            let needed = payload.skip_decoded.saturating_add(expected).saturating_add(payload.after);
             check_size(path, payload.size_field, needed, stored)?;
             needed
         }
@@ -162,13 +166,20 @@ fn decode_stream<R: Read>(
         Err(Short::Alloc(bytes)) => return Err(too_large(path, bytes)),
     };
     if compressed {
+        // The samples and the later volumes of a series: what the stream holds after the skip.
+        let whole = expected.saturating_add(payload.after);
+        let later = io::copy(&mut (&mut r).take(payload.after), &mut io::sink()).map_err(fail)?;
+        if later < payload.after {
+            let found = expected + later;
+            return Err(VolumeError::Truncated { path: path.to_path_buf(), expected: whole, found });
+        }
         let extra = io::copy(&mut r.take(TRAILING_COUNT_CAP), &mut io::sink()).map_err(fail)?;
         if extra > 0 {
             return Err(VolumeError::SizeMismatch {
                 path: path.to_path_buf(),
                 field: payload.size_field.to_string(),
-                expected,
-                found: expected + extra,
+                expected: whole,
+                found: whole + extra,
             });
         }
     }

@@ -113,7 +113,14 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
     let data = sc.data_file.map(|n| beside(p, &n)).unwrap_or(default_data);
     let mut payload = Payload::raw(data, Start::At(0), "dims");
     payload.big_endian = big_endian;
-    Ok(Layout { header_path: sidecar_path, header, dims_field: "dims", spacing_field: "spacing", payload })
+    Ok(Layout {
+        header_path: sidecar_path,
+        header,
+        dims_field: "dims",
+        spacing_field: "spacing",
+        payload,
+        time_points: 1,
+    })
 }
 
 pub(super) fn writer(path: &Path, header: &VolumeHeader, options: WriteOptions) -> Result<StreamSpec, VolumeError> {
