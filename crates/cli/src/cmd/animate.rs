@@ -1,6 +1,7 @@
 //! `sortfirst animate VOLUME --tf TF (--path P.json | --orbit DEG,N | --explore N) --units N -o DIR`:
 //! an animation on units (sort-first by default, sort-last or shadowed), one PNG per frame
-//! and one CSV row per unit per frame.
+//! and one CSV row per unit per frame; `--time-series` renders the volumes of a 4-D file in
+//! order.
 
 use crate::cluster_run::{self, ClusterArgs};
 use crate::mode::{mode, Fallback};
@@ -11,13 +12,13 @@ use anyhow::{bail, Context, Result};
 use clap::{ArgMatches, Args};
 use indicatif::{ProgressBar, ProgressStyle};
 use sortfirst::prepare::{self, world_bounds};
-use sortfirst::{run_frames, Distribution, Frame, Report, View};
+use sortfirst::{run_frames, Distribution, Frame, PrepareOptions, Report, View};
 use sortfirst_bench::exploration_path;
 use sortfirst_cluster::FrameReport;
 use sortfirst_comm::NetworkChoice;
 use sortfirst_scene::camera_path::{check_frame_count, CameraPath};
 use sortfirst_scene::Camera;
-use sortfirst_volume::VolumeHeader;
+use sortfirst_volume::{formats, VolumeHeader};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -50,6 +51,10 @@ pub struct AnimateArgs {
     /// One CSV row per unit per frame.
     #[arg(long)]
     pub stats: Option<PathBuf>,
+    /// Render the volumes of a 4-D file in order, one frame each: from the still --camera (or
+    /// the default view), or along --path/--orbit/--explore (frame t is volume t's camera).
+    #[arg(long, conflicts_with = "time")]
+    pub time_series: bool,
     #[command(flatten)]
     pub cluster: ClusterArgs,
     #[command(flatten)]
@@ -97,6 +102,9 @@ pub fn run(args: AnimateArgs, matches: &ArgMatches) -> Result<()> {
     if args.skip == 0 {
         bail!("--skip must be at least 1");
     }
+    if args.time_series && args.skip != 1 {
+        bail!("--skip takes every K-th camera of a path; --time-series renders every volume of the series");
+    }
     if args.output.symlink_metadata().is_ok() && !args.output.is_dir() {
         bail!(
             "-o {}: exists and is not a directory; animate writes its frames into a directory",
@@ -109,21 +117,47 @@ pub fn run(args: AnimateArgs, matches: &ArgMatches) -> Result<()> {
     let tf = args.look.transfer_function()?;
     let is_store = sortfirst::prepare::is_store(&args.volume);
     let mode = mode(matches, &args.look, &args.cluster, &args.shadow, (is_store, Fallback::SortFirst), size)?;
+    // The volumes the frames show: one (every frame), or each of a 4-D series in turn.
+    let times: Vec<Option<usize>> = if args.time_series {
+        if is_store {
+            bail!(
+                "--time-series renders the volumes of a 4-D file; {} is a store, which holds one",
+                args.volume.display()
+            );
+        }
+        let n = formats::time_points(&args.volume).with_context(|| format!("reading {}", args.volume.display()))?;
+        (0..n).map(Some).collect()
+    } else {
+        vec![args.look.time]
+    };
+    let opts = |time| PrepareOptions { time, ..args.look.prepare_options() };
     // Every distribution's units read a store brick by brick, within their budgets.
-    let prep = prepare::open(&args.volume, &tf, &args.look.prepare_options())?;
-    let cams: Vec<Camera> =
-        cameras(&prep.header, args.path.as_deref(), args.orbit, args.explore, args.camera.as_deref())?
+    let first = prepare::open(&args.volume, &tf, &opts(times[0]))?;
+    let moving = args.path.is_some() || args.orbit.is_some() || args.explore.is_some();
+    let cams: Vec<Camera> = if args.time_series && !moving {
+        vec![pipeline::camera(args.camera.as_deref(), world_bounds(&first.header))?; times.len()]
+    } else {
+        cameras(&first.header, args.path.as_deref(), args.orbit, args.explore, args.camera.as_deref())?
             .into_iter()
             .step_by(args.skip)
-            .collect();
-    let frames: Vec<PathBuf> = (0..cams.len()).map(|i| frame_path(&args.output, i)).collect();
+            .collect()
+    };
+    if args.time_series && cams.len() < times.len() {
+        bail!(
+            "--time-series: the camera path has {} frames for {} volumes; give a path of at least as many",
+            cams.len(),
+            times.len()
+        );
+    }
+    let n_frames = if args.time_series { times.len() } else { cams.len() };
+    let frames: Vec<PathBuf> = (0..n_frames).map(|i| frame_path(&args.output, i)).collect();
     let mut outputs: Vec<_> = frames.iter().map(|p| ("-o", p.as_path(), Kind::Png)).collect();
     outputs.extend(stats);
     check_outputs(&outputs)?;
     let view = View { width: size.0, height: size.1, params: args.look.render_params() };
     let n = mode.units.count;
     let display = cluster_run::is_display_rank();
-    let bar = if display { ProgressBar::new(cams.len() as u64) } else { ProgressBar::hidden() };
+    let bar = if display { ProgressBar::new(n_frames as u64) } else { ProgressBar::hidden() };
     bar.set_style(
         ProgressStyle::with_template("frames [{bar:40}] {pos}/{len} ({per_sec}, {eta} left)")
             .expect("static template")
@@ -131,20 +165,33 @@ pub fn run(args: AnimateArgs, matches: &ArgMatches) -> Result<()> {
     );
     let mut csv = String::new();
     let mut walls = Vec::new();
-    run_frames(
-        &prep,
-        &view,
-        &cams,
-        &mode.distribution,
-        mode.units,
-        sink(|frame: Frame| {
-            write_png_rgba8(&frame_path(&args.output, frame.index), size.0, size.1, &frame.rgba)?;
-            csv_rows(&mut csv, frame.index, &frame.report, &args.cluster.network.choice())?;
-            walls.push(frame.report.wall_ms());
-            bar.inc(1);
-            Ok(())
-        }),
-    )?;
+    let mut later = None;
+    for (t, &time) in times.iter().enumerate() {
+        // A series renders volume t from camera t (its frame t); one volume renders every camera.
+        let (prep, cams, first_index) = if args.time_series {
+            if t > 0 {
+                later = Some(prepare::open(&args.volume, &tf, &opts(time))?);
+            }
+            (later.as_ref().unwrap_or(&first), &cams[t..t + 1], t)
+        } else {
+            (&first, &cams[..], 0)
+        };
+        run_frames(
+            prep,
+            &view,
+            cams,
+            &mode.distribution,
+            mode.units,
+            sink(|frame: Frame| {
+                let index = first_index + frame.index;
+                write_png_rgba8(&frame_path(&args.output, index), size.0, size.1, &frame.rgba)?;
+                csv_rows(&mut csv, index, &frame.report, &args.cluster.network.choice())?;
+                walls.push(frame.report.wall_ms());
+                bar.inc(1);
+                Ok(())
+            }),
+        )?;
+    }
     bar.finish_and_clear();
     if !display {
         return Ok(());
