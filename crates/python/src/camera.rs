@@ -27,6 +27,9 @@ impl PyCamera {
 impl PyCamera {
     #[new]
     #[pyo3(signature = (position, focal_point, view_up=(0.0, 0.0, 1.0), view_angle=30.0, parallel_projection=false, parallel_scale=1.0))]
+    #[pyo3(
+        text_signature = "(position, focal_point, view_up=(0.0, 0.0, 1.0), view_angle=30.0, parallel_projection=False, parallel_scale=1.0)"
+    )]
     fn new(
         position: [f32; 3],
         focal_point: [f32; 3],

@@ -48,6 +48,7 @@ const AXES: &[&str] = &["zyx", "xyz"];
 impl PyVolume {
     #[new]
     #[pyo3(signature = (array, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), axes="zyx"))]
+    #[pyo3(text_signature = "(array, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), axes='zyx')")]
     fn new(array: &Bound<'_, PyAny>, spacing: (f32, f32, f32), origin: (f32, f32, f32), axes: &str) -> PyResult<Self> {
         let xyz = match axes {
             "zyx" => false,

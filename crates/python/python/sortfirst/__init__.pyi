@@ -1,28 +1,30 @@
 """Type stubs of the sortfirst package (the native module ``sortfirst._native``)."""
 
 from os import PathLike
-from typing import Any, Literal, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Literal, Mapping, Optional, Sequence, Tuple, Union, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
+__all__ = ["Camera", "Renderer", "TransferFunction", "Volume", "open", "time_points", "__version__"]
 
-StrPath = Union[str, PathLike[str]]
-Vec3 = Tuple[float, float, float]
-CameraLike = Union["Camera", Mapping[str, Any]]
-TransferFunctionLike = Union["TransferFunction", str, PathLike[str], Mapping[str, Any]]
+_StrPath = Union[str, PathLike[str]]
+_Vec3 = Tuple[float, float, float]
+_CameraLike = Union["Camera", Mapping[str, Any]]
+_TransferFunctionLike = Union["TransferFunction", str, PathLike[str], Mapping[str, Any]]
 
+@final
 class Volume:
     """A volume: samples on a regular grid, with spacing and origin in world units."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         array: npt.ArrayLike,
-        spacing: Vec3 = (1.0, 1.0, 1.0),
-        origin: Vec3 = (0.0, 0.0, 0.0),
+        spacing: _Vec3 = (1.0, 1.0, 1.0),
+        origin: _Vec3 = (0.0, 0.0, 0.0),
         axes: Literal["zyx", "xyz"] = "zyx",
-    ) -> None:
+    ) -> Volume:
         """A volume from a 3-D uint8, uint16, int16 or float32 array whose axes are ``axes``
         (first to last: "zyx", numpy's order with x fastest, or "xyz", nibabel's); ``spacing``
         and ``origin`` in the same order. NaN or infinite samples raise ``ValueError``."""
@@ -47,18 +49,19 @@ class Volume:
     def is_store(self) -> bool:
         """Whether the samples are a brick store, read brick by brick."""
     @property
-    def bounds(self) -> Tuple[Vec3, Vec3]:
+    def bounds(self) -> Tuple[_Vec3, _Vec3]:
         """The world box from the first to the last sample."""
     def to_numpy(self) -> np.ndarray:
         """The samples as a new ``(z, y, x)`` array (not for a brick store)."""
 
-def open(path: StrPath, time: Optional[int] = None) -> Volume:
+def open(path: _StrPath, time: Optional[int] = None) -> Volume:
     """Opens a volume file (NIfTI-1/-2, .hdr/.img pairs, Analyze 7.5, NRRD, MetaImage, raw +
     sidecar) or a brick store; ``time`` picks one volume of a 4-D file."""
 
-def time_points(path: StrPath) -> int:
+def time_points(path: _StrPath) -> int:
     """How many volumes a file holds: 1, or the length of a 4-D series."""
 
+@final
 class TransferFunction:
     """Colour and opacity nodes over data values, in ParaView's conventions."""
 
@@ -66,7 +69,7 @@ class TransferFunction:
     def from_preset(name: str) -> TransferFunction:
         """A built-in preset (``TransferFunction.presets()``)."""
     @staticmethod
-    def from_file(path: StrPath, name: Optional[str] = None) -> TransferFunction:
+    def from_file(path: _StrPath, name: Optional[str] = None) -> TransferFunction:
         """The preset ``name`` (default: the first) of a ParaView preset JSON file."""
     @staticmethod
     def from_points(
@@ -92,28 +95,29 @@ class TransferFunction:
     def rescaled(self, src: Tuple[float, float], dst: Tuple[float, float]) -> TransferFunction:
         """The same function with its nodes moved from the data range ``src`` to ``dst``."""
 
+@final
 class Camera:
     """VTK's camera: position, focal point, view up, vertical view angle (degrees)."""
 
-    position: Vec3
-    focal_point: Vec3
-    view_up: Vec3
+    position: _Vec3
+    focal_point: _Vec3
+    view_up: _Vec3
     view_angle: float
     parallel_projection: bool
     parallel_scale: float
-    def __init__(
-        self,
-        position: Vec3,
-        focal_point: Vec3,
-        view_up: Vec3 = (0.0, 0.0, 1.0),
+    def __new__(
+        cls,
+        position: _Vec3,
+        focal_point: _Vec3,
+        view_up: _Vec3 = (0.0, 0.0, 1.0),
         view_angle: float = 30.0,
         parallel_projection: bool = False,
         parallel_scale: float = 1.0,
-    ) -> None: ...
+    ) -> Camera: ...
     @staticmethod
     def from_dict(value: Mapping[str, Any]) -> Camera: ...
     @staticmethod
-    def from_file(path: StrPath) -> Camera: ...
+    def from_file(path: _StrPath) -> Camera: ...
     def to_dict(self) -> dict[str, Any]: ...
     def to_json(self) -> str: ...
     @property
@@ -125,17 +129,18 @@ class Camera:
     def zoom(self, factor: float) -> Camera: ...
     def pan(self, dx: float, dy: float) -> Camera: ...
 
+@final
 class Renderer:
     """A volume bricked once, rendered for any camera and size."""
 
-    tf: TransferFunctionLike
+    tf: _TransferFunctionLike
     shade: bool
     ert: float
-    background: Vec3
-    def __init__(
-        self,
+    background: _Vec3
+    def __new__(
+        cls,
         volume: Volume,
-        tf: Optional[TransferFunctionLike] = None,
+        tf: Optional[_TransferFunctionLike] = None,
         *,
         units: int = 1,
         cluster: Literal["threads", "sequential"] = "threads",
@@ -143,14 +148,14 @@ class Renderer:
         balance: Optional[Literal["cost", "performance", "static"]] = None,
         shade: bool = False,
         ert: Optional[float] = None,
-        background: Vec3 = (0.0, 0.0, 0.0),
+        background: _Vec3 = (0.0, 0.0, 0.0),
         brick_size: int = 32,
         sample_distance: Optional[float] = None,
         unit_distance: Optional[float] = None,
         culling: bool = True,
         unit_memory: Optional[Union[int, str]] = None,
-    ) -> None: ...
-    def render(self, camera: Optional[CameraLike] = None, size: Tuple[int, int] = (512, 512)) -> npt.NDArray[np.uint8]:
+    ) -> Renderer: ...
+    def render(self, camera: Optional[_CameraLike] = None, size: Tuple[int, int] = (512, 512)) -> npt.NDArray[np.uint8]:
         """A ``(height, width, 4)`` uint8 RGBA image of ``camera`` (default: ``default_camera()``)."""
     def default_camera(self) -> Camera: ...
     @property
