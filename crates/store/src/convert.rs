@@ -33,7 +33,7 @@
 
 use crate::codec::{zarr_data_type, zero_fill, Codec, StoreScalar};
 use crate::error::StoreError;
-use crate::metadata::{bins_of_range, StoreMetadata, ATTRIBUTE, FORMAT_VERSION};
+use crate::metadata::{StoreMetadata, ATTRIBUTE, FORMAT_VERSION};
 use crate::zarr_input::ZarrInput;
 use rayon::prelude::*;
 use sortfirst_volume::bricks::{BinMapping, ValueRange, DEFAULT_GHOST};
@@ -545,7 +545,7 @@ fn write_store<'s, T: StoreScalar>(
     // Every sample lies in some brick's stored region, so the bricks' ranges give the volume's.
     let value_range = ranges.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |a, r| [a[0].min(r[0]), a[1].max(r[1])]);
     let mapping = BinMapping { min: value_range[0], max: value_range[1] };
-    let bins = ranges.iter().map(|r| bins_of_range(*r, &mapping)).collect();
+    let bins = ranges.iter().map(|r| mapping.bins_spanning(*r)).collect();
     let meta = StoreMetadata {
         format_version: FORMAT_VERSION,
         checksummed: true,

@@ -29,8 +29,9 @@
 //! Reading checks every field and names the first one at fault; a store whose metadata does not
 //! pass is never opened. Beyond each field's type and range, the fields must agree with each
 //! other, as convert writes them: every brick's mask is exactly the bins its range spans
-//! ([`bins_of_range`]), and `value_range` is the union of the bricks' ranges. A store with
-//! zeroed masks, the edit that would silently cull every brick and render black, fails here.
+//! ([`BinMapping::bins_spanning`]: what its cells span, so a streaming convert needs only each
+//! brick's range), and `value_range` is the union of the bricks' ranges. A store with zeroed
+//! masks, the edit that would silently cull every brick and render black, fails here.
 //!
 //! **Checksum.** Version 2 adds `checksum`, the SHA-256 of the parsed fields in a canonical
 //! byte order, so an edit that keeps the fields consistent with each other (a brick's range
@@ -303,7 +304,7 @@ impl StoreMetadata {
         }
         let mapping = self.mapping();
         for (b, (mask, range)) in self.bins.iter().zip(&self.ranges).enumerate() {
-            let want = bins_of_range(*range, &mapping);
+            let want = mapping.bins_spanning(*range);
             if *mask != want {
                 let (lo, hi) = (mapping.bin(range[0]), mapping.bin(range[1]));
                 let missing = describe_bins(&BinMask(std::array::from_fn(|w| want.0[w] & !mask.0[w])));
@@ -343,23 +344,6 @@ pub(crate) fn describe_bins(m: &BinMask) -> String {
         n if n > 6 => format!("{} and {} more runs", runs[..6].join(", "), n - 6),
         _ => runs.join(", "),
     }
-}
-
-/// The bins of a brick whose stored samples span `range`, for the volume's `mapping`.
-///
-/// This equals the union over the brick's cells of the bins spanned by each cell's 8 corners
-/// (what [`sortfirst_volume::BrickedVolume::from_volume`] computes): two neighbouring cells
-/// share a face, so their value intervals share those voxels' values, and the cells of a brick
-/// are connected, so the union of their intervals is the one interval `[min, max]` of the stored
-/// samples. [`BinMapping::bin`] is monotone (each float operation in it is), so overlapping
-/// value intervals map to overlapping bin ranges, and the union of the cells' bin ranges is the
-/// one range `bin(min)..=bin(max)`. Hence a streaming convert needs only each brick's min and
-/// max, which do not depend on the volume's range, and the masks follow once the whole volume
-/// has been seen.
-pub(crate) fn bins_of_range(range: ValueRange, mapping: &BinMapping) -> BinMask {
-    let mut mask = BinMask::default();
-    mask.set_range(mapping.bin(range[0]), mapping.bin(range[1]));
-    mask
 }
 
 /// The 64 hex digits of a mask, most significant first (word 3 first).
@@ -499,7 +483,7 @@ mod tests {
         let ranges: Vec<ValueRange> = (0..n).map(|b| [-10.0 + b as f32, 3.0 + 2.0 * b as f32]).collect();
         let value_range = [-10.0, ranges[n - 1][1]];
         let mapping = BinMapping { min: value_range[0], max: value_range[1] };
-        let bins = ranges.iter().map(|r| bins_of_range(*r, &mapping)).collect();
+        let bins = ranges.iter().map(|r| mapping.bins_spanning(*r)).collect();
         StoreMetadata {
             format_version: FORMAT_VERSION,
             checksummed: true,
@@ -638,10 +622,10 @@ mod tests {
     #[test]
     fn bins_of_a_range_span_its_end_bins() {
         let mapping = BinMapping { min: 0.0, max: 255.0 };
-        let m = bins_of_range([10.0, 20.0], &mapping);
+        let m = mapping.bins_spanning([10.0, 20.0]);
         assert_eq!(m.count(), 11);
         assert!(m.contains(10) && m.contains(20));
         let flat = BinMapping { min: 5.0, max: 5.0 };
-        assert_eq!(bins_of_range([5.0, 5.0], &flat).count(), 1);
+        assert_eq!(flat.bins_spanning([5.0, 5.0]).count(), 1);
     }
 }

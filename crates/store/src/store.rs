@@ -5,7 +5,7 @@
 use crate::cache::{CacheStats, ChunkCache};
 use crate::codec::{zarr_data_type, zarr_type_name, StoreScalar};
 use crate::error::StoreError;
-use crate::metadata::{bins_of_range, describe_bins, StoreMetadata};
+use crate::metadata::{describe_bins, StoreMetadata};
 use rayon::prelude::*;
 use sortfirst_volume::bricks::{BinMapping, ValueRange};
 use sortfirst_volume::{
@@ -187,7 +187,8 @@ impl BrickStore {
     /// [`StoreError::BrickMetadata`]. A mask missing a bin the samples take means culling by the
     /// masks drops visible samples; this catches it even when the attributes were edited
     /// consistently (and their checksum with them) or carry none (version 1). The samples'
-    /// range spans exactly the bins their cells do (see [`crate::metadata`]), so the check is
+    /// range spans exactly the bins their cells do
+    /// ([`sortfirst_volume::bricks::BinMapping::bins_spanning`]), so the check is
     /// the one [`Brick::from_stored`]'s recomputed mask would give, at the cost of one min/max
     /// pass. Every path from a store to a renderer reads bricks through here (render units'
     /// loaders, [`BrickStore::read_bricked`]).
@@ -224,7 +225,7 @@ impl BrickStore {
         };
         let range = self.meta.ranges[brick_idx];
         let mapping = self.meta.mapping();
-        let took = bins_of_range([lo, hi], &mapping);
+        let took = mapping.bins_spanning([lo, hi]);
         let stored = self.meta.bins[brick_idx];
         let missing = BinMask(std::array::from_fn(|w| took.0[w] & !stored.0[w]));
         if !missing.is_empty() {

@@ -16,7 +16,9 @@
 
 use crate::error::VolumeError;
 use crate::memory;
+use crate::minmax::{self, Interval};
 use crate::scalar::{Scalar, VoxelData};
+use crate::simd::Simd;
 use crate::volume::Volume;
 use crate::with_voxels;
 use rayon::prelude::*;
@@ -94,6 +96,24 @@ impl BinMapping {
         // `usize`: a float to 64-bit unsigned conversion takes several instructions on x86-64.)
         let b = (v - self.min) / (self.max - self.min) * N_BINS as f32;
         (b as u32).min(N_BINS as u32 - 1) as usize
+    }
+
+    /// The bins a trilinear sample of a block whose stored samples span `range` can fall in:
+    /// `bin(min)..=bin(max)`.
+    ///
+    /// This equals the union over the block's cells of the bins spanned by each cell's 8
+    /// corners (the definition of a brick's [`BinMask`]): two neighbouring cells share a face,
+    /// so their value intervals share those voxels' values, and the cells of a block are
+    /// connected, so the union of their intervals is the one interval `[min, max]` of the
+    /// samples. [`BinMapping::bin`] is monotone (each float operation in it is), so overlapping
+    /// value intervals map to overlapping bin ranges, and the union of the cells' bin ranges is
+    /// the one range `bin(min)..=bin(max)`. Hence a brick's mask needs only its min and max
+    /// (and a streaming convert, which sees each brick's range before the volume's, can set the
+    /// masks once the whole volume has been seen).
+    pub fn bins_spanning(&self, range: ValueRange) -> BinMask {
+        let mut mask = BinMask::default();
+        mask.set_range(self.bin(range[0]), self.bin(range[1]));
+        mask
     }
 
     /// The stored-value interval `[lo, hi)` of bin `b` (the last bin includes `max`).
@@ -213,6 +233,10 @@ impl BrickGrid {
     }
 }
 
+/// Samples per group of the copy of a brick's rows ([`BrickedVolume::from_volume`]), which
+/// reads and writes up to this many past a row's end.
+const COPY: usize = 16;
+
 /// Value range of a macrocell: the min and max stored sample a trilinear sample in it can take.
 pub type ValueRange = [f32; 2];
 
@@ -240,15 +264,11 @@ pub struct Brick {
 }
 
 impl Brick {
-    /// Cuts the brick at grid coordinates `c` out of `volume`.
-    pub fn from_volume(volume: &Volume, grid: &BrickGrid, mapping: &BinMapping, c: [usize; 3]) -> Brick {
-        with_voxels!(volume.data(), |v| Self::from_slice(v, volume.dims(), grid, mapping, c))
-    }
-
     /// The brick at grid coordinates `c` from its stored samples (the region
     /// [`BrickGrid::stored`] gives, `x` fastest), as a brick store holds them: bins, value range
-    /// and macrocell ranges are computed from the samples, exactly as [`Brick::from_volume`]
-    /// computes them, so a brick read back renders as the brick cut from the volume.
+    /// and macrocell ranges are computed from the samples, exactly as
+    /// [`BrickedVolume::from_volume`] computes them, so a brick read back renders as the brick
+    /// cut from the volume.
     pub fn from_stored(
         data: VoxelData,
         grid: &BrickGrid,
@@ -263,10 +283,14 @@ impl Brick {
                 data.len()
             )));
         }
-        Ok(with_voxels!(data, |v| Self::from_data(v, grid, mapping, c)))
+        Ok(with_voxels!(data, |v| Self::from_data(Simd::selected(), v, grid, mapping, c)))
     }
 
+    /// The brick at `c` cut out of the samples `src` of a volume of `dims` into `data` (empty,
+    /// with room for the stored samples and [`COPY`] more), its ranges computed with `simd`.
     fn from_slice<T: Scalar>(
+        simd: Simd,
+        mut data: Vec<T>,
         src: &[T],
         dims: [usize; 3],
         grid: &BrickGrid,
@@ -275,45 +299,53 @@ impl Brick {
     ) -> Brick {
         let (stored_lo, stored_dims) = grid.stored(c);
         let [sx, sy, sz] = stored_dims;
-        let mut data = Vec::with_capacity(sx * sy * sz);
+        // Rows are short (a brick's width), so each is copied as whole groups of `COPY` samples,
+        // a fixed-size copy the compiler inlines, rather than by a call to `memcpy` per row: the
+        // samples past the row's end are dropped again (truncate), and a row whose last group
+        // would read past the volume is copied as it is.
+        let groups = sx.div_ceil(COPY);
+        data.reserve(sx * sy * sz + COPY);
         for k in 0..sz {
             for j in 0..sy {
                 let start = stored_lo[0] + dims[0] * ((stored_lo[1] + j) + dims[1] * (stored_lo[2] + k));
-                data.extend_from_slice(&src[start..start + sx]);
-            }
-        }
-        Self::from_data(data, grid, mapping, c)
-    }
-
-    fn from_data<T: Scalar>(data: Vec<T>, grid: &BrickGrid, mapping: &BinMapping, c: [usize; 3]) -> Brick {
-        let (owned_lo, owned_hi) = grid.owned(c);
-        let (stored_lo, stored_dims) = grid.stored(c);
-        let cells = CellRanges::new(&data, stored_dims);
-        let bins = cells.bins(mapping);
-        let range = cells
-            .lo
-            .iter()
-            .zip(&cells.hi)
-            .fold([f32::INFINITY, f32::NEG_INFINITY], |r, (&l, &h)| [min(r[0], l), max(r[1], h)]);
-        let macro_counts: [usize; 3] = std::array::from_fn(|a| (owned_hi[a] - owned_lo[a]).div_ceil(MACROCELL).max(1));
-        let mut macro_ranges = Vec::with_capacity(macro_counts.iter().product());
-        for mz in 0..macro_counts[2] {
-            for my in 0..macro_counts[1] {
-                for mx in 0..macro_counts[0] {
-                    let m = [mx, my, mz];
-                    // Cells [start - 1, end] of the macrocell (its voxels widened by one on
-                    // every side), in stored coordinates, clamped to the stored cells.
-                    let lo: [usize; 3] = std::array::from_fn(|a| {
-                        (owned_lo[a] + m[a] * MACROCELL).saturating_sub(1).max(stored_lo[a]) - stored_lo[a]
-                    });
-                    let hi: [usize; 3] = std::array::from_fn(|a| {
-                        let end = (owned_lo[a] + (m[a] + 1) * MACROCELL).min(owned_hi[a]) + 1;
-                        (end.min(stored_lo[a] + stored_dims[a] - 1) - stored_lo[a]).min(cells.dims[a]).max(lo[a] + 1)
-                    });
-                    macro_ranges.push(cells.range_over(lo, hi));
+                let end = data.len() + sx;
+                match src.get(start..start + groups * COPY) {
+                    Some(row) => {
+                        for group in row.chunks_exact(COPY) {
+                            let group: &[T; COPY] = group.try_into().expect("COPY samples");
+                            data.extend_from_slice(group);
+                        }
+                        data.truncate(end);
+                    }
+                    None => data.extend_from_slice(&src[start..start + sx]),
                 }
             }
         }
+        Self::from_data(simd, data, grid, mapping, c)
+    }
+
+    /// The brick at `c` of stored samples `data`: its value range and macrocell ranges by
+    /// separable min/max on the stored type ([`minmax`], with `simd`), converted to `f32` only
+    /// once per macrocell, and its bins from its value range ([`BinMapping::bins_spanning`]).
+    fn from_data<T: Scalar>(simd: Simd, data: Vec<T>, grid: &BrickGrid, mapping: &BinMapping, c: [usize; 3]) -> Brick {
+        let (owned_lo, owned_hi) = grid.owned(c);
+        let (stored_lo, stored_dims) = grid.stored(c);
+        let macro_counts: [usize; 3] = std::array::from_fn(|a| (owned_hi[a] - owned_lo[a]).div_ceil(MACROCELL).max(1));
+        // Per axis, the stored voxels of each macrocell's box: its positions widened by one
+        // voxel on every side, clamped to the stored block.
+        let intervals: [Vec<Interval>; 3] = std::array::from_fn(|a| {
+            let last = stored_lo[a] + stored_dims[a] - 1;
+            (0..macro_counts[a])
+                .map(|m| {
+                    let first = owned_lo[a] + m * MACROCELL;
+                    let end = (first + MACROCELL).min(owned_hi[a]);
+                    [first.saturating_sub(1).max(stored_lo[a]) - stored_lo[a], (end + 1).min(last) - stored_lo[a]]
+                })
+                .collect()
+        });
+        let ranges = minmax::block_ranges(simd, &data, stored_dims, [&intervals[0], &intervals[1], &intervals[2]]);
+        let to_f32 = |[lo, hi]: [T; 2]| [lo.to_f32(), hi.to_f32()];
+        let range = to_f32(ranges.whole);
         Brick {
             coords: c,
             owned_lo,
@@ -321,117 +353,16 @@ impl Brick {
             stored_lo,
             stored_dims,
             data: T::wrap(data),
-            bins,
+            bins: mapping.bins_spanning(range),
             range,
             macro_counts,
-            macro_ranges,
+            macro_ranges: ranges.boxes.into_iter().map(to_f32).collect(),
         }
     }
 
     /// Bytes of stored samples.
     pub fn size_bytes(&self) -> usize {
         self.data.size_bytes()
-    }
-}
-
-/// The smaller and the larger of two values that are not NaN (stored samples and their ranges
-/// never are), as one comparison: one instruction for floats on any x86-64, where `f32::min`
-/// and `f32::max`, which handle NaN, take several on the baseline target.
-#[inline(always)]
-fn min<T: PartialOrd>(a: T, b: T) -> T {
-    if b < a {
-        b
-    } else {
-        a
-    }
-}
-
-/// The larger of two values that are not NaN, as [`min`].
-#[inline(always)]
-fn max<T: PartialOrd>(a: T, b: T) -> T {
-    if b > a {
-        b
-    } else {
-        a
-    }
-}
-
-/// The value range of every cell (2×2×2 voxels) of a stored block. A block thinner than one
-/// cell along an axis has one cell of its voxels there.
-struct CellRanges {
-    dims: [usize; 3],
-    lo: Vec<f32>,
-    hi: Vec<f32>,
-}
-
-impl CellRanges {
-    fn new<T: Scalar>(data: &[T], ext: [usize; 3]) -> Self {
-        let [sx, sy, sz] = ext;
-        let dims = ext.map(|e| e.saturating_sub(1).max(1));
-        let [cx, cy, cz] = dims;
-        let n = cx * cy * cz;
-        let mut lo = Vec::with_capacity(n);
-        let mut hi = Vec::with_capacity(n);
-        // Per row pair and slice pair: the min/max of the four voxels at each x, then of two
-        // neighbouring x.
-        let mut lo4 = vec![T::default(); sx];
-        let mut hi4 = vec![T::default(); sx];
-        for k in 0..cz {
-            let k1 = (k + 1).min(sz - 1);
-            for j in 0..cy {
-                let j1 = (j + 1).min(sy - 1);
-                let r = [sx * (j + sy * k), sx * (j1 + sy * k), sx * (j + sy * k1), sx * (j1 + sy * k1)];
-                let rows = r.map(|r| &data[r..r + sx]);
-                for i in 0..sx {
-                    let v = [rows[0][i], rows[1][i], rows[2][i], rows[3][i]];
-                    lo4[i] = min(min(v[0], v[1]), min(v[2], v[3]));
-                    hi4[i] = max(max(v[0], v[1]), max(v[2], v[3]));
-                }
-                for i in 0..cx {
-                    let i1 = (i + 1).min(sx - 1);
-                    lo.push(min(lo4[i], lo4[i1]).to_f32());
-                    hi.push(max(hi4[i], hi4[i1]).to_f32());
-                }
-            }
-        }
-        Self { dims, lo, hi }
-    }
-
-    /// The bins spanned by the cells' ranges: for each start bin the farthest end bin, then
-    /// one sweep, so a cell costs two table lookups rather than a bit-range update.
-    fn bins(&self, mapping: &BinMapping) -> BinMask {
-        let mut reach = [-1i32; N_BINS];
-        for (&l, &h) in self.lo.iter().zip(&self.hi) {
-            let (a, b) = (mapping.bin(l), mapping.bin(h) as i32);
-            if b > reach[a] {
-                reach[a] = b;
-            }
-        }
-        let mut mask = BinMask::default();
-        let mut cur = -1i32;
-        for (bin, &r) in reach.iter().enumerate() {
-            cur = cur.max(r);
-            if cur >= bin as i32 {
-                mask.set(bin);
-            }
-        }
-        mask
-    }
-
-    /// The value range over cells `lo..hi` (exclusive) per axis.
-    fn range_over(&self, lo: [usize; 3], hi: [usize; 3]) -> ValueRange {
-        let [cx, cy, _] = self.dims;
-        let mut r = [f32::INFINITY, f32::NEG_INFINITY];
-        for k in lo[2]..hi[2] {
-            for j in lo[1]..hi[1] {
-                let row = cx * (j + cy * k);
-                for i in row + lo[0]..row + hi[0] {
-                    r[0] = min(r[0], self.lo[i]);
-                    r[1] = max(r[1], self.hi[i]);
-                }
-            }
-        }
-        r
     }
 }
 
@@ -468,11 +399,26 @@ impl BrickedVolume {
         crate::volume::check_renderable_range(volume.value_range())?;
         let [min, max] = volume.value_range();
         let mapping = BinMapping { min, max };
-        let bricks = (0..grid.n_bricks())
-            .into_par_iter()
-            .map(|b| Brick::from_volume(volume, &grid, &mapping, grid.coords(b)))
-            .collect();
+        let bricks = with_voxels!(volume.data(), |v| Self::cut(Simd::selected(), v, volume.dims(), &grid, &mapping));
         Ok(Self { grid, mapping, spacing: volume.spacing(), origin: volume.origin(), bricks })
+    }
+
+    /// The bricks of `grid` cut out of the samples `src` of a volume of `dims`, in parallel.
+    ///
+    /// Their sample buffers are allocated first, here, on one thread: the allocator grows its
+    /// heap for them in a few large steps, rather than each worker thread growing its own
+    /// arena a few bricks at a time (`mprotect` calls, which serialise with the page faults of
+    /// the other threads filling their bricks: `perf` showed them and their lock waits as a
+    /// large part of a process's first bricking of the MRI head).
+    fn cut<T: Scalar>(simd: Simd, src: &[T], dims: [usize; 3], grid: &BrickGrid, mapping: &BinMapping) -> Vec<Brick> {
+        let buffers: Vec<Vec<T>> = (0..grid.n_bricks())
+            .map(|b| Vec::with_capacity(grid.stored(grid.coords(b)).1.iter().product::<usize>() + COPY))
+            .collect();
+        buffers
+            .into_par_iter()
+            .enumerate()
+            .map(|(b, data)| Brick::from_slice(simd, data, src, dims, grid, mapping, grid.coords(b)))
+            .collect()
     }
 
     /// The bricked volume of `bricks`, brick `i` at grid coordinates `grid.coords(i)` (e.g.
@@ -606,6 +552,144 @@ mod tests {
         let short = VoxelData::U16(vec![0; 5]);
         let err = Brick::from_stored(short, bv.grid(), bv.mapping(), [0, 0, 0]).unwrap_err().to_string();
         assert!(err.contains("brick [0, 0, 0] has 5 stored samples"), "{err}");
+    }
+
+    /// A brick as the definitions say, computed the plain way: its stored samples read voxel
+    /// by voxel, its mask the union over its cells of the bins between each cell's smallest
+    /// and largest corner, and each macrocell's range over the cells `[start - 1, end]` of its
+    /// positions (clamped to the stored cells).
+    fn reference_brick<T: Scalar>(
+        src: &[T],
+        dims: [usize; 3],
+        grid: &BrickGrid,
+        mapping: &BinMapping,
+        c: [usize; 3],
+    ) -> Brick {
+        let (owned_lo, owned_hi) = grid.owned(c);
+        let (stored_lo, ext) = grid.stored(c);
+        let at = |p: [usize; 3]| src[p[0] + dims[0] * (p[1] + dims[1] * p[2])];
+        let mut data = Vec::new();
+        for k in 0..ext[2] {
+            for j in 0..ext[1] {
+                for i in 0..ext[0] {
+                    data.push(at([stored_lo[0] + i, stored_lo[1] + j, stored_lo[2] + k]));
+                }
+            }
+        }
+        // Cell (i, j, k) of the stored block: its corners, clamped to the block.
+        let cells = ext.map(|e| e.saturating_sub(1).max(1));
+        let cell_range = |i: usize, j: usize, k: usize| {
+            let mut r = [f32::INFINITY, f32::NEG_INFINITY];
+            for (di, dj, dk) in (0..8).map(|n| (n & 1, (n >> 1) & 1, n >> 2)) {
+                let p = [(i + di).min(ext[0] - 1), (j + dj).min(ext[1] - 1), (k + dk).min(ext[2] - 1)];
+                let v = data[p[0] + ext[0] * (p[1] + ext[1] * p[2])].to_f32();
+                r = [r[0].min(v), r[1].max(v)];
+            }
+            r
+        };
+        let mut bins = BinMask::default();
+        let mut range = [f32::INFINITY, f32::NEG_INFINITY];
+        for k in 0..cells[2] {
+            for j in 0..cells[1] {
+                for i in 0..cells[0] {
+                    let r = cell_range(i, j, k);
+                    bins.set_range(mapping.bin(r[0]), mapping.bin(r[1]));
+                    range = [range[0].min(r[0]), range[1].max(r[1])];
+                }
+            }
+        }
+        let macro_counts: [usize; 3] = std::array::from_fn(|a| (owned_hi[a] - owned_lo[a]).div_ceil(MACROCELL).max(1));
+        let mut macro_ranges = Vec::new();
+        for mz in 0..macro_counts[2] {
+            for my in 0..macro_counts[1] {
+                for mx in 0..macro_counts[0] {
+                    let m = [mx, my, mz];
+                    let lo: [usize; 3] = std::array::from_fn(|a| {
+                        (owned_lo[a] + m[a] * MACROCELL).saturating_sub(1).max(stored_lo[a]) - stored_lo[a]
+                    });
+                    let hi: [usize; 3] = std::array::from_fn(|a| {
+                        let end = (owned_lo[a] + (m[a] + 1) * MACROCELL).min(owned_hi[a]) + 1;
+                        (end.min(stored_lo[a] + ext[a] - 1) - stored_lo[a]).min(cells[a]).max(lo[a] + 1)
+                    });
+                    let mut r = [f32::INFINITY, f32::NEG_INFINITY];
+                    for k in lo[2]..hi[2] {
+                        for j in lo[1]..hi[1] {
+                            for i in lo[0]..hi[0] {
+                                let cr = cell_range(i, j, k);
+                                r = [r[0].min(cr[0]), r[1].max(cr[1])];
+                            }
+                        }
+                    }
+                    macro_ranges.push(r);
+                }
+            }
+        }
+        Brick {
+            coords: c,
+            owned_lo,
+            owned_hi,
+            stored_lo,
+            stored_dims: ext,
+            data: T::wrap(data),
+            bins,
+            range,
+            macro_counts,
+            macro_ranges,
+        }
+    }
+
+    /// Every brick of volumes of odd sizes (not multiples of the brick size, some one voxel
+    /// thin) for every type, brick size and ghost width, from both instruction sets: equal to
+    /// [`reference_brick`], and the two builds' bricks equal bit for bit.
+    fn bricks_equal_the_reference<T: Scalar>() {
+        let simds: Vec<Simd> = [Simd::Scalar, Simd::Avx2].into_iter().filter(|s| s.is_available()).collect();
+        for (dims, seed) in [([37, 23, 9], 1u64), ([1, 5, 3], 2), ([2, 2, 2], 3), ([65, 3, 1], 4), ([1, 1, 1], 5)] {
+            let src: Vec<T> = crate::minmax::tests::samples(dims.iter().product(), seed);
+            let vol = Volume::from_vec(dims, [1.0; 3], src.clone()).unwrap();
+            let [min, max] = vol.value_range();
+            let mapping = BinMapping { min, max };
+            for (bs, ghost) in [(2, 1), (5, 1), (8, 1), (32, 1), (4, 0), (7, 2)] {
+                let grid = BrickGrid::new(dims, bs, ghost).unwrap();
+                for b in 0..grid.n_bricks() {
+                    let c = grid.coords(b);
+                    let want = reference_brick(&src, dims, &grid, &mapping, c);
+                    let got: Vec<Brick> = simds
+                        .iter()
+                        .map(|&simd| Brick::from_slice(simd, Vec::new(), &src, dims, &grid, &mapping, c))
+                        .collect();
+                    let case = format!("{:?} dims {dims:?} bricks {bs} ghost {ghost} brick {c:?}", T::TYPE);
+                    assert_eq!(got[0], want, "{case}");
+                    assert!(
+                        got.iter().all(|g| format!("{g:?}") == format!("{:?}", got[0])),
+                        "{case}: the builds differ"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bricks_equal_the_plain_definitions_for_every_type() {
+        bricks_equal_the_reference::<u8>();
+        bricks_equal_the_reference::<u16>();
+        bricks_equal_the_reference::<i16>();
+        bricks_equal_the_reference::<f32>();
+    }
+
+    #[test]
+    fn non_finite_floats_brick_to_finite_ranges() {
+        let dims = [9, 7, 5];
+        let mut data: Vec<f32> = crate::minmax::tests::samples(dims.iter().product(), 9);
+        data[0] = f32::NAN;
+        data[40] = f32::INFINITY;
+        data[200] = f32::NEG_INFINITY;
+        let vol = Volume::from_vec(dims, [1.0; 3], data).unwrap();
+        let bv = BrickedVolume::from_volume(&vol, 4).unwrap();
+        let VoxelData::F32(src) = vol.data() else { unreachable!() };
+        for b in bv.bricks() {
+            assert_eq!(*b, reference_brick(src, dims, bv.grid(), bv.mapping(), b.coords));
+            assert!(b.range.iter().chain(b.macro_ranges.iter().flatten()).all(|v| v.is_finite()));
+        }
     }
 
     #[test]

@@ -13,9 +13,11 @@ pub mod error;
 pub mod formats;
 pub mod generate;
 pub mod memory;
+mod minmax;
 pub mod output;
 pub mod resample;
 pub mod scalar;
+pub mod simd;
 pub mod volume;
 
 pub use bricks::{BinMask, Brick, BrickGrid, BrickSource, BrickedVolume, N_BINS};

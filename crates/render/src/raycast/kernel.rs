@@ -10,8 +10,8 @@
 //!   POPCNT (x86-64-v3: Intel Haswell, AMD Zen and newer).
 //!
 //! The build targets the baseline CPU, so one binary runs everywhere: the kernel is chosen once
-//! per process ([`Simd::selected`]: the best the CPU has, unless `SORTFIRST_SIMD` says
-//! otherwise). For the intrinsics to inline, the code that calls a kernel must itself be
+//! per process ([`Simd::selected`], in `sortfirst_volume::simd`, which bricking's reductions
+//! share: the best the CPU has, unless `SORTFIRST_SIMD` says otherwise). For the intrinsics to inline, the code that calls a kernel must itself be
 //! compiled for its instruction set: the ray march is generic over a [`Kernel`], and each tile
 //! of rays (and each span of samples, which stays out of line as before) runs inside
 //! [`Kernel::call`], a function compiled with the kernel's target features.
@@ -19,104 +19,11 @@
 use super::field::Field;
 use super::ray::Ray;
 use crate::classify::Classifier;
+pub use sortfirst_volume::simd::{Simd, SimdMode};
 use sortfirst_volume::Scalar as Sample;
 
 /// Samples per batch: eight `f32` fill an AVX2 register.
 pub(super) const LANES: usize = 8;
-
-/// The kernels the ray caster has, as a choice for a frame or a process.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Simd {
-    /// Lane by lane, on any CPU.
-    Scalar,
-    /// Eight lanes per instruction (x86-64 with AVX2, FMA, BMI1/2, LZCNT and POPCNT).
-    Avx2,
-}
-
-impl Simd {
-    /// Its name, as `SORTFIRST_SIMD` spells it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Simd::Scalar => "scalar",
-            Simd::Avx2 => "avx2",
-        }
-    }
-
-    /// Whether this CPU can run the kernel.
-    pub fn is_available(self) -> bool {
-        match self {
-            Simd::Scalar => true,
-            Simd::Avx2 => avx2_detected(),
-        }
-    }
-
-    /// The fastest kernel this CPU can run.
-    pub fn best() -> Simd {
-        if Simd::Avx2.is_available() {
-            Simd::Avx2
-        } else {
-            Simd::Scalar
-        }
-    }
-
-    /// The kernel of this process, decided on first use and kept: what `SORTFIRST_SIMD`
-    /// asks for on this CPU ([`SimdMode::from_env_value`], [`SimdMode::kernel`]).
-    ///
-    /// # Panics
-    /// If `SORTFIRST_SIMD` holds something else than `auto`, `scalar` or `avx2`, or asks for a
-    /// kernel the CPU cannot run: a program checks the variable at startup (the `sortfirst`
-    /// binary does) to report that as an error instead.
-    pub fn selected() -> Simd {
-        static SELECTED: std::sync::OnceLock<Simd> = std::sync::OnceLock::new();
-        *SELECTED.get_or_init(|| {
-            let value = std::env::var(SimdMode::ENV).ok();
-            let mode = SimdMode::from_env_value(value.as_deref()).unwrap_or_else(|| {
-                panic!("{}={:?} is none of auto, scalar, avx2", SimdMode::ENV, value.unwrap_or_default())
-            });
-            mode.kernel().unwrap_or_else(|| panic!("{}={}, but this CPU cannot run it", SimdMode::ENV, mode.name()))
-        })
-    }
-}
-
-/// What the environment variable `SORTFIRST_SIMD` asks for.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum SimdMode {
-    /// Unset or `auto`: the best kernel the CPU has.
-    Auto,
-    /// `scalar` or `avx2`: that kernel.
-    Only(Simd),
-}
-
-impl SimdMode {
-    /// The variable's name.
-    pub const ENV: &'static str = "SORTFIRST_SIMD";
-
-    /// The mode of the variable's value (`None` where it is unset); `None` for a value other
-    /// than `auto`, `scalar` and `avx2`.
-    pub fn from_env_value(value: Option<&str>) -> Option<SimdMode> {
-        match value {
-            None | Some("auto") => Some(SimdMode::Auto),
-            Some("scalar") => Some(SimdMode::Only(Simd::Scalar)),
-            Some("avx2") => Some(SimdMode::Only(Simd::Avx2)),
-            Some(_) => None,
-        }
-    }
-
-    /// The kernel it selects on this CPU; `None` where it names one the CPU cannot run.
-    pub fn kernel(self) -> Option<Simd> {
-        match self {
-            SimdMode::Auto => Some(Simd::best()),
-            SimdMode::Only(simd) => simd.is_available().then_some(simd),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            SimdMode::Auto => "auto",
-            SimdMode::Only(simd) => simd.name(),
-        }
-    }
-}
 
 /// A kernel: a zero-sized type whose value proves the CPU can run it.
 pub(crate) trait Kernel: Copy + Send + Sync {
@@ -176,22 +83,6 @@ impl Kernel for Scalar {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-fn avx2_detected() -> bool {
-    // `std` caches the CPUID answers.
-    is_x86_feature_detected!("avx2")
-        && is_x86_feature_detected!("fma")
-        && is_x86_feature_detected!("bmi1")
-        && is_x86_feature_detected!("bmi2")
-        && is_x86_feature_detected!("lzcnt")
-        && is_x86_feature_detected!("popcnt")
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-fn avx2_detected() -> bool {
-    false
-}
-
 /// The AVX2 kernel; a value exists only where the CPU has the features it is compiled with.
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy, Debug)]
@@ -200,11 +91,11 @@ pub(crate) struct Avx2(());
 #[cfg(target_arch = "x86_64")]
 impl Avx2 {
     pub(super) fn new() -> Option<Avx2> {
-        avx2_detected().then_some(Avx2(()))
+        Simd::Avx2.is_available().then_some(Avx2(()))
     }
 }
 
-/// [`Kernel::call`] of [`Avx2`]: x86-64-v3's features, those [`avx2_detected`] checks.
+/// [`Kernel::call`] of [`Avx2`]: x86-64-v3's features, those [`Simd::Avx2`] stands for.
 ///
 /// # Safety
 /// The CPU has those features.
