@@ -197,7 +197,13 @@ fn decode<T: Scalar>(r: &mut impl Read, n: usize, big_endian: bool) -> Result<Ve
         if got < want {
             return Err(Short::Eof((out.len() * size + got) as u64));
         }
-        out.extend(buf[..want].chunks_exact(size).map(|c| T::from_bytes(c, big_endian)));
+        // Decoded in place into the grown vector, a loop of inlined calls the compiler keeps
+        // tight (an `extend` from a mapping iterator was left out of line, a call per sample).
+        let start = out.len();
+        out.resize(start + want / size, T::default());
+        for (o, c) in out[start..].iter_mut().zip(buf[..want].chunks_exact(size)) {
+            *o = T::from_bytes(c, big_endian);
+        }
     }
     Ok(out)
 }
