@@ -1,6 +1,7 @@
 //! `sortfirst bench render`: frame time of the ray caster on the MRI head and a 512³
 //! Shepp–Logan phantom at 1024², for a low- and a high-opacity transfer function, early ray
-//! termination and culling each on and off, against the reference marcher in the same run.
+//! termination and culling each on and off, against the reference marcher in the same run; and
+//! the time to prepare the head (bricking, classifying) against the VTK comparison view's frame.
 
 use crate::output::write_text;
 use crate::subjects::{read_head, transfer_functions, BenchTf};
@@ -9,7 +10,7 @@ use anyhow::{bail, Result};
 use sortfirst::{PrepareOptions, DEFAULT_BRICK_SIZE};
 use sortfirst_render::reference::{self, ReferenceParams};
 use sortfirst_render::{render, RenderParams, Visibility};
-use sortfirst_scene::Camera;
+use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_volume::generate::{self, GeneratorKind};
 use sortfirst_volume::{ScalarType, Volume};
 use std::fmt::Write as _;
@@ -58,6 +59,69 @@ fn bench_camera(vol: &Volume) -> Camera {
         view_angle: 30.0,
         parallel_projection: false,
         parallel_scale: 1.0,
+    }
+}
+
+/// Preparing the head for the VTK comparison view: medians over the repeats.
+struct Prepare {
+    /// Bricking: cutting bricks with ghost layers, their bin masks and macrocell ranges.
+    brick_ms: f64,
+    /// Bricking on a pool of one thread: the speed per core, whatever else the machine runs.
+    brick_one_ms: f64,
+    /// Classifying the bricks for the transfer function (table, brick and macrocell emptiness).
+    classify_ms: f64,
+    /// MB of the volume's samples, and of the bricks' stored samples (ghost layers included).
+    volume_mb: f64,
+    stored_mb: f64,
+    threads: usize,
+}
+
+impl Prepare {
+    /// Medians of `repeats` preparations of `vol` for `tf` with the default options, on the
+    /// global pool and on a pool of one thread.
+    fn measure(vol: &Volume, tf: &TransferFunction, repeats: usize) -> Result<Prepare> {
+        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+        let (mut brick, mut brick_one, mut classify, mut stored_mb) = (Vec::new(), Vec::new(), Vec::new(), 0.0);
+        for _ in 0..repeats {
+            let prep = sortfirst::prepare::prepare(vol, tf, &PrepareOptions::default())?;
+            brick.push(ms(prep.brick_time));
+            classify.push(ms(prep.classify_time));
+            stored_mb = prep.bricked().size_bytes() as f64 / 1e6;
+            drop(prep);
+            let prep = one.install(|| sortfirst::prepare::prepare(vol, tf, &PrepareOptions::default()))?;
+            brick_one.push(ms(prep.brick_time));
+        }
+        Ok(Prepare {
+            brick_ms: median(brick),
+            brick_one_ms: median(brick_one),
+            classify_ms: median(classify),
+            volume_mb: vol.header().data_bytes() as f64 / 1e6,
+            stored_mb,
+            threads: rayon::current_num_threads(),
+        })
+    }
+
+    /// MB/s of stored samples (ghost layers included) when bricking takes `ms`.
+    fn mb_per_s(&self, ms: f64) -> f64 {
+        self.stored_mb / (ms / 1e3)
+    }
+
+    /// The sentence on the preparation against the view's frame of `view_ms`.
+    fn describe(&self, view_ms: f64) -> String {
+        format!(
+            "Preparing the head (brick size {DEFAULT_BRICK_SIZE}; {:.1} MB of samples, {:.1} MB stored with ghost layers), median of the runs: bricking {:.1} ms on {} threads ({:.0} MB/s of stored samples, {:.0} MB/s per thread; on one thread {:.1} ms, {:.0} MB/s), {:.1} % of the VTK comparison view's {view_ms:.1} ms frame; with classifying ({:.1} ms) {:.1} %.",
+            self.volume_mb,
+            self.stored_mb,
+            self.brick_ms,
+            self.threads,
+            self.mb_per_s(self.brick_ms),
+            self.mb_per_s(self.brick_ms) / self.threads as f64,
+            self.brick_one_ms,
+            self.mb_per_s(self.brick_one_ms),
+            100.0 * self.brick_ms / view_ms,
+            self.classify_ms,
+            100.0 * (self.brick_ms + self.classify_ms) / view_ms
+        )
     }
 }
 
@@ -146,8 +210,13 @@ pub fn run(args: &Config) -> Result<()> {
             }
         }
     }
-    // Brick sizes on the VTK comparison view.
+    // Preparing the head, against the VTK comparison view's frame of this run.
     let high = &tfs[1].1;
+    let prepare = Prepare::measure(&head, high, args.repeats)?;
+    if let Some(view) = vtk_view(&rows) {
+        eprintln!("{}", prepare.describe(view.ms));
+    }
+    // Brick sizes on the VTK comparison view.
     let cam = bench_camera(&head);
     let mut brick_rows = Vec::new();
     for &bs in &args.brick_sizes {
@@ -170,7 +239,7 @@ pub fn run(args: &Config) -> Result<()> {
         brick_rows.push((bs, m, prep.visibility.n_nonempty(), prep.bricked().bricks().len()));
     }
     let load = (load_before, machine::load_average());
-    let report = report(args, &rows, &brick_rows, &head_path, &load);
+    let report = report(args, &rows, &prepare, &brick_rows, &head_path, &load);
     println!("{report}");
     if let Some(p) = &args.output {
         write_text(p, &report)?;
@@ -186,12 +255,18 @@ fn on_off(b: bool) -> &'static str {
     }
 }
 
+/// The row of the VTK comparison view: the head, high TF, ERT and culling on.
+fn vtk_view(rows: &[Row]) -> Option<&Row> {
+    rows.iter().find(|r| r.volume.starts_with("MRI") && r.tf == "high" && r.ert && r.culling)
+}
+
 /// VTK 9.7's fixed-point ray cast mapper on this view, measured on the same kind of machine.
 const VTK_MS: f64 = 730.0;
 
 fn report(
     args: &Config,
     rows: &[Row],
+    prepare: &Prepare,
     bricks: &[(usize, f64, usize, usize)],
     head: &Path,
     load: &(String, String),
@@ -202,10 +277,11 @@ fn report(
         writeln!(s, "Machine: {}; load average {} at the start, {} at the end.  ", machine::describe(), load.0, load.1);
     let _ = writeln!(
         s,
-        "Command: `sortfirst bench render --size {} --repeats {} --reference-size {}` (head: `{}`); median of {} runs, brick size {DEFAULT_BRICK_SIZE}, sample distance 0.5, ERT threshold {}.\n",
+        "Command: `sortfirst bench render --size {} --repeats {} --reference-size {} --phantom-dims {}` (head: `{}`); median of {} runs, brick size {DEFAULT_BRICK_SIZE}, sample distance 0.5, ERT threshold {}.\n",
         args.size,
         args.repeats,
         args.reference_size,
+        args.phantom_dims,
         head.display(),
         args.repeats,
         sortfirst_render::DEFAULT_ERT_THRESHOLD
@@ -235,13 +311,14 @@ fn report(
             r.ref_ms / r.ms
         );
     }
-    if let Some(v) = rows.iter().find(|r| r.volume.starts_with("MRI") && r.tf == "high" && r.ert && r.culling) {
+    if let Some(v) = vtk_view(rows) {
         let _ = writeln!(
             s,
             "\nThe VTK comparison view (head, high TF, ERT and culling on): {:.1} ms against VTK 9.7 `vtkFixedPointVolumeRayCastMapper`'s {VTK_MS:.0} ms: {:.1}x faster.",
             v.ms,
             VTK_MS / v.ms
         );
+        let _ = writeln!(s, "\n{}", prepare.describe(v.ms));
     }
     let _ = writeln!(s, "\n| brick size | ms/frame (head, high TF) | non-empty bricks |\n|---:|---:|---:|");
     for (bs, m, ne, n) in bricks {
