@@ -13,7 +13,8 @@
 pub enum Simd {
     /// Lane by lane, on any CPU.
     Scalar,
-    /// Eight lanes per instruction (x86-64 with AVX2, FMA, BMI1/2, LZCNT and POPCNT).
+    /// A vector register of 256 bits per instruction: eight f32 samples, 32 u8 samples (x86-64
+    /// with AVX2, FMA, BMI1/2, LZCNT and POPCNT).
     Avx2,
 }
 
