@@ -13,32 +13,21 @@
 //!
 //! Each computation is compiled twice, for the baseline CPU and for AVX2 (twice the lanes), and
 //! runs as [`Simd`] says; both give the same values, bit for bit, since min and max are exact.
-//! Samples are never NaN ([`crate::Volume::new`] replaces them, a store refuses them), so one
-//! comparison per min or max is enough.
+//! Samples are never NaN ([`crate::Volume::new`] replaces them, a store refuses them).
 
 use crate::scalar::Scalar;
 use crate::simd::Simd;
 
-/// The smaller of two values that are not NaN, as one comparison: one instruction for floats on
-/// any x86-64, where `f32::min`, which handles NaN, takes several on the baseline target, and a
-/// form the compiler vectorizes for every [`Scalar`] type.
+/// The smaller of two samples ([`Scalar::min_sample`]).
 #[inline(always)]
-fn min<T: PartialOrd>(a: T, b: T) -> T {
-    if b < a {
-        b
-    } else {
-        a
-    }
+fn min<T: Scalar>(a: T, b: T) -> T {
+    a.min_sample(b)
 }
 
-/// The larger of two values that are not NaN, as [`min`].
+/// The larger of two samples ([`Scalar::max_sample`]).
 #[inline(always)]
-fn max<T: PartialOrd>(a: T, b: T) -> T {
-    if b > a {
-        b
-    } else {
-        a
-    }
+fn max<T: Scalar>(a: T, b: T) -> T {
+    a.max_sample(b)
 }
 
 /// An inclusive interval `[first, last]` of voxel indices along one axis of a block.

@@ -72,6 +72,14 @@ pub trait Scalar: Copy + Send + Sync + Default + PartialOrd + std::fmt::Debug + 
     fn wrap(data: Vec<Self>) -> VoxelData;
     /// The vector inside `data`, when it holds this type.
     fn slice(data: &VoxelData) -> Option<&[Self]>;
+    /// The smaller of two samples: `Ord::min` for integers, `f32::min` for floats (samples are
+    /// never NaN, where the two differ from a comparison). Intrinsics, unlike a comparison and a
+    /// branch: the compiler turns an in-place `*acc = min(*acc, v)` over a slice into vector
+    /// min instructions, where from a branch it may make a masked store (AVX2's `vmaskmovps`,
+    /// microcoded and slow on AMD CPUs).
+    fn min_sample(self, other: Self) -> Self;
+    /// The larger of two samples, as [`Scalar::min_sample`].
+    fn max_sample(self, other: Self) -> Self;
 }
 
 macro_rules! impl_scalar {
@@ -104,6 +112,14 @@ macro_rules! impl_scalar {
                 } else {
                     out.extend_from_slice(&self.to_le_bytes());
                 }
+            }
+            #[inline(always)]
+            fn min_sample(self, other: Self) -> Self {
+                <$t>::min(self, other)
+            }
+            #[inline(always)]
+            fn max_sample(self, other: Self) -> Self {
+                <$t>::max(self, other)
             }
             fn wrap(data: Vec<Self>) -> VoxelData {
                 VoxelData::$variant(data)
