@@ -54,21 +54,10 @@ pub fn light_name(l: &LightKind) -> String {
 
 /// A transfer function from a preset file (`--tf FILE [--preset NAME]`) or a built-in name.
 pub fn transfer_function(tf: &str, preset: Option<&str>) -> Result<TransferFunction> {
-    let path = Path::new(tf);
-    if path.exists() {
-        return TransferFunction::from_json_file(path, preset)
-            .with_context(|| format!("reading transfer function {tf}"));
+    if let Some(p) = preset.filter(|p| *p != tf && !Path::new(tf).exists() && TransferFunction::builtin(tf).is_some()) {
+        bail!("--preset {p}: --preset picks a preset inside a --tf file; `{tf}` is a built-in preset, not a file");
     }
-    if let Some(t) = TransferFunction::builtin(tf) {
-        if let Some(p) = preset.filter(|p| *p != tf) {
-            bail!("--preset {p}: --preset picks a preset inside a --tf file; `{tf}` is a built-in preset, not a file");
-        }
-        return Ok(t);
-    }
-    bail!(
-        "--tf {tf}: no such file, and not a built-in preset (built-ins: {})",
-        TransferFunction::builtin_names().join(", ")
-    )
+    TransferFunction::from_name_or_file(tf, preset).with_context(|| format!("--tf {tf}"))
 }
 
 /// How half-angle slicing samples and lights the volume: the flags `--shadows` and

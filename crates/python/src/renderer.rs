@@ -259,7 +259,7 @@ impl PyRenderer {
     fn set_background(&self, rgb: (f32, f32, f32)) -> PyResult<()> {
         let mut r = self.lock()?;
         let p = r.options().params;
-        r.set_params(RenderParams { background: render_params(false, None, rgb)?.background, ..p });
+        r.set_params(RenderParams { background: checked_background(rgb)?, ..p });
         Ok(())
     }
 
@@ -303,28 +303,19 @@ impl PyRenderer {
             .iter()
             .map(|s| json!({"name": s.name, "unit_ms": s.units.iter().map(|u| u.compute_ms).collect::<Vec<_>>()}))
             .collect();
-        let mut record = serde_json::to_value(report).map_err(|e| value_error(format!("the frame's report: {e}")))?;
-        let units = match (&record, report) {
-            (_, sortfirst::Report::Single(_)) => Value::Array(vec![record.clone()]),
-            (Value::Object(o), _) => o.get("units").cloned().unwrap_or(Value::Array(vec![])),
-            _ => Value::Array(vec![]),
+        let record = serde_json::to_value(report).map_err(|e| value_error(format!("the frame's report: {e}")))?;
+        // Every report is a record of fields; the one-process frame is its own only unit.
+        let Value::Object(mut out) = record else { return Err(value_error("the frame's report is not a record")) };
+        let units = match report {
+            sortfirst::Report::Single(_) => Value::Array(vec![Value::Object(out.clone())]),
+            _ => out.remove("units").unwrap_or_default(),
         };
-        let mut out = json!({
-            "distribution": r.options().distribution.name(),
-            "wall_ms": report.wall_ms(),
-            "stages": stages,
-            "units": units,
-            "prepare": prepare_stats(&r),
-        });
-        if let (Value::Object(o), Value::Object(rec)) = (&mut out, &mut record) {
-            rec.remove("units");
-            o.extend(
-                rec.iter()
-                    .filter(|(k, _)| !o.contains_key(*k))
-                    .map(|(k, v)| (k.clone(), v.clone()))
-                    .collect::<Vec<_>>(),
-            );
-        }
+        out.insert("distribution".into(), r.options().distribution.name().into());
+        out.insert("wall_ms".into(), report.wall_ms().into());
+        out.insert("stages".into(), stages.into());
+        out.insert("units".into(), units);
+        out.insert("prepare".into(), prepare_stats(&r));
+        let out = Value::Object(out);
         to_python(py, &out).map(Some)
     }
 
@@ -372,15 +363,29 @@ impl PyRenderer {
 
 /// Render parameters from the arguments, checked as the command line checks its flags.
 fn render_params(shade: bool, ert: Option<f32>, background: (f32, f32, f32)) -> PyResult<RenderParams> {
-    let ert_threshold = ert.unwrap_or(sortfirst::render::DEFAULT_ERT_THRESHOLD);
-    if !(ert_threshold > 0.0 && ert_threshold <= 1.0) {
-        return Err(value_error(format!("ert {ert_threshold}: must be in (0, 1] (1 turns early ray termination off)")));
+    Ok(RenderParams {
+        ert_threshold: checked_ert(ert.unwrap_or(sortfirst::render::DEFAULT_ERT_THRESHOLD))?,
+        shading: shade.then(Shading::default),
+        background: checked_background(background)?,
+        ..RenderParams::default()
+    })
+}
+
+fn checked_ert(ert: f32) -> PyResult<f32> {
+    if ert > 0.0 && ert <= 1.0 {
+        Ok(ert)
+    } else {
+        Err(value_error(format!("ert {ert}: must be in (0, 1] (1 turns early ray termination off)")))
     }
-    let background = [background.0, background.1, background.2];
-    if !background.iter().all(|c| (0.0..=1.0).contains(c)) {
-        return Err(value_error(format!("background {background:?}: each of r, g, b must be in [0, 1]")));
+}
+
+fn checked_background((r, g, b): (f32, f32, f32)) -> PyResult<[f32; 3]> {
+    let rgb = [r, g, b];
+    if rgb.iter().all(|c| (0.0..=1.0).contains(c)) {
+        Ok(rgb)
+    } else {
+        Err(value_error(format!("background {rgb:?}: each of r, g, b must be in [0, 1]")))
     }
-    Ok(RenderParams { ert_threshold, shading: shade.then(Shading::default), background, ..RenderParams::default() })
 }
 
 /// A byte count: an int, or text such as "256MiB" or "1.5G".

@@ -4,7 +4,7 @@
 use crate::errors::{from_chain, value_error};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyModule};
-use sortfirst::scene::ColorSpace;
+use sortfirst::scene::{ColorSpace, SceneError};
 use sortfirst::TransferFunction;
 use std::path::{Path, PathBuf};
 
@@ -115,20 +115,16 @@ pub fn transfer_function(arg: &Bound<'_, PyAny>) -> PyResult<TransferFunction> {
         let json: String = PyModule::import(arg.py(), "json")?.call_method1("dumps", (arg,))?.extract()?;
         return TransferFunction::from_json_str(&json, None, Path::new("tf")).map_err(|e| from_chain(&e));
     }
-    let text: PathBuf = arg.extract().map_err(|_| {
+    let spec: String = arg.call_method0("__fspath__").unwrap_or_else(|_| arg.clone()).extract().map_err(|_| {
         value_error(format!(
             "tf: expected a TransferFunction, a preset name, a preset file or a preset dict, got {}",
             arg.get_type().name().map(|n| n.to_string()).unwrap_or_default()
         ))
     })?;
-    if Path::new(&text).exists() {
-        return Ok(PyTransferFunction::from_file(text, None)?.tf);
-    }
-    let name = text.to_string_lossy();
-    TransferFunction::builtin(&name).ok_or_else(|| {
-        value_error(format!(
-            "tf {name:?}: no such file, and not a built-in preset (built-ins: {})",
-            TransferFunction::builtin_names().join(", ")
-        ))
+    TransferFunction::from_name_or_file(&spec, None).map_err(|e| match e {
+        SceneError::UnknownTransferFunction { spec, available } => {
+            value_error(format!("tf {spec:?}: no such file, and not a built-in preset (built-ins: {available})"))
+        }
+        e => from_chain(&e),
     })
 }

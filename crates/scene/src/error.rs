@@ -25,6 +25,8 @@ pub enum SceneError {
     WrongKind { path: PathBuf, expected: &'static str, found: &'static str, hint: String },
     #[error("{path}: no preset named `{name}` (the file has: {available})")]
     NoSuchPreset { path: PathBuf, name: String, available: String },
+    #[error("`{spec}`: no such file, and not a built-in preset (built-ins: {available})")]
+    UnknownTransferFunction { spec: String, available: String },
 }
 
 impl SceneError {

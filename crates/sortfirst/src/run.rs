@@ -21,6 +21,7 @@ use sortfirst_shadows::{
 };
 use sortfirst_sortlast::{render_frame_sort_last, SortLastError, SortLastOptions, SortLastReport, SortLastState};
 use sortfirst_volume::memory::human_bytes;
+use std::any::Any;
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -326,14 +327,14 @@ pub fn run_frames_kept(
         units,
     };
     if kept.key.as_ref() != Some(&key) {
-        *kept = KeptUnits { key: Some(key), states: KeptStates::None };
+        *kept = KeptUnits { key: Some(key), states: None };
     }
     let here = units.here();
     let result = match distribution {
         Distribution::Single => run_single(prep, view, cameras, sink),
-        Distribution::SortFirst(s) => run_sort_first(prep, view, cameras, s, units, kept.states.sort_first(here), sink),
-        Distribution::SortLast(s) => run_sort_last(prep, view, cameras, s, units, kept.states.sort_last(here), sink),
-        Distribution::Shadows(s) => run_shadowed(prep, view, cameras, s, units, kept.states.shadows(here), sink),
+        Distribution::SortFirst(s) => run_sort_first(prep, view, cameras, s, units, kept.slots(here), sink),
+        Distribution::SortLast(s) => run_sort_last(prep, view, cameras, s, units, kept.slots(here), sink),
+        Distribution::Shadows(s) => run_shadowed(prep, view, cameras, s, units, kept.slots(here), sink),
     };
     if result.is_err() {
         // Units that failed kept nothing; the others' states must not meet fresh ones (every
@@ -347,7 +348,18 @@ pub fn run_frames_kept(
 #[derive(Default)]
 pub struct KeptUnits {
     key: Option<KeptKey>,
-    states: KeptStates,
+    /// The distribution's [`Slots`] (of `UnitState`, `SortLastState` or a shadowed unit's cache).
+    states: Option<Box<dyn Any + Send>>,
+}
+
+impl KeptUnits {
+    /// The slots of `n` units with states of type `S`: those kept, or empty ones.
+    fn slots<S: Send + 'static>(&mut self, n: usize) -> &Slots<S> {
+        if !self.states.as_ref().is_some_and(|s| s.is::<Slots<S>>()) {
+            self.states = Some(Box::new(Mutex::new((0..n).map(|_| None).collect::<Vec<Option<S>>>())));
+        }
+        self.states.as_ref().and_then(|s| s.downcast_ref()).expect("slots of this type, set above")
+    }
 }
 
 /// What the kept states were made for.
@@ -362,51 +374,6 @@ struct KeptKey {
 /// One slot per unit of this process, each taken by its unit at the start of a call and put
 /// back at its end.
 type Slots<S> = Mutex<Vec<Option<S>>>;
-
-#[derive(Default)]
-enum KeptStates {
-    #[default]
-    None,
-    SortFirst(Slots<UnitState>),
-    SortLast(Slots<SortLastState>),
-    Shadows(Slots<Option<SourceCache>>),
-}
-
-fn slots<S>(n: usize) -> Slots<S> {
-    Mutex::new((0..n).map(|_| None).collect())
-}
-
-impl KeptStates {
-    fn sort_first(&mut self, n: usize) -> &Slots<UnitState> {
-        if !matches!(self, KeptStates::SortFirst(_)) {
-            *self = KeptStates::SortFirst(slots(n));
-        }
-        match self {
-            KeptStates::SortFirst(s) => s,
-            _ => unreachable!("set above"),
-        }
-    }
-
-    fn sort_last(&mut self, n: usize) -> &Slots<SortLastState> {
-        if !matches!(self, KeptStates::SortLast(_)) {
-            *self = KeptStates::SortLast(slots(n));
-        }
-        match self {
-            KeptStates::SortLast(s) => s,
-            _ => unreachable!("set above"),
-        }
-    }
-
-    fn shadows(&mut self, n: usize) -> &Slots<Option<SourceCache>> {
-        if !matches!(self, KeptStates::Shadows(_)) {
-            *self = KeptStates::Shadows(slots(n));
-        }
-        match self {
-            KeptStates::Shadows(s) => s,
-            _ => unreachable!("set above"),
-        }
-    }
-}
 
 /// Checks that a frame of `view` on `n` units of `mode`, which takes `bytes` beyond the bricks
 /// (each distribution's `frame_bytes`), fits the memory limit.

@@ -43,6 +43,17 @@ impl TransferFunction {
         Self::from_json_str(BUILTIN_PRESETS_JSON, Some(name), Path::new(ORIGIN))
     }
 
+    /// A transfer function named as users name one (the command line's `--tf`): a ParaView
+    /// preset file (its preset `preset`, else the first), else a built-in preset.
+    pub fn from_name_or_file(spec: &str, preset: Option<&str>) -> Result<TransferFunction, SceneError> {
+        let path = Path::new(spec);
+        if path.exists() {
+            return Self::from_json_file(path, preset);
+        }
+        Self::builtin(spec)
+            .ok_or_else(|| SceneError::UnknownTransferFunction { spec: spec.to_string(), available: NAMES.join(", ") })
+    }
+
     /// The names of the built-in presets.
     pub fn builtin_names() -> &'static [&'static str] {
         NAMES

@@ -200,9 +200,17 @@ fn pair_files(path: &Path) -> (PathBuf, Option<PathBuf>) {
     }
 }
 
-/// Reads and parses the header of `path` (a single file, or either file of a pair): the
-/// fields, whether the header file is gzip-compressed, and the file holding the samples.
-fn read_nifti_header(path: &Path) -> Result<(Fields, bool, PathBuf), VolumeError> {
+/// A header as read: its fields, its file (the `.hdr` of a pair), whether that file is
+/// gzip-compressed, and the file holding the samples.
+struct Header {
+    fields: Fields,
+    path: PathBuf,
+    gz: bool,
+    data: PathBuf,
+}
+
+/// Reads and parses the header of `path` (a single file, or either file of a pair).
+fn read_nifti_header(path: &Path) -> Result<Header, VolumeError> {
     let (header_path, image) = pair_files(path);
     let file = File::open(&header_path).map_err(|e| VolumeError::io(&header_path, e))?;
     let mut r = BufReader::new(file);
@@ -255,12 +263,11 @@ fn read_nifti_header(path: &Path) -> Result<(Fields, bool, PathBuf), VolumeError
             ))
         }
     };
-    Ok((fields, gz, data))
+    Ok(Header { fields, path: header_path, gz, data })
 }
 
 pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
-    let (h, gz, data_path) = read_nifti_header(path)?;
-    let header_path = pair_files(path).0;
+    let Header { fields: h, path: header_path, gz, data: data_path } = read_nifti_header(path)?;
     let dim = h.dim;
     let ndim = dim[0];
     if !(3..=7).contains(&ndim) {
