@@ -199,7 +199,7 @@ fn from_array(array: &Bound<'_, PyUntypedArray>, xyz: bool, spacing: [f32; 3], o
     let scalar_type = scalar_type(array)?;
     let shape = array.shape();
     let dims = if xyz { [shape[0], shape[1], shape[2]] } else { [shape[2], shape[1], shape[0]] };
-    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: ValueScale::default() };
+    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: ValueScale::default(), affine: None };
     header.validate_shape(Path::new("array"), "shape", "spacing").map_err(|e| from_chain(&e))?;
     let copied = match scalar_type {
         ScalarType::U8 => typed::<u8>(array, xyz, &header)?,

@@ -251,7 +251,7 @@ impl StoreMetadata {
                 Ok(r)
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale };
+        let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale, affine: None };
         // The rules every volume file's header passes (spacing range, box within reach).
         header.validate_shape(path, "sortfirst.dims", "sortfirst.spacing").map_err(|e| match e {
             VolumeError::BadField { field, message, .. } => StoreError::metadata(path, field, message),
@@ -476,6 +476,7 @@ mod tests {
             origin: [-1.0, 0.0, 3.25],
             scalar_type: ScalarType::I16,
             value_scale: ValueScale { slope: 2.0, inter: -1024.0 },
+            affine: None,
         };
         let grid = BrickGrid::new(header.dims, 2, 1).unwrap();
         let n = grid.n_bricks();

@@ -122,6 +122,7 @@ impl PlainArray {
             origin: [0.0; 3],
             scalar_type,
             value_scale: ValueScale::default(),
+            affine: None,
         };
         Ok(Self { path: path.to_path_buf(), array, header })
     }

@@ -97,8 +97,14 @@ fn seed_volume(t: ScalarType) -> Volume {
     };
     let value_scale =
         if t == ScalarType::I16 { ValueScale { slope: 0.5, inter: -1024.0 } } else { ValueScale::default() };
-    let header =
-        VolumeHeader { dims, spacing: [0.5, 1.25, 2.0], origin: [1.0, -2.0, 0.5], scalar_type: t, value_scale };
+    let header = VolumeHeader {
+        dims,
+        spacing: [0.5, 1.25, 2.0],
+        origin: [1.0, -2.0, 0.5],
+        scalar_type: t,
+        value_scale,
+        affine: None,
+    };
     Volume::new(&header, data).expect("seed volume")
 }
 

@@ -100,8 +100,14 @@ print("OK")
 /// The samples of `file` (raw little-endian `t`) as a volume with unit spacing.
 fn raw_volume(file: &Path, dims: [usize; 3], t: ScalarType) -> Volume {
     let bytes = std::fs::read(file).unwrap();
-    let header =
-        VolumeHeader { dims, spacing: [1.0; 3], origin: [0.0; 3], scalar_type: t, value_scale: Default::default() };
+    let header = VolumeHeader {
+        dims,
+        spacing: [1.0; 3],
+        origin: [0.0; 3],
+        scalar_type: t,
+        value_scale: Default::default(),
+        affine: None,
+    };
     Volume::new(&header, VoxelData::from_bytes(t, &bytes, false)).unwrap()
 }
 

@@ -8,6 +8,7 @@
 //! Architecture invariant: every reader either returns a valid volume or a [`VolumeError`] that
 //! names the file and the field; no input makes it panic or allocate more than the memory limit.
 
+pub mod affine;
 pub mod bricks;
 pub mod error;
 pub mod formats;
@@ -20,6 +21,7 @@ pub mod scalar;
 pub mod simd;
 pub mod volume;
 
+pub use affine::{Affine, GridToWorld, Orientation};
 pub use bricks::{BinMask, Brick, BrickGrid, BrickSource, BrickedVolume, N_BINS};
 pub use error::VolumeError;
 pub use scalar::{Scalar, ScalarType, VoxelData, VoxelSlice};

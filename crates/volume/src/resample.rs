@@ -22,6 +22,7 @@ pub fn resample(volume: &Volume, dims: [usize; 3]) -> Result<Volume, VolumeError
         origin: volume.origin(),
         scalar_type: volume.scalar_type(),
         value_scale: volume.value_scale(),
+        affine: None,
     };
     memory::check_fits(&format!("a {dims:?} {} volume", header.scalar_type), header.data_bytes())?;
     let data = with_voxels!(volume.data(), |v| resampled(v, src, dims));

@@ -1,6 +1,7 @@
 //! A volume in memory: point samples on a regular grid (conventions: sample `(i, j, k)` sits at
 //! `origin + (i, j, k) * spacing`; `i` varies fastest).
 
+use crate::affine::Affine;
 use crate::error::VolumeError;
 use crate::memory;
 use crate::scalar::{Scalar, ScalarType, VoxelData, VoxelSlice};
@@ -58,11 +59,27 @@ pub struct VolumeHeader {
     pub origin: [f32; 3],
     pub scalar_type: ScalarType,
     pub value_scale: ValueScale,
+    /// Where the samples lie in the world, when the file says ([`Affine`]); `None`: world
+    /// space is the grid (`origin + index * spacing`).
+    pub affine: Option<Affine>,
 }
 
 impl VolumeHeader {
     pub fn voxel_count(&self) -> u64 {
         self.dims.iter().map(|&d| d as u64).product()
+    }
+
+    /// The index-to-world affine: the file's, else the axis-aligned grid's.
+    pub fn world_affine(&self) -> Affine {
+        self.affine.unwrap_or_else(|| Affine::axis_aligned(self.spacing, self.origin))
+    }
+
+    /// The world positions of the eight corner samples.
+    pub fn world_corners(&self) -> [[f64; 3]; 8] {
+        let a = self.world_affine();
+        std::array::from_fn(|n| {
+            a.apply(std::array::from_fn(|axis| if n >> axis & 1 == 1 { self.dims[axis] as f64 - 1.0 } else { 0.0 }))
+        })
     }
 
     /// Bytes the samples take in memory.
@@ -130,6 +147,20 @@ impl VolumeHeader {
                 ));
             }
         }
+        if let Some(a) = &self.affine {
+            a.check().map_err(|m| VolumeError::field(path, "orientation", m))?;
+            let reach = self.world_corners().iter().flatten().fold(0f64, |m, v| m.max(v.abs()));
+            if reach > f64::from(MAX_COORDINATE) {
+                return Err(VolumeError::field(
+                    path,
+                    "orientation",
+                    format!(
+                        "the volume reaches {reach:e} world units in world space, beyond ±{MAX_COORDINATE:e}; \
+                         fix the origin or translation"
+                    ),
+                ));
+            }
+        }
         let vs = self.value_scale;
         if !(vs.slope.is_finite() && vs.slope != 0.0 && vs.inter.is_finite()) {
             return Err(VolumeError::field(
@@ -165,6 +196,7 @@ pub struct Volume {
     spacing: [f32; 3],
     origin: [f32; 3],
     value_scale: ValueScale,
+    affine: Option<Affine>,
     data: VoxelData,
     value_range: [f32; 2],
     nonfinite_replaced: u64,
@@ -203,6 +235,7 @@ impl Volume {
             spacing: header.spacing,
             origin: header.origin,
             value_scale: header.value_scale,
+            affine: header.affine,
             data,
             value_range,
             nonfinite_replaced,
@@ -211,8 +244,14 @@ impl Volume {
 
     /// A volume from a typed vector, unit spacing, origin 0 (for generators and tests).
     pub fn from_vec<T: Scalar>(dims: [usize; 3], spacing: [f32; 3], data: Vec<T>) -> Result<Self, VolumeError> {
-        let header =
-            VolumeHeader { dims, spacing, origin: [0.0; 3], scalar_type: T::TYPE, value_scale: ValueScale::default() };
+        let header = VolumeHeader {
+            dims,
+            spacing,
+            origin: [0.0; 3],
+            scalar_type: T::TYPE,
+            value_scale: ValueScale::default(),
+            affine: None,
+        };
         Self::new(&header, T::wrap(data))
     }
 
@@ -223,6 +262,7 @@ impl Volume {
             origin: self.origin,
             scalar_type: self.data.scalar_type(),
             value_scale: self.value_scale,
+            affine: self.affine,
         }
     }
 
@@ -240,6 +280,21 @@ impl Volume {
 
     pub fn value_scale(&self) -> ValueScale {
         self.value_scale
+    }
+
+    /// Where the samples lie in the world, when known ([`VolumeHeader::affine`]).
+    pub fn affine(&self) -> Option<Affine> {
+        self.affine
+    }
+
+    /// The volume placed in the world by `affine` (checked by [`VolumeHeader::validate`]'s
+    /// rules when the volume is read; here by [`Affine::check`]).
+    pub fn with_affine(mut self, affine: Option<Affine>) -> Result<Self, VolumeError> {
+        if let Some(a) = &affine {
+            a.check().map_err(VolumeError::Invalid)?;
+        }
+        self.affine = affine;
+        Ok(self)
     }
 
     pub fn scalar_type(&self) -> ScalarType {

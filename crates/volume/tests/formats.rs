@@ -61,7 +61,14 @@ fn values(t: ScalarType, n: usize) -> VoxelData {
 }
 
 fn header(t: ScalarType) -> VolumeHeader {
-    VolumeHeader { dims: DIMS, spacing: SPACING, origin: ORIGIN, scalar_type: t, value_scale: ValueScale::default() }
+    VolumeHeader {
+        dims: DIMS,
+        spacing: SPACING,
+        origin: ORIGIN,
+        scalar_type: t,
+        value_scale: ValueScale::default(),
+        affine: None,
+    }
 }
 
 fn sample(t: ScalarType) -> Volume {

@@ -142,8 +142,14 @@ fn seed_volume(t: ScalarType, scaled: bool) -> Volume {
         ScalarType::F32 => VoxelData::F32((0..n).map(|i| (i as f32 - 10.0) * 0.37).collect()),
     };
     let value_scale = if scaled { ValueScale { slope: 0.5, inter: -1024.0 } } else { ValueScale::default() };
-    let header =
-        VolumeHeader { dims, spacing: [0.5, 1.25, 2.0], origin: [-3.0, 0.5, 7.25], scalar_type: t, value_scale };
+    let header = VolumeHeader {
+        dims,
+        spacing: [0.5, 1.25, 2.0],
+        origin: [-3.0, 0.5, 7.25],
+        scalar_type: t,
+        value_scale,
+        affine: None,
+    };
     Volume::new(&header, data).expect("seed volume")
 }
 

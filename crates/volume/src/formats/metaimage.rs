@@ -139,7 +139,7 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
     } else {
         (beside(path, data_file), 0)
     };
-    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: Default::default() };
+    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: Default::default(), affine: None };
     check_shape(&header, path, "DimSize", spacing_field)?;
     let start = if header_size == -1 { Start::FromEnd } else { Start::At(base + header_size as u64) };
     let payload = Payload { compression, stored_len, big_endian, ..Payload::raw(data_path, start, "DimSize") };

@@ -305,7 +305,7 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
         ValueScale::default()
     };
     let spacing = [1, 2, 3].map(|i| h.pixdim[i] as f32);
-    let header = VolumeHeader { dims, spacing, origin: [0.0; 3], scalar_type, value_scale };
+    let header = VolumeHeader { dims, spacing, origin: [0.0; 3], scalar_type, value_scale, affine: None };
     check_shape(&header, &header_path, "dim", "pixdim")?;
     let vox_offset = h.vox_offset;
     let least = if h.pair {

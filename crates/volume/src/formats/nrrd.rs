@@ -208,7 +208,7 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
         }
         None => (path.to_path_buf(), header_text.end),
     };
-    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: Default::default() };
+    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: Default::default(), affine: None };
     check_shape(&header, path, "sizes", spacing_field)?;
     let skip = byte_skip.max(0) as u64;
     let mut payload = match compression {

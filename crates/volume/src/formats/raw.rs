@@ -108,6 +108,7 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
         origin: optional_triple(p, "origin", sc.origin, 0.0)?,
         scalar_type,
         value_scale: sc.value_scale.unwrap_or_default(),
+        affine: None,
     };
     check_shape(&header, p, "dims", "spacing")?;
     let data = sc.data_file.map(|n| beside(p, &n)).unwrap_or(default_data);

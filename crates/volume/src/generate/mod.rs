@@ -155,7 +155,14 @@ fn fill_with(density: impl Fn([f64; 3]) -> f64 + Sync, dims: [usize; 3], z_range
 
 /// The header of a generated volume: unit spacing, origin 0, no value scale.
 pub fn header(dims: [usize; 3], scalar_type: ScalarType) -> VolumeHeader {
-    VolumeHeader { dims, spacing: [1.0; 3], origin: [0.0; 3], scalar_type, value_scale: ValueScale::default() }
+    VolumeHeader {
+        dims,
+        spacing: [1.0; 3],
+        origin: [0.0; 3],
+        scalar_type,
+        value_scale: ValueScale::default(),
+        affine: None,
+    }
 }
 
 /// Generates a volume in memory. Errors with [`VolumeError::TooLarge`], before allocating
