@@ -59,6 +59,7 @@ fn bench_camera(vol: &Volume) -> Camera {
         view_angle: 30.0,
         parallel_projection: false,
         parallel_scale: 1.0,
+        mirrored: false,
     }
 }
 

@@ -468,7 +468,7 @@ fn big_subject(path: &Path, args: &Config) -> Result<Subject> {
         name,
         preps: tfs.iter().zip(sf).zip(sl).map(|(((n, _), f), l)| (*n, f, l)).collect(),
         units: args.big_units.clone(),
-        cameras: rotation(world_bounds(&h), args.big_frames, args.big_degrees),
+        cameras: rotation(world_bounds(&h, sortfirst::volume::Space::World)?, args.big_frames, args.big_degrees),
         step_degrees: rotation_step(args.big_frames, args.big_degrees),
         unit_memory: Some(args.unit_memory),
         note,

@@ -6,6 +6,7 @@
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use sortfirst::prepare::default_camera;
+use sortfirst::volume::Space;
 use sortfirst::{PrepareOptions, DEFAULT_BRICK_SIZE};
 use sortfirst_render::{RenderParams, Shading};
 use sortfirst_scene::{Camera, TransferFunction};
@@ -71,6 +72,11 @@ pub struct LookArgs {
     /// Which volume of a 4-D file (a series along time) to render, from 0.
     #[arg(long)]
     pub time: Option<usize>,
+    /// The space --camera, camera paths and --light are in: `world`, the scanner's frame
+    /// (RAS millimetres) where the file's orientation puts the volume, or `index`, its
+    /// axis-aligned grid (origin + index × spacing) whatever its orientation.
+    #[arg(long, value_enum, default_value = "world")]
+    pub space: Space,
 }
 
 impl LookArgs {
@@ -85,6 +91,7 @@ impl LookArgs {
             unit_distance: self.unit_distance,
             culling: self.culling.is_on(),
             time: self.time,
+            space: self.space,
         }
     }
 

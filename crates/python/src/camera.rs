@@ -44,7 +44,7 @@ impl PyCamera {
             view_up: view_up.into(),
             view_angle,
             parallel_projection,
-            parallel_scale,
+            parallel_scale, mirrored: false,
         })
     }
 

@@ -175,6 +175,7 @@ mod tests {
             view_angle: 40.0,
             parallel_projection: parallel,
             parallel_scale: 20.0,
+            mirrored: false,
         };
         cam.frame(80, 60)
     }

@@ -155,6 +155,7 @@ fn homogeneous_block_gives_the_closed_form_opacity() {
         view_angle: 30.0,
         parallel_projection: true,
         parallel_scale: 2.0,
+        mirrored: false,
     };
     let dt = 0.5;
     let s = Setup { ert: 1.0, shading: None, dt };

@@ -161,6 +161,7 @@ fn cameras(vol: &Volume) -> Vec<Camera> {
             view_angle: 100.0,
             parallel_projection: false,
             parallel_scale: 1.0,
+            mirrored: false,
         },
         Camera {
             parallel_projection: true,

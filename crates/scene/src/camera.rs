@@ -26,6 +26,11 @@ pub struct Camera {
     /// Half the view height in world units (parallel projection only).
     #[serde(default = "default_parallel_scale")]
     pub parallel_scale: f32,
+    /// The frame is left-handed (`right = up × forward`): a world camera moved into the grid
+    /// space of a volume stored as a mirror image of the world ([`Camera::moved`]), so that it
+    /// still sees the world's image. Never in JSON; world cameras are right-handed.
+    #[serde(skip)]
+    pub mirrored: bool,
 }
 
 fn default_view_angle() -> f32 {
@@ -254,7 +259,7 @@ impl Camera {
         let position = Vec3::from(self.position);
         let forward = (Vec3::from(self.focal_point) - position).normalize();
         let right = forward.cross(Vec3::from(self.view_up)).normalize();
-        let up = right.cross(forward);
+        let (right, up) = if self.mirrored { (-right, forward.cross(-right)) } else { (right, right.cross(forward)) };
         let half_height =
             if self.parallel_projection { self.parallel_scale } else { (self.view_angle.to_radians() * 0.5).tan() };
         CameraFrame { position, forward, right, up, half_height, parallel: self.parallel_projection, width, height }
@@ -289,6 +294,28 @@ impl Camera {
             view_angle,
             parallel_projection: false,
             parallel_scale: radius,
+            mirrored: false,
+        }
+    }
+
+    /// The camera moved by a rigid map (`point` for positions, `direction` for directions;
+    /// `mirrors`: the map has a mirror in it), computed in f64: a world camera taken into a
+    /// volume's grid space. Its rays are the map's images of this camera's rays, pixel for
+    /// pixel, so it renders the same picture of the mapped scene.
+    pub fn moved(
+        &self,
+        point: impl Fn([f64; 3]) -> [f64; 3],
+        direction: impl Fn([f64; 3]) -> [f64; 3],
+        mirrors: bool,
+    ) -> Camera {
+        let f64s = |v: [f32; 3]| v.map(f64::from);
+        let f32s = |v: [f64; 3]| v.map(|x| x as f32);
+        Camera {
+            position: f32s(point(f64s(self.position))),
+            focal_point: f32s(point(f64s(self.focal_point))),
+            view_up: f32s(direction(f64s(self.view_up))),
+            mirrored: self.mirrored != mirrors,
+            ..self.clone()
         }
     }
 
@@ -422,6 +449,7 @@ mod tests {
             view_angle: 30.0,
             parallel_projection: false,
             parallel_scale: 1.0,
+            mirrored: false,
         };
         let f = cam.frame(3, 3);
         let r = f.ray(1, 1);

@@ -148,6 +148,7 @@ impl CameraPath {
             view_angle: lerp(a.view_angle, b.view_angle),
             parallel_projection: if u < 1.0 { a.parallel_projection } else { b.parallel_projection },
             parallel_scale: lerp(a.parallel_scale, b.parallel_scale),
+            mirrored: false,
         }
     }
 

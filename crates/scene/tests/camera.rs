@@ -11,6 +11,7 @@ fn cam() -> Camera {
         view_angle: 30.0,
         parallel_projection: false,
         parallel_scale: 100.0,
+        mirrored: false,
     }
 }
 

@@ -12,6 +12,7 @@ fn cam(position: [f32; 3]) -> Camera {
         view_angle: 30.0,
         parallel_projection: false,
         parallel_scale: 1.0,
+        mirrored: false,
     }
 }
 

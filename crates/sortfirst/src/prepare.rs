@@ -5,9 +5,10 @@ use crate::error::Error;
 use sortfirst_cluster::VolumeSource;
 use sortfirst_render::{Classifier, Visibility};
 use sortfirst_scene::{Camera, TransferFunction};
+use sortfirst_shadows::LightKind;
 use sortfirst_store::{BrickStore, ZarrInput};
 use sortfirst_volume::bricks::BinMapping;
-use sortfirst_volume::{formats, BrickSource, BrickedVolume, Volume, VolumeHeader, VolumeView};
+use sortfirst_volume::{formats, BrickSource, BrickedVolume, GridToWorld, Space, Volume, VolumeHeader, VolumeView};
 use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -35,11 +36,21 @@ pub struct PrepareOptions {
     /// Which volume of a file holding a 4-D series to read (from 0); `None`: the file must
     /// hold one volume. A brick store holds one.
     pub time: Option<usize>,
+    /// The space cameras and lights are given in: the volume's world (its file's affine) or
+    /// its axis-aligned grid.
+    pub space: Space,
 }
 
 impl Default for PrepareOptions {
     fn default() -> Self {
-        Self { brick_size: DEFAULT_BRICK_SIZE, sample_distance: None, unit_distance: None, culling: true, time: None }
+        Self {
+            brick_size: DEFAULT_BRICK_SIZE,
+            sample_distance: None,
+            unit_distance: None,
+            culling: true,
+            time: None,
+            space: Space::World,
+        }
     }
 }
 
@@ -63,6 +74,10 @@ pub struct Prepared {
     /// How often the bricks were classified: 1 when prepared, one more for each
     /// [`Prepared::reclassify`] (which never bricks again).
     pub classifications: usize,
+    /// The map from grid space to the space cameras are given in, when they differ (world
+    /// space of a volume whose affine is not its grid's): cameras and lights are moved into
+    /// grid space by its inverse before rendering.
+    pub world: Option<GridToWorld>,
 }
 
 impl Prepared {
@@ -79,9 +94,37 @@ impl Prepared {
         self.source.in_memory().expect("a volume prepared in memory")
     }
 
-    /// The world box of the volume.
+    /// The box, in the space cameras are given in, that holds the volume (axis-aligned: a
+    /// rotated volume's box is the bounding box of its corners).
     pub fn world_bounds(&self) -> ([f32; 3], [f32; 3]) {
-        world_bounds(&self.header)
+        bounds_in(&self.header, self.world.as_ref())
+    }
+
+    /// The default camera ([`default_camera`]) of the volume's [`Prepared::world_bounds`].
+    pub fn default_camera(&self) -> Camera {
+        default_camera(self.world_bounds())
+    }
+
+    /// `camera`, given in the space cameras are given in, in grid space, where the bricks are.
+    pub fn camera_in_grid(&self, camera: &Camera) -> Camera {
+        match &self.world {
+            None => camera.clone(),
+            Some(m) => camera.moved(|p| m.point_to_grid(p), |v| m.direction_to_grid(v), m.mirrors()),
+        }
+    }
+
+    /// `light`, given where cameras are given, in grid space ([`Prepared::camera_in_grid`]).
+    pub fn light_in_grid(&self, light: LightKind) -> LightKind {
+        let Some(m) = &self.world else { return light };
+        let f32s = |v: [f64; 3]| v.map(|x| x as f32);
+        match light {
+            LightKind::Directional { dir } => {
+                LightKind::Directional { dir: f32s(m.direction_to_grid(dir.map(f64::from))) }
+            }
+            LightKind::Point { position } => {
+                LightKind::Point { position: f32s(m.point_to_grid(position.map(f64::from))) }
+            }
+        }
     }
 
     /// Whether the bricks are read from a store as needed.
@@ -102,9 +145,38 @@ impl Prepared {
     }
 }
 
-/// The world box of a volume with this header.
-pub fn world_bounds(h: &VolumeHeader) -> ([f32; 3], [f32; 3]) {
-    (h.origin, std::array::from_fn(|a| h.origin[a] + (h.dims[a] as f32 - 1.0) * h.spacing[a]))
+/// The box of a volume with this header in `space`: its grid box, or in world space the
+/// bounding box of its corners where its affine puts them. Errors as [`grid_to_world`].
+pub fn world_bounds(h: &VolumeHeader, space: Space) -> Result<([f32; 3], [f32; 3]), Error> {
+    Ok(bounds_in(h, grid_to_world(h, space)?.as_ref()))
+}
+
+fn bounds_in(h: &VolumeHeader, world: Option<&GridToWorld>) -> ([f32; 3], [f32; 3]) {
+    let grid = (h.origin, std::array::from_fn(|a| h.origin[a] + (h.dims[a] as f32 - 1.0) * h.spacing[a]));
+    let Some(m) = world else { return grid };
+    let corners: Vec<[f64; 3]> = (0..8)
+        .map(|n| {
+            let g: [f64; 3] = std::array::from_fn(|a| f64::from(if n >> a & 1 == 1 { grid.1[a] } else { grid.0[a] }));
+            m.point_to_world(g)
+        })
+        .collect();
+    let fold = |pick: fn(f64, f64) -> f64, start: f64| {
+        std::array::from_fn(|a| corners.iter().map(|c| c[a]).fold(start, pick) as f32)
+    };
+    (fold(f64::min, f64::INFINITY), fold(f64::max, f64::NEG_INFINITY))
+}
+
+/// The map from the grid space of a volume with header `h` to `space`, when they differ: `None`
+/// for index space, for a volume without an affine, and for one whose affine is its grid's.
+/// An affine that is not rigid in the grid's spacing (sheared, or scaled otherwise) has no
+/// such map: world space is refused for it, index space renders it.
+pub fn grid_to_world(h: &VolumeHeader, space: Space) -> Result<Option<GridToWorld>, Error> {
+    let (Space::World, Some(affine)) = (space, h.affine) else { return Ok(None) };
+    let map = affine.grid_to_world(h.spacing, h.origin).map_err(|m| Error::Setting {
+        name: "space",
+        message: format!("world: {m}; render it with --space index (its axis-aligned grid)"),
+    })?;
+    Ok((!map.is_identity()).then_some(map))
 }
 
 /// The default view of a volume: its whole world box from the front right, z up, 30° view
@@ -224,8 +296,10 @@ fn classified(
     brick_time: Duration,
 ) -> Result<Prepared, Error> {
     let t = Instant::now();
+    let world = grid_to_world(&header, opts.space)?;
     let (classifier, visibility) = classify(&source, &header, tf, opts)?;
     Ok(Prepared {
+        world,
         source,
         header,
         classifier,

@@ -2,7 +2,7 @@
 //! function changed without bricking again.
 
 use crate::error::{Error, SinkError};
-use crate::prepare::{self, default_camera, PrepareOptions, Prepared};
+use crate::prepare::{self, PrepareOptions, Prepared};
 use crate::rgba_image::RgbaImage;
 use crate::run::{run_frames_kept, Distribution, Frame, KeptUnits, Report, SortFirst, Units, View};
 use sortfirst_cluster::Backend;
@@ -121,7 +121,7 @@ impl Renderer {
     /// The default view: the whole volume from the front right, z up, 30° view angle (what
     /// `sortfirst render` shows without `--camera`).
     pub fn default_camera(&self) -> Camera {
-        default_camera(self.prepared.world_bounds())
+        self.prepared.default_camera()
     }
 
     /// Renders `camera` at `width` × `height` pixels.

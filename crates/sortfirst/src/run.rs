@@ -175,9 +175,10 @@ impl Default for Shadows {
 }
 
 impl Shadows {
-    /// The light of a frame seen by `camera`.
-    pub fn light(&self, camera: &Camera) -> Light {
-        let kind = self.light.unwrap_or_else(|| {
+    /// The light of a frame seen by `camera` (in grid space) of `prep`: the given light moved
+    /// into grid space, or the default light of the camera.
+    pub fn light(&self, camera: &Camera, prep: &Prepared) -> Light {
+        let kind = self.light.map(|l| prep.light_in_grid(l)).unwrap_or_else(|| {
             let f = camera.frame(1, 1);
             let dir: Vec3 = (f.forward - 0.6 * f.up + 0.5 * f.right).normalize();
             LightKind::Directional { dir: dir.into() }
@@ -330,6 +331,13 @@ pub fn run_frames_kept(
         *kept = KeptUnits { key: Some(key), states: None };
     }
     let here = units.here();
+    let moved: Vec<Camera>;
+    let cameras = if prep.world.is_some() {
+        moved = cameras.iter().map(|c| prep.camera_in_grid(c)).collect();
+        &moved[..]
+    } else {
+        cameras
+    };
     let result = match distribution {
         Distribution::Single => run_single(prep, view, cameras, sink),
         Distribution::SortFirst(s) => run_sort_first(prep, view, cameras, s, units, kept.slots(here), sink),
@@ -590,7 +598,7 @@ fn run_shadowed(
     let frame = |comm: &dyn Communicator, cache: &mut Option<SourceCache>, camera: &Camera| {
         let t = Instant::now();
         let frame = camera.frame(width, height);
-        let light = s.light(camera);
+        let light = s.light(camera, prep);
         let (vis, cls) = (&prep.visibility, &prep.classifier);
         let out = match (cache.as_mut(), prep.in_memory()) {
             (Some(cache), _) => {

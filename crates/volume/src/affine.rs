@@ -16,6 +16,19 @@
 
 use serde::{Deserialize, Serialize};
 
+/// The space cameras, camera paths and lights are given in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum Space {
+    /// The scanner's frame (RAS), where the file's affine puts the volume: a mirrored or
+    /// rotated scan is seen as the patient lies.
+    #[default]
+    World,
+    /// The axis-aligned grid `origin + index * spacing`, whatever the file's orientation.
+    Index,
+}
+
 /// An affine map from sample indices `(i, j, k)` to world positions (RAS, world units):
 /// `world = linear · (i, j, k) + translation`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -64,11 +77,10 @@ impl Affine {
 
     /// The 4×4 homogeneous matrix (rows), as nibabel's `img.affine`.
     pub fn matrix(&self) -> [[f64; 4]; 4] {
-        let mut m = [[0.0, 0.0, 0.0, 1.0]; 4];
-        for r in 0..3 {
-            m[r] = [self.linear[r][0], self.linear[r][1], self.linear[r][2], self.translation[r]];
-        }
-        m
+        std::array::from_fn(|r| match r {
+            3 => [0.0, 0.0, 0.0, 1.0],
+            r => [self.linear[r][0], self.linear[r][1], self.linear[r][2], self.translation[r]],
+        })
     }
 
     /// The world position of index position `ijk`.
@@ -100,7 +112,7 @@ impl Affine {
         }
         let lengths = self.column_lengths();
         let scale = lengths.iter().product::<f64>();
-        if !(scale > 0.0) || self.determinant().abs() <= 1e-9 * scale {
+        if scale.is_nan() || scale <= 0.0 || self.determinant().abs() <= 1e-9 * scale {
             return Err(format!(
                 "the index-to-world transform is singular (its axes {:?} do not span space)",
                 self.linear

@@ -21,7 +21,7 @@ pub mod scalar;
 pub mod simd;
 pub mod volume;
 
-pub use affine::{Affine, GridToWorld, Orientation};
+pub use affine::{Affine, GridToWorld, Orientation, Space};
 pub use bricks::{BinMask, Brick, BrickGrid, BrickSource, BrickedVolume, N_BINS};
 pub use error::VolumeError;
 pub use scalar::{Scalar, ScalarType, VoxelData, VoxelSlice};

@@ -11,14 +11,14 @@ use crate::shadow_run::ShadowArgs;
 use anyhow::{bail, Context, Result};
 use clap::{ArgMatches, Args};
 use indicatif::{ProgressBar, ProgressStyle};
-use sortfirst::prepare::{self, world_bounds};
+use sortfirst::prepare;
 use sortfirst::{run_frames, Distribution, Frame, PrepareOptions, Report, View};
 use sortfirst_bench::exploration_path;
 use sortfirst_cluster::FrameReport;
 use sortfirst_comm::NetworkChoice;
 use sortfirst_scene::camera_path::{check_frame_count, CameraPath};
 use sortfirst_scene::Camera;
-use sortfirst_volume::{formats, VolumeHeader};
+use sortfirst_volume::formats;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -74,7 +74,7 @@ pub fn parse_orbit(s: &str) -> Result<(f32, usize), String> {
 /// The cameras of the animation, before `--skip`: every one checked ([`CameraPath::checked_frames`]),
 /// their number checked before anything is allocated.
 pub fn cameras(
-    vol: &VolumeHeader,
+    bounds: ([f32; 3], [f32; 3]),
     path: Option<&Path>,
     orbit: Option<(f32, usize)>,
     explore: Option<usize>,
@@ -90,11 +90,11 @@ pub fn cameras(
     let flag = |f: &str| PathBuf::from(format!("--{f}"));
     if let Some(n) = explore {
         check_frame_count(n, &flag("explore"), "frames")?;
-        return Ok(exploration_path(world_bounds(vol), n).checked_frames(n, &flag("explore"))?);
+        return Ok(exploration_path(bounds, n).checked_frames(n, &flag("explore"))?);
     }
     let Some((deg, n)) = orbit else { bail!("give one of --path, --orbit or --explore") };
     check_frame_count(n, &flag("orbit"), "frames")?;
-    let start = pipeline::camera(start, world_bounds(vol))?;
+    let start = pipeline::camera(start, bounds)?;
     Ok(CameraPath::orbit(&start, deg, n).checked_frames(n, &flag("orbit"))?)
 }
 
@@ -135,9 +135,9 @@ pub fn run(args: AnimateArgs, matches: &ArgMatches) -> Result<()> {
     let first = prepare::open(&args.volume, &tf, &opts(times[0]))?;
     let moving = args.path.is_some() || args.orbit.is_some() || args.explore.is_some();
     let cams: Vec<Camera> = if args.time_series && !moving {
-        vec![pipeline::camera(args.camera.as_deref(), world_bounds(&first.header))?; times.len()]
+        vec![pipeline::camera(args.camera.as_deref(), first.world_bounds())?; times.len()]
     } else {
-        cameras(&first.header, args.path.as_deref(), args.orbit, args.explore, args.camera.as_deref())?
+        cameras(first.world_bounds(), args.path.as_deref(), args.orbit, args.explore, args.camera.as_deref())?
             .into_iter()
             .step_by(args.skip)
             .collect()

@@ -109,6 +109,7 @@ fn print_header(h: &VolumeHeader, [lo, hi]: [f32; 2]) {
     println!("type:        {}", h.scalar_type);
     println!("spacing:     {:?}", h.spacing);
     println!("origin:      {:?}", h.origin);
+    print_orientation(h);
     println!("value range: {lo} .. {hi} (stored)");
     let vs = h.value_scale;
     if vs != ValueScale::default() {
@@ -119,6 +120,24 @@ fn print_header(h: &VolumeHeader, [lo, hi]: [f32; 2]) {
             vs.slope,
             vs.inter
         );
+    }
+}
+
+/// Where the volume lies in the world (RAS): the affine's rows, the orientation code, and
+/// whether it renders in world space as it is.
+fn print_orientation(h: &VolumeHeader) {
+    let Some(a) = h.affine else {
+        println!("orientation: none in the file: world space is the grid (origin + index * spacing)");
+        return;
+    };
+    let m = a.matrix();
+    let row = |r: [f64; 4]| format!("[{:>10.4} {:>10.4} {:>10.4} {:>11.4}]", r[0], r[1], r[2], r[3]);
+    println!("orientation: {} (index to world, RAS mm)", a.orientation());
+    for (n, r) in m.iter().take(3).enumerate() {
+        println!("{}{}", if n == 0 { "affine:      " } else { "             " }, row(*r));
+    }
+    if let Err(e) = sortfirst::prepare::grid_to_world(h, sortfirst::volume::Space::World) {
+        println!("world space: no: {e}");
     }
 }
 

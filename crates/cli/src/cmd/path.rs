@@ -5,6 +5,7 @@ use crate::cmd::animate;
 use crate::output::{check_outputs, write_text, Kind};
 use anyhow::{Context, Result};
 use clap::Args;
+use sortfirst::volume::Space;
 use sortfirst_scene::camera_path::{CameraPath, Keyframe};
 use std::path::PathBuf;
 
@@ -21,6 +22,10 @@ pub struct PathArgs {
     pub orbit: Option<(f32, usize)>,
     #[arg(long)]
     pub camera: Option<PathBuf>,
+    /// The space the path is written in: the volume's world (its file's orientation) or its
+    /// axis-aligned grid (as `render --space` takes it).
+    #[arg(long, value_enum, default_value = "world")]
+    pub space: Space,
     #[arg(short, long)]
     pub output: PathBuf,
 }
@@ -28,7 +33,8 @@ pub struct PathArgs {
 pub fn run(args: PathArgs) -> Result<()> {
     check_outputs(&[("-o", &args.output, Kind::Text)])?;
     let header = sortfirst::prepare::read_header(&args.volume)?;
-    let cams = animate::cameras(&header, None, args.orbit, args.explore, args.camera.as_deref())?;
+    let bounds = sortfirst::prepare::world_bounds(&header, args.space)?;
+    let cams = animate::cameras(bounds, None, args.orbit, args.explore, args.camera.as_deref())?;
     let n = cams.len();
     let keyframes = cams.into_iter().enumerate().map(|(i, camera)| Keyframe { time: i as f64, camera }).collect();
     let path = CameraPath::new(keyframes).context("building the path")?;

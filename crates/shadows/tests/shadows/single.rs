@@ -147,6 +147,7 @@ fn slab_shadow_matches_the_closed_form() {
         view_angle: 30.0,
         parallel_projection: true,
         parallel_scale: 26.0,
+        mirrored: false,
     };
     // 52 × 52 pixels over 52 world units: pixel x ↔ world x + 1.5, pixel y ↔ 41.5 − world z.
     let frame = cam.frame(52, 52);
