@@ -27,11 +27,13 @@ pub fn find_head(explicit: Option<&Path>) -> Result<PathBuf> {
     })
 }
 
-/// The MRI head (see [`find_head`]) as stored, and its path.
+/// The MRI head (see [`find_head`]) as stored, on its grid (its orientation dropped: the
+/// benchmarks' views are set in grid space, so that their figures stay comparable), and its
+/// path.
 pub fn read_head(explicit: Option<&Path>) -> Result<(Volume, PathBuf)> {
     let path = find_head(explicit)?;
     let head = formats::read_volume(&path).with_context(|| format!("reading {}", path.display()))?;
-    Ok((head, path))
+    Ok((head.with_affine(None)?, path))
 }
 
 /// The MRI head resampled: the flags `--head` and `--head-dims` of the benchmarks.

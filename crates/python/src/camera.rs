@@ -44,7 +44,8 @@ impl PyCamera {
             view_up: view_up.into(),
             view_angle,
             parallel_projection,
-            parallel_scale, mirrored: false,
+            parallel_scale,
+            mirrored: false,
         })
     }
 

@@ -12,6 +12,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyModule;
 use serde_json::{json, Value};
 use sortfirst::volume::memory::parse_bytes;
+use sortfirst::volume::Space;
 use sortfirst::{
     Backend, Balancer, CacheChoice, Distribution, Options, PrepareOptions, RenderParams, Renderer, Shading, Shadows,
     SortFirst, SortLast, UnitMemory, Units,
@@ -39,6 +40,9 @@ const DISTRIBUTIONS: &[&str] = &["single", "sort-first", "sort-last", "shadows"]
 /// - `brick_size`, `sample_distance`, `unit_distance` (default: half the smallest spacing
 ///   and the smallest spacing), `culling` (empty-space skipping; never changes the image).
 /// - `unit_memory`: each unit's brick budget, bytes or text such as "256MiB".
+/// - `space`: where cameras and lights are given: "world" (the default: the scanner's frame,
+///   RAS millimetres, where the volume's `affine` puts it, so a mirrored or rotated scan is
+///   seen as the patient lies) or "index" (the axis-aligned grid, origin + index * spacing).
 ///
 /// A setting that the chosen distribution cannot honour raises `ValueError`.
 #[pyclass(module = "sortfirst", name = "Renderer", frozen)]
@@ -51,10 +55,10 @@ impl PyRenderer {
     #[new]
     #[pyo3(text_signature = "(volume, tf=None, *, units=1, cluster='threads', distribution=None, balance=None, \
         shade=False, ert=None, background=(0, 0, 0), brick_size=32, sample_distance=None, unit_distance=None, \
-        culling=True, unit_memory=None)")]
+        culling=True, unit_memory=None, space='world')")]
     #[pyo3(signature = (volume, tf=None, *, units=1, cluster="threads", distribution=None, balance=None,
         shade=false, ert=None, background=(0.0, 0.0, 0.0), brick_size=sortfirst::DEFAULT_BRICK_SIZE,
-        sample_distance=None, unit_distance=None, culling=true, unit_memory=None))]
+        sample_distance=None, unit_distance=None, culling=true, unit_memory=None, space="world"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -72,7 +76,13 @@ impl PyRenderer {
         unit_distance: Option<f32>,
         culling: bool,
         unit_memory: Option<&Bound<'_, PyAny>>,
+        space: &str,
     ) -> PyResult<Self> {
+        let space = match space {
+            "world" => Space::World,
+            "index" => Space::Index,
+            _ => return Err(value_error(format!("space {space:?}: use \"world\" or \"index\""))),
+        };
         let tf = match tf {
             Some(t) => transfer_function(t)?,
             None => sortfirst::TransferFunction::builtin("grey-ramp").expect("the built-in grey-ramp preset"),
@@ -147,7 +157,7 @@ impl PyRenderer {
         };
         let params = render_params(shade, ert, background)?;
         let options = Options {
-            prepare: PrepareOptions { brick_size, sample_distance, unit_distance, culling, time: None },
+            prepare: PrepareOptions { brick_size, sample_distance, unit_distance, culling, time: None, space },
             distribution,
             units: Units::new(backend, units),
             params,

@@ -105,11 +105,15 @@ impl PyVolume {
         matches!(self.samples, Samples::Store(_))
     }
 
-    /// The world box `((x0, y0, z0), (x1, y1, z1))` from the first to the last sample.
+    /// The world box `((x0, y0, z0), (x1, y1, z1))` that holds every sample: where the
+    /// volume's affine puts its corners (RAS), else its grid from the first to the last sample.
     #[getter]
     fn bounds(&self) -> ((f32, f32, f32), (f32, f32, f32)) {
-        let (lo, hi) = sortfirst::prepare::world_bounds(&self.header);
-        (crate::triple(lo), crate::triple(hi))
+        let corners = self.header.world_corners();
+        let fold = |pick: fn(f64, f64) -> f64, start: f64| {
+            crate::triple(std::array::from_fn(|a| corners.iter().map(|c| c[a]).fold(start, pick) as f32))
+        };
+        (fold(f64::min, f64::INFINITY), fold(f64::max, f64::NEG_INFINITY))
     }
 
     /// The samples as a new numpy array of shape `(z, y, x)` (not for a brick store).

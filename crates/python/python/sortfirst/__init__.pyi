@@ -154,6 +154,7 @@ class Renderer:
         unit_distance: Optional[float] = None,
         culling: bool = True,
         unit_memory: Optional[Union[int, str]] = None,
+        space: Literal["world", "index"] = "world",
     ) -> Renderer: ...
     def render(self, camera: Optional[_CameraLike] = None, size: Tuple[int, int] = (512, 512)) -> npt.NDArray[np.uint8]:
         """A ``(height, width, 4)`` uint8 RGBA image of ``camera`` (default: ``default_camera()``)."""
