@@ -37,6 +37,8 @@ enum Command {
     Animate(cmd::animate::AnimateArgs),
     /// Write a camera path (an exploration or an orbit) for `animate --path`.
     Path(cmd::path::PathArgs),
+    /// Explore a volume in the browser: serves a page rendered here on sort-first units.
+    View(cmd::view::ViewArgs),
     /// Benchmarks (they print ratios measured side by side in one run).
     #[command(subcommand)]
     Bench(sortfirst_bench::BenchCommand),
@@ -90,6 +92,7 @@ fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
         Command::Render(a) => cmd::render::run(a, command_matches(matches, "render")),
         Command::Animate(a) => cmd::animate::run(a, command_matches(matches, "animate")),
         Command::Path(a) => cmd::path::run(a),
+        Command::View(a) => cmd::view::run(a, command_matches(matches, "view")),
         Command::Bench(b) => sortfirst_bench::run(&b),
     }
 }

@@ -55,7 +55,7 @@ mod run;
 pub use error::{Error, SinkError};
 pub use prepare::{PrepareOptions, Prepared, DEFAULT_BRICK_SIZE};
 pub use renderer::{Options, Renderer};
-pub use rgba_image::{rgb_of, write_png_rgb, RgbaImage};
+pub use rgba_image::{encode_png_rgb, rgb_of, write_png_rgb, RgbaImage};
 pub use run::{
     run_frames, run_frames_kept, CacheChoice, Distribution, Frame, KeptUnits, Report, ShadowReport, Shadows,
     SingleReport, SortFirst, SortLast, UnitMemory, Units, View,

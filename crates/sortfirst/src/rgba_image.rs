@@ -35,17 +35,25 @@ pub fn rgb_of(rgba: &[u8]) -> Vec<u8> {
     rgba.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect()
 }
 
+/// 8-bit RGB pixels as the bytes of a PNG file: what `sortfirst render` writes, so that any
+/// other place that sends an image (the viewer's stills) sends the same bytes.
+pub fn encode_png_rgb(width: usize, height: usize, rgb: &[u8]) -> Result<Vec<u8>, png::EncodingError> {
+    let mut bytes = Vec::new();
+    let mut enc = png::Encoder::new(&mut bytes, width as u32, height as u32);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut w = enc.write_header()?;
+    w.write_image_data(rgb)?;
+    w.finish()?;
+    Ok(bytes)
+}
+
 /// Writes 8-bit RGB pixels as a PNG through the output writer.
 pub fn write_png_rgb(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<(), Error> {
-    let png_error = |e: png::EncodingError| std::io::Error::other(e);
     (|| -> std::io::Result<()> {
+        let bytes = encode_png_rgb(width, height, rgb).map_err(std::io::Error::other)?;
         let mut out = OutputFile::create(path).map_err(std::io::Error::other)?;
-        let mut enc = png::Encoder::new(std::io::BufWriter::new(&mut out), width as u32, height as u32);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut w = enc.write_header().map_err(png_error)?;
-        w.write_image_data(rgb).map_err(png_error)?;
-        w.finish().map_err(png_error)?;
+        std::io::Write::write_all(&mut out, &bytes)?;
         out.commit().map_err(std::io::Error::other)?;
         Ok(())
     })()

@@ -1,0 +1,261 @@
+//! One render thread for every open view: each view holds at most one request (the newest:
+//! a newer one replaces one not yet started, so stale views are never rendered), and the
+//! thread takes the views with a request in turn, so several tabs share the units fairly.
+//! A view that closes leaves the hub; a frame finished for it afterwards goes nowhere.
+
+use crate::protocol::{encode_frame, FrameHeader, Quality, RenderRequest, UnitReport};
+use sortfirst::{encode_png_rgb, rgb_of, Frame, RenderParams, Renderer, Report, Shading, TransferFunction};
+use std::collections::{BTreeMap, HashMap};
+use std::sync::{Condvar, Mutex};
+use std::time::Instant;
+use tokio::sync::mpsc::UnboundedSender;
+
+/// What the render thread sends a view.
+#[derive(Debug)]
+pub enum Outgoing {
+    /// A binary frame message ([`encode_frame`]).
+    Frame(Vec<u8>),
+    /// A request that could not be rendered, and why.
+    Error(String),
+}
+
+/// The views and their pending requests.
+#[derive(Default)]
+pub struct Hub {
+    state: Mutex<HubState>,
+    wake: Condvar,
+}
+
+#[derive(Default)]
+struct HubState {
+    views: BTreeMap<u64, Slot>,
+    next_id: u64,
+    /// The view served last: the next turn goes to the first view after it with a request.
+    last_served: u64,
+    closed: bool,
+}
+
+struct Slot {
+    pending: Option<RenderRequest>,
+    out: UnboundedSender<Outgoing>,
+}
+
+impl Hub {
+    /// A new view whose frames go to `out`; its id.
+    pub fn join(&self, out: UnboundedSender<Outgoing>) -> u64 {
+        let mut s = self.lock();
+        s.next_id += 1;
+        let id = s.next_id;
+        s.views.insert(id, Slot { pending: None, out });
+        id
+    }
+
+    /// Forgets view `id` and any request it left.
+    pub fn leave(&self, id: u64) {
+        self.lock().views.remove(&id);
+    }
+
+    /// Sets view `id`'s request, replacing one not yet started.
+    pub fn submit(&self, id: u64, request: RenderRequest) {
+        if let Some(slot) = self.lock().views.get_mut(&id) {
+            slot.pending = Some(request);
+            self.wake.notify_one();
+        }
+    }
+
+    /// Stops the render thread once it finishes its frame.
+    pub fn close(&self) {
+        self.lock().closed = true;
+        self.wake.notify_all();
+    }
+
+    /// The next view's request, in turn after the last served; blocks until there is one.
+    /// `None` once the hub is closed.
+    fn next(&self) -> Option<(u64, RenderRequest, UnboundedSender<Outgoing>)> {
+        let mut s = self.lock();
+        loop {
+            if s.closed {
+                return None;
+            }
+            let last = s.last_served;
+            let id = s
+                .views
+                .range(last + 1..)
+                .chain(s.views.range(..=last))
+                .find(|(_, slot)| slot.pending.is_some())
+                .map(|(&id, _)| id);
+            if let Some(id) = id {
+                s.last_served = id;
+                let slot = s.views.get_mut(&id).expect("found above");
+                let request = slot.pending.take().expect("found above");
+                return Some((id, request, slot.out.clone()));
+            }
+            s = self.wake.wait(s).unwrap_or_else(|e| e.into_inner());
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HubState> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// The wall time an interactive frame may take, rendering and encoding, for 12 frames per
+/// second: the reduced size follows from the last frames' times.
+const INTERACTIVE_BUDGET_MS: f64 = 1000.0 / 12.0;
+
+/// The smallest fraction of the full size an interactive frame is reduced to.
+const MIN_SCALE: f64 = 0.15;
+
+/// JPEG quality of interactive frames.
+const JPEG_QUALITY: u8 = 80;
+
+/// The renderer and what it was last asked for.
+pub struct Engine {
+    renderer: Renderer,
+    /// The request's transfer function the renderer is classified for (its JSON).
+    tf_key: Option<String>,
+    /// Each view's fraction of the full size for interactive frames.
+    scales: HashMap<u64, f64>,
+}
+
+impl Engine {
+    pub fn new(renderer: Renderer) -> Self {
+        Self { renderer, tf_key: None, scales: HashMap::new() }
+    }
+
+    /// Serves the hub's requests until it closes.
+    pub fn run(mut self, hub: &Hub) {
+        while let Some((id, request, out)) = hub.next() {
+            let message = match self.frame(id, &request) {
+                Ok(bytes) => Outgoing::Frame(bytes),
+                Err(e) => Outgoing::Error(e),
+            };
+            // A view that closed meanwhile drops the frame: nothing else was spent on it.
+            let _ = out.send(message);
+        }
+    }
+
+    /// Renders and encodes one request of view `id`.
+    fn frame(&mut self, id: u64, r: &RenderRequest) -> Result<Vec<u8>, String> {
+        self.set_transfer_function(r)?;
+        let params = RenderParams {
+            shading: r.shade.then(Shading::default),
+            background: r.background,
+            ..self.renderer.options().params
+        };
+        self.renderer.set_params(params);
+        let (full_w, full_h) = (r.width as usize, r.height as usize);
+        let scale = if r.interacting { *self.scales.entry(id).or_insert(0.5) } else { 1.0 };
+        let (w, h) = (scaled(full_w, scale), scaled(full_h, scale));
+        let t = Instant::now();
+        let mut rendered: Option<Frame> = None;
+        self.renderer
+            .render_frames(std::slice::from_ref(&r.camera), w, h, |f| {
+                rendered = Some(f);
+                Ok(())
+            })
+            .map_err(|e| error_chain(&e))?;
+        let frame = rendered.ok_or("the units returned no frame")?;
+        let render_ms = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        let rgb = rgb_of(&frame.rgba);
+        let (image, format) = if r.interacting {
+            let mut jpeg = Vec::new();
+            jpeg_encoder::Encoder::new(&mut jpeg, JPEG_QUALITY)
+                .encode(&rgb, w as u16, h as u16, jpeg_encoder::ColorType::Rgb)
+                .map_err(|e| format!("encoding JPEG: {e}"))?;
+            (jpeg, "jpeg")
+        } else {
+            (encode_png_rgb(w, h, &rgb).map_err(|e| format!("encoding PNG: {e}"))?, "png")
+        };
+        let encode_ms = t.elapsed().as_secs_f64() * 1e3;
+        if r.interacting {
+            let total = (render_ms + encode_ms).max(1.0);
+            let next = (scale * (INTERACTIVE_BUDGET_MS / total).sqrt()).clamp(MIN_SCALE, 1.0);
+            // Halfway to the estimate, so one slow frame does not halve the next.
+            self.scales.insert(id, 0.5 * (scale + next));
+        }
+        let header = FrameHeader {
+            seq: r.seq,
+            width: w,
+            height: h,
+            quality: if r.interacting { Quality::Interactive } else { Quality::Still },
+            format: format.into(),
+            render_ms,
+            encode_ms,
+            units: unit_reports(&frame.report, w, h),
+        };
+        Ok(encode_frame(&header, &image))
+    }
+
+    /// Classifies the bricks for the request's transfer function, unless they already are.
+    fn set_transfer_function(&mut self, r: &RenderRequest) -> Result<(), String> {
+        let key = serde_json::to_string(&r.tf).expect("a request serialises");
+        if self.tf_key.as_deref() == Some(key.as_str()) {
+            return Ok(());
+        }
+        let mut tf = match (&r.tf.preset, &r.tf.paraview) {
+            (Some(name), _) => {
+                TransferFunction::builtin(name).ok_or_else(|| format!("tf preset {name:?}: not a built-in preset"))?
+            }
+            (None, Some(json)) => {
+                TransferFunction::from_json_str(&json.to_string(), None, std::path::Path::new("the page's preset"))
+                    .map_err(|e| error_chain(&e))?
+            }
+            (None, None) => return Err("tf: no preset given".into()),
+        };
+        if let Some([lo, hi]) = r.tf.window {
+            tf = tf.rescaled(tf.x_range(), (lo, hi));
+        }
+        self.renderer.set_transfer_function(tf).map_err(|e| error_chain(&e))?;
+        self.tf_key = Some(key);
+        Ok(())
+    }
+}
+
+fn scaled(full: usize, scale: f64) -> usize {
+    ((full as f64 * scale).round() as usize).clamp(1, full)
+}
+
+/// Each unit's rectangle and work, from the frame's report.
+fn unit_reports(report: &Report, w: usize, h: usize) -> Vec<UnitReport> {
+    match report {
+        Report::SortFirst(f) => f
+            .units
+            .iter()
+            .map(|u| UnitReport {
+                rank: u.rank,
+                region: u.region,
+                render_ms: u.render_ms,
+                load_ms: u.load_ms,
+                bricks: u.bricks_needed,
+                loaded: u.bricks_loaded,
+                cache_hits: u.cache.as_ref().map_or(0, |c| c.hits),
+                cache_misses: u.cache.as_ref().map_or(0, |c| c.misses),
+            })
+            .collect(),
+        Report::Single(s) => vec![UnitReport {
+            rank: 0,
+            region: [0, 0, w, h],
+            render_ms: s.render_ms,
+            load_ms: 0.0,
+            bricks: 0,
+            loaded: 0,
+            cache_hits: 0,
+            cache_misses: 0,
+        }],
+        _ => Vec::new(),
+    }
+}
+
+/// An error and its causes, one line.
+pub fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        source = s.source();
+    }
+    text
+}
