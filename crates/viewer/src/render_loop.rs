@@ -99,12 +99,15 @@ impl Hub {
     }
 }
 
-/// The wall time an interactive frame may take, rendering and encoding, for 12 frames per
-/// second: the reduced size follows from the last frames' times.
-const INTERACTIVE_BUDGET_MS: f64 = 1000.0 / 12.0;
+/// The wall time an interactive frame may take, rendering and encoding: 60 ms leaves the
+/// transfer, the decoding and the drawing on the page a third of 10 frames per second. The
+/// reduced size follows from the last frames' times.
+const INTERACTIVE_BUDGET_MS: f64 = 60.0;
 
-/// The smallest fraction of the full size an interactive frame is reduced to.
+/// The smallest and largest fraction of the full size of an interactive frame (at most half,
+/// as ParaView's default image reduction factor of 2: interaction never costs a still).
 const MIN_SCALE: f64 = 0.15;
+const MAX_SCALE: f64 = 0.5;
 
 /// JPEG quality of interactive frames.
 const JPEG_QUALITY: u8 = 80;
@@ -145,7 +148,7 @@ impl Engine {
         };
         self.renderer.set_params(params);
         let (full_w, full_h) = (r.width as usize, r.height as usize);
-        let scale = if r.interacting { *self.scales.entry(id).or_insert(0.5) } else { 1.0 };
+        let scale = if r.interacting { *self.scales.entry(id).or_insert(MAX_SCALE) } else { 1.0 };
         let (w, h) = (scaled(full_w, scale), scaled(full_h, scale));
         let t = Instant::now();
         let mut rendered: Option<Frame> = None;
@@ -171,7 +174,7 @@ impl Engine {
         let encode_ms = t.elapsed().as_secs_f64() * 1e3;
         if r.interacting {
             let total = (render_ms + encode_ms).max(1.0);
-            let next = (scale * (INTERACTIVE_BUDGET_MS / total).sqrt()).clamp(MIN_SCALE, 1.0);
+            let next = (scale * (INTERACTIVE_BUDGET_MS / total).sqrt()).clamp(MIN_SCALE, MAX_SCALE);
             // Halfway to the estimate, so one slow frame does not halve the next.
             self.scales.insert(id, 0.5 * (scale + next));
         }

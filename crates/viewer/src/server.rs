@@ -100,7 +100,11 @@ pub async fn start(renderer: Renderer, hello: Hello, addr: SocketAddr) -> Result
         hello: serde_json::to_string(&hello).expect("hello serialises"),
         page: PAGE.replace("/*VIEWER_SCRIPT*/", SCRIPT),
     });
-    let router = Router::new().route("/", get(page)).route("/ws", get(socket)).with_state(app);
+    let router = Router::new()
+        .route("/", get(page))
+        .route("/ws", get(socket))
+        .route("/favicon.ico", get(|| async { StatusCode::NO_CONTENT }))
+        .with_state(app);
     let server = tokio::spawn(async move { axum::serve(listener, router).await });
     Ok(Running { addr, token, hub, server, render: Some(render) })
 }

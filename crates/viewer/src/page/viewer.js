@@ -102,7 +102,7 @@
       ctx.imageSmoothingEnabled = true;
       ctx.drawImage(bmp, 0, 0, view.width, view.height);
       viewer.frames += 1;
-      viewer.last = { width: header.width, height: header.height, quality: header.quality, seq: header.seq, render_ms: header.render_ms };
+      viewer.last = { width: header.width, height: header.height, quality: header.quality, seq: header.seq, render_ms: header.render_ms, encode_ms: header.encode_ms };
       const sent = viewer.sentAt[header.seq];
       if (sent !== undefined) viewer.latencies.push({ quality: header.quality, ms: performance.now() - sent, at: performance.now() });
       if (header.quality === "still") { state.lastStill = blob; viewer.stills += 1; }
