@@ -120,6 +120,9 @@ pub struct FrameHeader {
     /// Wall time of the frame on the units, and of encoding it.
     pub render_ms: f64,
     pub encode_ms: f64,
+    /// The frame's stages (balance, render, gather…) and the slowest unit's compute time in
+    /// each (ms).
+    pub stages: Vec<(String, f64)>,
     /// Each unit's part (sort-first): its screen rectangle in this image's pixels and what it
     /// did.
     pub units: Vec<UnitReport>,

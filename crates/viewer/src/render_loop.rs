@@ -186,6 +186,12 @@ impl Engine {
             format: format.into(),
             render_ms,
             encode_ms,
+            stages: frame
+                .report
+                .stages()
+                .iter()
+                .map(|st| (st.name.clone(), st.units.iter().map(|u| u.compute_ms).fold(0.0, f64::max)))
+                .collect(),
             units: unit_reports(&frame.report, w, h),
         };
         Ok(encode_frame(&header, &image))

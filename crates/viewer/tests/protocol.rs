@@ -189,3 +189,33 @@ async fn a_client_that_leaves_mid_frame_costs_the_others_nothing() {
     let (hb, _) = next_frame(&mut b).await;
     assert_eq!((ha.seq, ha.width, hb.seq, hb.width), (10, 96, 20, 80));
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_paraview_preset_and_a_window_from_the_page_are_rendered() {
+    let v = viewer(1).await;
+    let (mut ws, _) = connect(&v).await;
+    let camera = default_camera();
+    let send = |seq: u64, tf: serde_json::Value| {
+        let r =
+            serde_json::json!({"type": "render", "seq": seq, "camera": camera, "width": 80, "height": 64, "tf": tf});
+        Message::Text(r.to_string().into())
+    };
+    ws.send(send(1, serde_json::json!({"preset": "ct-skin"}))).await.unwrap();
+    let (_, skin) = next_frame(&mut ws).await;
+    let edited = serde_json::json!({"Name": "edited", "ColorSpace": "RGB",
+        "RGBPoints": [-1024, 0, 0, 0, 0, 0.96, 0.8, 0.68, 3071, 1, 1, 1],
+        "Points": [-1024, 0, 0.5, 0, 100, 0.3, 0.5, 0, 247.4, 0.05, 0.5, 0, 3071, 0.6, 0.5, 0]});
+    ws.send(send(2, serde_json::json!({"paraview": edited}))).await.unwrap();
+    let (h, png) = next_frame(&mut ws).await;
+    assert_eq!(h.seq, 2);
+    let mut tf = TransferFunction::from_json_str(&edited.to_string(), None, std::path::Path::new("t")).unwrap();
+    let want =
+        Renderer::from_volume(&volume(), tf.clone(), Options::default()).unwrap().render(&camera, 80, 64).unwrap();
+    assert_eq!(png, encode_png_rgb(80, 64, &want.to_rgb8()).unwrap());
+    assert_ne!(png, skin);
+    ws.send(send(3, serde_json::json!({"paraview": edited, "window": [0.0, 200.0]}))).await.unwrap();
+    let (_, windowed) = next_frame(&mut ws).await;
+    tf = tf.rescaled(tf.x_range(), (0.0, 200.0));
+    let want = Renderer::from_volume(&volume(), tf, Options::default()).unwrap().render(&camera, 80, 64).unwrap();
+    assert_eq!(windowed, encode_png_rgb(80, 64, &want.to_rgb8()).unwrap());
+}

@@ -16,7 +16,12 @@
     shade: false, partition: false, seq: 0, interacting: false, stillTimer: 0, inFlight: false,
     queued: false, lastStill: null, lastUnits: [], lastSize: [1, 1], histogram: null, window: null,
   };
-  const viewer = { frames: 0, last: null, camera: null, stills: 0, errors: [], latencies: [], sentAt: {} };
+  // The page's state for tests: frames drawn, the last one, the camera, and whether the view
+  // has settled (the still of the newest request drawn, nothing pending).
+  const viewer = {
+    frames: 0, last: null, camera: null, stills: 0, errors: [], latencies: [], sentAt: {}, seq: 0,
+    settled: () => !state.inFlight && !state.queued && !!viewer.last && viewer.last.quality === "still" && viewer.last.seq === state.seq,
+  };
   window.sortfirstViewer = viewer;
 
   // ---- vectors
@@ -259,14 +264,118 @@
       g.fillRect((i / h.bins.length) * c.width, c.height - y, c.width / h.bins.length + 0.5, y);
     });
     const p = currentPreset();
+    const px = (x) => ((x - lo) / (hi - lo || 1)) * c.width;
+    const top = c.height - STRIP;
     g.strokeStyle = "#fc6";
     g.beginPath();
     for (let i = 0; i < p.Points.length; i += 4) {
-      const x = ((p.Points[i] - lo) / (hi - lo || 1)) * c.width, y = c.height - p.Points[i + 1] * c.height;
+      const x = px(p.Points[i]), y = top - p.Points[i + 1] * top;
       i === 0 ? g.moveTo(x, y) : g.lineTo(x, y);
     }
     g.stroke();
+    g.fillStyle = "#fc6";
+    for (let i = 0; i < p.Points.length; i += 4) {
+      g.beginPath();
+      g.arc(px(p.Points[i]), top - p.Points[i + 1] * top, 3.5, 0, 2 * Math.PI);
+      g.fill();
+    }
+    // The colour nodes as a strip along the bottom, each node a square to click.
+    const grad = g.createLinearGradient(0, 0, c.width, 0);
+    for (let i = 0; i < p.RGBPoints.length; i += 4) {
+      const f = Math.min(1, Math.max(0, px(p.RGBPoints[i]) / c.width));
+      grad.addColorStop(f, rgbCss(p.RGBPoints.slice(i + 1, i + 4)));
+    }
+    g.fillStyle = grad;
+    g.fillRect(0, top, c.width, STRIP);
+    g.strokeStyle = "#fff";
+    for (let i = 0; i < p.RGBPoints.length; i += 4) g.strokeRect(px(p.RGBPoints[i]) - 4, top + 1, 8, STRIP - 2);
   }
+  const STRIP = 12;
+  const rgbCss = (c) => `rgb(${c.map((v) => Math.round(v * 255)).join(",")})`;
+  const hex = (c) => "#" + c.map((v) => Math.round(v * 255).toString(16).padStart(2, "0")).join("");
+
+  // ---- the transfer-function editor on the histogram: drag an opacity node (x and opacity),
+  // double-click to add one, right-click a node to remove it, click a colour square to set
+  // its colour. The edited preset is sent as ParaView JSON.
+  function editable() {
+    const p = structuredClone(currentPreset());
+    p.Name = (p.Name || "preset") + (p.Name && p.Name.endsWith(" (edited)") ? "" : " (edited)");
+    state.tf = { paraview: p };
+    state.window = null;
+    $("preset").value = "__file";
+    return p;
+  }
+  function histToData(e) {
+    const c = $("hist"), r = c.getBoundingClientRect(), [lo, hi] = state.histogram.range;
+    const fx = (e.clientX - r.left) / r.width, fy = (e.clientY - r.top) / r.height;
+    const top = (c.height - STRIP) / c.height;
+    return { x: lo + fx * (hi - lo), opacity: Math.min(1, Math.max(0, 1 - fy / top)), strip: fy > top, fx };
+  }
+  function nearest(list, e, withY) {
+    const c = $("hist"), r = c.getBoundingClientRect(), [lo, hi] = state.histogram.range;
+    const top = c.height - STRIP;
+    let best = -1, bestD = 8;
+    for (let i = 0; i < list.length; i += 4) {
+      const x = r.left + ((list[i] - lo) / (hi - lo || 1)) * r.width;
+      const y = withY ? r.top + ((top - list[i + 1] * top) / c.height) * r.height : e.clientY;
+      const d = Math.hypot(e.clientX - x, e.clientY - y);
+      if (d < bestD) { bestD = d; best = i; }
+    }
+    return best;
+  }
+  let nodeDrag = -1;
+  const hist = $("hist");
+  hist.addEventListener("contextmenu", (e) => {
+    e.preventDefault();
+    const i = nearest(currentPreset().Points, e, true);
+    if (i < 0 || currentPreset().Points.length <= 8) return;
+    const p = editable();
+    p.Points.splice(i, 4);
+    drawHistogram();
+    request(false);
+  });
+  hist.addEventListener("dblclick", (e) => {
+    const at = histToData(e);
+    if (at.strip) return;
+    const p = editable();
+    let i = 0;
+    while (i < p.Points.length && p.Points[i] < at.x) i += 4;
+    p.Points.splice(i, 0, at.x, at.opacity, 0.5, 0);
+    drawHistogram();
+    request(false);
+  });
+  hist.addEventListener("pointerdown", (e) => {
+    if (e.button !== 0 || !state.histogram) return;
+    const at = histToData(e);
+    if (at.strip) {
+      const i = nearest(currentPreset().RGBPoints, e, false);
+      if (i < 0) return;
+      const picker = document.createElement("input");
+      picker.type = "color";
+      picker.value = hex(currentPreset().RGBPoints.slice(i + 1, i + 4));
+      picker.oninput = () => {
+        const p = editable();
+        const v = picker.value;
+        [1, 2, 3].forEach((k) => { p.RGBPoints[i + k] = parseInt(v.slice(2 * k - 1, 2 * k + 1), 16) / 255; });
+        drawHistogram();
+        request(false);
+      };
+      picker.click();
+      return;
+    }
+    nodeDrag = nearest(currentPreset().Points, e, true);
+    if (nodeDrag >= 0) { editable(); hist.setPointerCapture(e.pointerId); }
+  });
+  hist.addEventListener("pointermove", (e) => {
+    if (nodeDrag < 0) return;
+    const at = histToData(e), p = state.tf.paraview, i = nodeDrag;
+    const left = i > 0 ? p.Points[i - 4] : -Infinity, right = i + 4 < p.Points.length ? p.Points[i + 4] : Infinity;
+    p.Points[i] = Math.min(right, Math.max(left, at.x));
+    p.Points[i + 1] = at.opacity;
+    drawHistogram();
+    input();
+  });
+  hist.addEventListener("pointerup", () => { if (nodeDrag >= 0) { nodeDrag = -1; clearTimeout(state.stillTimer); request(false); } });
 
   // ---- the units: partition over the image, per-unit bars
   function drawOverlay() {

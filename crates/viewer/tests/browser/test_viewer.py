@@ -62,6 +62,12 @@ def wait_stills(page, n, timeout=60000):
     page.wait_for_function(f"window.sortfirstViewer && window.sortfirstViewer.stills >= {n}", timeout=timeout)
 
 
+def settle(page, timeout=60000):
+    """Waits until the still of the newest request is drawn and nothing is pending."""
+    page.wait_for_timeout(200)  # past the page's 150 ms still timer
+    page.wait_for_function("window.sortfirstViewer.settled()", timeout=timeout)
+
+
 def screenshot_bytes(page):
     with page.expect_download() as dl:
         page.click("#screenshot")
@@ -84,7 +90,7 @@ def test_the_page_shows_the_still_of_render_and_interacts(browser, phantom, tmp_
     try:
         page = browser.new_page(viewport={"width": SIDEBAR + 300, "height": 240})
         page.goto(v.url)
-        wait_stills(page, 1)
+        settle(page)
         state = page.evaluate("window.sortfirstViewer")
         last, camera = state["last"], state["camera"]
         assert last["quality"] == "still" and (last["width"], last["height"]) == (300, 240)
@@ -108,9 +114,7 @@ def test_the_page_shows_the_still_of_render_and_interacts(browser, phantom, tmp_
         inter = page.evaluate("window.sortfirstViewer.last")
         assert inter["width"] < 300 and inter["height"] < 240, inter
         page.mouse.up()
-        stills = page.evaluate("window.sortfirstViewer.stills")
-        wait_stills(page, stills + 1)
-        page.wait_for_timeout(200)
+        settle(page)
         after = page.evaluate("window.sortfirstViewer")
         assert after["last"]["quality"] == "still" and after["last"]["width"] == 300
         assert after["camera"] != camera, "the drag moved the camera"
@@ -118,9 +122,8 @@ def test_the_page_shows_the_still_of_render_and_interacts(browser, phantom, tmp_
         assert moved != still
 
         # Another preset: another image.
-        stills = after["stills"]
         page.select_option("#preset", "ct-skin")
-        wait_stills(page, stills + 1)
+        settle(page)
         assert screenshot_bytes(page) != moved
 
         # The partition overlay toggles.
@@ -130,6 +133,16 @@ def test_the_page_shows_the_still_of_render_and_interacts(browser, phantom, tmp_
         assert page.evaluate(drawn) > 100
         page.uncheck("#partition")
         assert page.evaluate(drawn) == 0
+
+        # The transfer-function editor: a node added on the histogram changes the image.
+        before = screenshot_bytes(page)
+        hist = page.locator("#hist")
+        box = hist.bounding_box()
+        # An opaque node at a tenth of the value range, where the phantom's inner ellipses lie.
+        hist.dblclick(position={"x": box["width"] * 0.1, "y": box["height"] * 0.1})
+        settle(page)
+        assert page.evaluate("document.getElementById('preset').value") == "__file"
+        assert screenshot_bytes(page) != before
         assert page.evaluate("window.sortfirstViewer.errors") == []
     finally:
         v.close()
