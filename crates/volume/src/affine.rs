@@ -65,8 +65,8 @@ impl Affine {
     /// The 4×4 homogeneous matrix (rows), as nibabel's `img.affine`.
     pub fn matrix(&self) -> [[f64; 4]; 4] {
         let mut m = [[0.0, 0.0, 0.0, 1.0]; 4];
-        for r in 0..3 {
-            m[r] = [self.linear[r][0], self.linear[r][1], self.linear[r][2], self.translation[r]];
+        for (r, row) in m.iter_mut().take(3).enumerate() {
+            *row = [self.linear[r][0], self.linear[r][1], self.linear[r][2], self.translation[r]];
         }
         m
     }
@@ -100,7 +100,7 @@ impl Affine {
         }
         let lengths = self.column_lengths();
         let scale = lengths.iter().product::<f64>();
-        if !(scale > 0.0) || self.determinant().abs() <= 1e-9 * scale {
+        if scale.is_nan() || scale <= 0.0 || self.determinant().abs() <= 1e-9 * scale {
             return Err(format!(
                 "the index-to-world transform is singular (its axes {:?} do not span space)",
                 self.linear

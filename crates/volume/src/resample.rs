@@ -1,6 +1,7 @@
 //! Trilinear resampling of a volume onto a finer or coarser grid of the same box, in its own
 //! stored type (for upsampled benchmark volumes such as the MRI head at 512³).
 
+use crate::affine::Affine;
 use crate::error::VolumeError;
 use crate::memory;
 use crate::scalar::Scalar;
@@ -8,7 +9,8 @@ use crate::volume::{Volume, VolumeHeader};
 use crate::with_voxels;
 use rayon::prelude::*;
 
-/// `volume` resampled to `dims` samples spanning the same world box (spacing scaled to fit).
+/// `volume` resampled to `dims` samples spanning the same world box (spacing scaled to fit, and
+/// the affine's columns with it, so every sample keeps its place in the world).
 pub fn resample(volume: &Volume, dims: [usize; 3]) -> Result<Volume, VolumeError> {
     let src = volume.dims();
     if dims.iter().any(|&d| d < 2) || src.iter().any(|&d| d < 2) {
@@ -16,13 +18,17 @@ pub fn resample(volume: &Volume, dims: [usize; 3]) -> Result<Volume, VolumeError
             "resampling {src:?} to {dims:?}: every dimension must be at least 2"
         )));
     }
+    let step = |a: usize| (src[a] - 1) as f64 / (dims[a] - 1) as f64;
     let header = VolumeHeader {
         dims,
         spacing: std::array::from_fn(|a| volume.spacing()[a] * (src[a] - 1) as f32 / (dims[a] - 1) as f32),
         origin: volume.origin(),
         scalar_type: volume.scalar_type(),
         value_scale: volume.value_scale(),
-        affine: None,
+        affine: volume.affine().map(|a| Affine {
+            linear: a.linear.map(|row| std::array::from_fn(|c| row[c] * step(c))),
+            translation: a.translation,
+        }),
     };
     memory::check_fits(&format!("a {dims:?} {} volume", header.scalar_type), header.data_bytes())?;
     let data = with_voxels!(volume.data(), |v| resampled(v, src, dims));
@@ -77,5 +83,9 @@ mod tests {
             assert!((up.get(i, j, k) - want(i, j, k)).abs() < 1e-4, "({i},{j},{k})");
         }
         assert_eq!(up.world_bounds(), vol.world_bounds());
+        // A rotated volume's samples keep their world places: fine sample (8, 6, 4) is coarse (4, 3, 2).
+        let a = Affine { linear: [[0.0, -2.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 3.0]], translation: [5.0, 6.0, 7.0] };
+        let up = resample(&vol.with_affine(Some(a)).unwrap(), [9, 7, 5]).unwrap();
+        assert_eq!(up.affine().unwrap().apply([8.0, 6.0, 4.0]), a.apply([4.0, 3.0, 2.0]));
     }
 }

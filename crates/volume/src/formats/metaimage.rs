@@ -2,22 +2,27 @@
 //! header's directory) or attached (`.mha`, `ElementDataFile = LOCAL`, data right after that
 //! line).
 //!
-//! Read fields (names case-insensitive): `ObjectType` (Image), `NDims` (must be 3), `DimSize`,
+//! Read fields (names case-insensitive): `ObjectType` (Image), `NDims` (3, or 4 for a series of
+//! volumes along the last axis), `DimSize`,
 //! `ElementSpacing` (or `ElementSize`), `Offset` (or `Origin`, `Position`), `ElementType`
 //! (`MET_UCHAR`, `MET_USHORT`, `MET_SHORT`, `MET_FLOAT`), `BinaryDataByteOrderMSB` (or
 //! `ElementByteOrderMSB`), `CompressedData` (zlib) with optional `CompressedDataSize`,
 //! `HeaderSize` (bytes to skip before the data; `-1`: data at the end of an uncompressed
 //! file), `ElementNumberOfChannels` (1), and `ElementDataFile`, which ends the header.
-//! `TransformMatrix` (and `CenterOfRotation`, `AnatomicalOrientation`) are ignored: volumes are
-//! axis-aligned.
+//! `TransformMatrix` (or `Rotation`, `Orientation`) gives the affine with `ElementSpacing` and
+//! `Offset`, in ITK's LPS world, its values a column (an index axis' direction) at a time as
+//! ITK's MetaImageIO reads them; `CenterOfRotation` and `AnatomicalOrientation` are ignored, as
+//! ITK ignores them on reading. Spacing and origin stay `ElementSpacing` and `Offset`.
 //!
-//! Written: the same fields, `.mha` attached or `.mhd` with the data in `X.raw` (`X.zraw` when
+//! Written: the same fields (with an affine, its unit directions, lengths as `ElementSpacing`
+//! and translation, in LPS), `.mha` attached or `.mhd` with the data in `X.raw` (`X.zraw` when
 //! compressed), always with `CompressedDataSize` when compressed (patched into an attached
 //! header once the size is known).
 
 use super::output::{Epilogue, Extra, StreamSpec};
 use super::payload::{Payload, Start};
 use super::{beside, check_shape, refuse_value_scale, signed_dims, text, Compression, Format, Layout, WriteOptions};
+use crate::affine::Affine;
 use crate::error::VolumeError;
 use crate::scalar::ScalarType;
 use crate::volume::VolumeHeader;
@@ -74,11 +79,23 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
         }
     }
     let ndims: i64 = text::number(path, "NDims", require("NDims")?)?;
-    if ndims != 3 {
-        return Err(VolumeError::field(path, "NDims", format!("is {ndims}; only 3-D volumes are supported")));
+    if !(3..=4).contains(&ndims) {
+        return Err(VolumeError::field(
+            path,
+            "NDims",
+            format!("is {ndims}; 3-D volumes and 4-D series of them (the series along the last axis) are supported"),
+        ));
     }
-    let sizes: Vec<i64> = text::numbers(path, "DimSize", require("DimSize")?, 3)?;
-    let dims = signed_dims(path, "DimSize", &sizes)?;
+    let n = ndims as usize;
+    let sizes: Vec<i64> = text::numbers(path, "DimSize", require("DimSize")?, n)?;
+    let dims = signed_dims(path, "DimSize", &sizes[..3])?;
+    let time_points = match sizes.get(3) {
+        Some(&t) if t < 1 => {
+            return Err(VolumeError::field(path, "DimSize", format!("the series holds {t} volumes; at least 1")))
+        }
+        Some(&t) => usize::try_from(t).unwrap_or(usize::MAX),
+        None => 1,
+    };
     if let Some(c) = get("ElementNumberOfChannels") {
         if text::number::<i64>(path, "ElementNumberOfChannels", c)? != 1 {
             return Err(unsupported("ElementNumberOfChannels", format!("{} channels; only 1 is supported", c)));
@@ -96,13 +113,15 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
     let spacing_field =
         ["ElementSpacing", "ElementSize"].into_iter().find(|f| get(f).is_some()).unwrap_or("ElementSpacing");
     let spacing = match get(spacing_field) {
-        Some(v) => text::triple(path, spacing_field, v)?,
+        Some(v) => first_three(path, spacing_field, v, n)?,
         None => [1.0; 3],
     };
-    let origin = match ["Offset", "Origin", "Position"].into_iter().find_map(|f| Some((f, get(f)?))) {
-        Some((f, v)) => text::triple(path, f, v)?,
+    let offset = ["Offset", "Origin", "Position"].into_iter().find_map(|f| Some((f, get(f)?)));
+    let origin = match offset {
+        Some((f, v)) => first_three(path, f, v, n)?,
         None => [0.0; 3],
     };
+    let affine = affine(path, get, n, offset)?;
     if get("BinaryData").is_some() && !flag("BinaryData")? {
         return Err(unsupported("BinaryData", "ASCII data (BinaryData = False) is not supported".into()));
     }
@@ -139,18 +158,50 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
     } else {
         (beside(path, data_file), 0)
     };
-    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: Default::default(), affine: None };
+    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: Default::default(), affine };
     check_shape(&header, path, "DimSize", spacing_field)?;
     let start = if header_size == -1 { Start::FromEnd } else { Start::At(base + header_size as u64) };
-    let payload = Payload { compression, stored_len, big_endian, ..Payload::raw(data_path, start, "DimSize") };
-    Ok(Layout {
-        header_path: path.to_path_buf(),
-        header,
-        dims_field: "DimSize",
-        spacing_field,
-        payload,
-        time_points: 1,
-    })
+    let mut payload = Payload { compression, stored_len, big_endian, ..Payload::raw(data_path, start, "DimSize") };
+    payload.after = (time_points as u64 - 1).saturating_mul(header.data_bytes());
+    Ok(Layout { header_path: path.to_path_buf(), header, dims_field: "DimSize", spacing_field, payload, time_points })
+}
+
+/// The spatial three of a field with one number per axis (`NDims` of them).
+fn first_three(path: &Path, field: &str, value: &str, n: usize) -> Result<[f32; 3], VolumeError> {
+    let v: Vec<f32> = text::numbers(path, field, value, n)?;
+    Ok([v[0], v[1], v[2]])
+}
+
+/// The affine of `TransformMatrix` (or `Rotation`, `Orientation`), `ElementSpacing` and
+/// `Offset`, converted from ITK's LPS to RAS; `None` when the header has no `TransformMatrix`.
+/// As ITK's MetaImageIO reads it, the matrix's values come a column at a time: value
+/// `c * NDims + r` is row `r` of index axis `c`'s direction (the transpose of the row-major
+/// direction matrix), and `world = Offset + Direction · diag(ElementSpacing) · index`. Of a
+/// 4-D header the spatial 3×3 block is taken. `AnatomicalOrientation` is ignored, as ITK does.
+fn affine<'a>(
+    path: &Path,
+    get: impl Fn(&str) -> Option<&'a str>,
+    n: usize,
+    offset: Option<(&str, &str)>,
+) -> Result<Option<Affine>, VolumeError> {
+    let Some((field, matrix)) =
+        ["TransformMatrix", "Rotation", "Orientation"].into_iter().find_map(|f| Some((f, get(f)?)))
+    else {
+        return Ok(None);
+    };
+    let m: Vec<f64> = text::numbers(path, field, matrix, n * n)?;
+    let spacing: Vec<f64> = match ["ElementSpacing", "ElementSize"].into_iter().find_map(|f| Some((f, get(f)?))) {
+        Some((f, v)) => text::numbers(path, f, v, n)?,
+        None => vec![1.0; n],
+    };
+    let origin: Vec<f64> = match offset {
+        Some((f, v)) => text::numbers(path, f, v, n)?,
+        None => vec![0.0; n],
+    };
+    let linear = std::array::from_fn(|r| std::array::from_fn(|c| m[c * n + r] * spacing[c]));
+    let a = Affine::from_lps(linear, [origin[0], origin[1], origin[2]]);
+    a.check().map_err(|e| VolumeError::field(path, field, e))?;
+    Ok(Some(a))
 }
 
 /// Width of the zero-padded `CompressedDataSize` placeholder of an attached header.
@@ -159,8 +210,7 @@ const SIZE_DIGITS: usize = 20;
 /// The header text; `compressed_size` is the `CompressedDataSize` value when compressing.
 fn header_text(h: &VolumeHeader, options: WriteOptions, compressed_size: Option<String>, data_file: &str) -> String {
     let [nx, ny, nz] = h.dims;
-    let [sx, sy, sz] = h.spacing;
-    let [ox, oy, oz] = h.origin;
+    let (matrix, offset, spacing) = placement(h);
     let yes_no = |b: bool| if b { "True" } else { "False" };
     let mut t = format!(
         "ObjectType = Image\nNDims = 3\nBinaryData = True\nBinaryDataByteOrderMSB = {}\nCompressedData = {}\n",
@@ -171,11 +221,34 @@ fn header_text(h: &VolumeHeader, options: WriteOptions, compressed_size: Option<
         t.push_str(&format!("CompressedDataSize = {size}\n"));
     }
     t.push_str(&format!(
-        "TransformMatrix = 1 0 0 0 1 0 0 0 1\nOffset = {ox} {oy} {oz}\nCenterOfRotation = 0 0 0\n\
-         ElementSpacing = {sx} {sy} {sz}\nDimSize = {nx} {ny} {nz}\nElementType = {}\nElementDataFile = {data_file}\n",
+        "TransformMatrix = {matrix}\nOffset = {offset}\nCenterOfRotation = 0 0 0\n\
+         ElementSpacing = {spacing}\nDimSize = {nx} {ny} {nz}\nElementType = {}\nElementDataFile = {data_file}\n",
         element_type(h.scalar_type)
     ));
     t
+}
+
+/// `TransformMatrix`, `Offset` and `ElementSpacing` as written. Without an affine: the
+/// identity, the origin and the spacing (as before orientations were kept). With one: its
+/// directions (the columns divided by their lengths, a column at a time as ITK writes them),
+/// its translation, in LPS, and the column lengths as the spacing, so that ITK places every
+/// sample where the affine does; each number in the fewest digits that read back as the same
+/// f64.
+fn placement(h: &VolumeHeader) -> (String, String, String) {
+    let join = |v: &[f64]| v.iter().map(f64::to_string).collect::<Vec<_>>().join(" ");
+    match &h.affine {
+        None => {
+            let [sx, sy, sz] = h.spacing;
+            let [ox, oy, oz] = h.origin;
+            ("1 0 0 0 1 0 0 0 1".into(), format!("{ox} {oy} {oz}"), format!("{sx} {sy} {sz}"))
+        }
+        Some(a) => {
+            let (linear, translation) = a.to_lps();
+            let lengths = a.column_lengths();
+            let directions: Vec<f64> = (0..9).map(|i| linear[i % 3][i / 3] / lengths[i / 3]).collect();
+            (join(&directions), join(&translation), join(&lengths))
+        }
+    }
 }
 
 pub(super) fn writer(path: &Path, header: &VolumeHeader, options: WriteOptions) -> Result<StreamSpec, VolumeError> {

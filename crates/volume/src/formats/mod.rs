@@ -13,9 +13,15 @@
 //! header or a gzip bomb cannot make a reader allocate without bound. A data file longer or
 //! shorter than its header says is an error, not silently cropped or padded.
 //!
-//! All formats are read as axis-aligned grids (conventions): rotations (NIfTI sform/qform, NRRD
-//! `space directions`, MetaImage `TransformMatrix`) are not applied; NRRD direction vectors give
-//! the spacing by their length.
+//! Every reader gives the grid it always gave (`origin + index * spacing`, the spacing and origin
+//! of each format's rules below) and, beside it, the file's index-to-world affine in RAS
+//! ([`crate::Affine`], [`VolumeHeader::affine`]): NIfTI's as nibabel's `img.affine` (sform, else
+//! qform, else nibabel's fallback), NRRD's `space directions` and `space origin` in an
+//! anatomical `space`, MetaImage's `TransformMatrix`, `ElementSpacing` and `Offset` (LPS, as
+//! ITK), the raw sidecar's `affine`; `None` where the file says nothing about orientation. An
+//! affine that cannot place a volume (singular, non-finite) is an error naming its fields. The
+//! writers keep it (NIfTI sform and, when rigid, qform; NRRD `space: right-anterior-superior`;
+//! MetaImage in LPS; the sidecar's `affine`), and write what they always wrote without one.
 //!
 //! Writing streams whole z-planes through a [`SlabWriter`] into a temporary file in the
 //! destination's directory, renamed into place by [`SlabWriter::finish`]: a reader never sees a
@@ -161,7 +167,8 @@ pub(crate) struct Layout {
     pub spacing_field: &'static str,
     /// Where the samples of volume 0 are (and how many bytes of later volumes follow).
     pub payload: payload::Payload,
-    /// Volumes in the file: 1, or a 4-D series' length (NIfTI `dim[4]`), one after another.
+    /// Volumes in the file: 1, or a 4-D series' length (NIfTI `dim[4]`, NRRD's and MetaImage's
+    /// fourth size), one after another.
     pub time_points: usize,
 }
 
@@ -238,7 +245,8 @@ pub fn read_header(path: &Path) -> Result<VolumeHeader, VolumeError> {
     Ok(layout(path)?.header)
 }
 
-/// How many volumes a file holds: 1, or the length of a 4-D series (NIfTI `dim[4]`).
+/// How many volumes a file holds: 1, or the length of a 4-D series (NIfTI `dim[4]`, NRRD
+/// `sizes`, MetaImage `DimSize`).
 pub fn time_points(path: &Path) -> Result<usize, VolumeError> {
     Ok(layout(path)?.time_points)
 }
@@ -251,7 +259,7 @@ pub fn read_volume(path: &Path) -> Result<Volume, VolumeError> {
 }
 
 /// [`read_volume`], or with `Some(t)` volume `t` (from 0) of a file holding a series of
-/// volumes (a 4-D NIfTI; a 3-D file holds volume 0).
+/// volumes (a 4-D NIfTI, NRRD or MetaImage; a 3-D file holds volume 0).
 pub fn read_volume_at(path: &Path, time: Option<usize>) -> Result<Volume, VolumeError> {
     let l = layout(path)?;
     match time {

@@ -8,8 +8,14 @@
 //! name may be given), at `vox_offset`. Following the conventions, spacing comes from
 //! `pixdim[1..4]` (positive, as in every format), `scl_slope`/`scl_inter` become the
 //! [`ValueScale`] when the slope is set (non-zero and finite; Analyze: SPM's `funused1` and
-//! `funused2` at the same offsets), and the sform/qform is not applied: the volume is
-//! axis-aligned with origin 0. Datatypes 2 (u8), 512 (u16), 4 (i16) and 16 (f32) are read.
+//! `funused2` at the same offsets), and the grid's origin is 0. The affine is nibabel's
+//! `img.affine` (`get_best_affine`): the sform (`srow_x/y/z`) when `sform_code` is non-zero,
+//! else the qform (quaternion `b, c, d`, `a` computed; `qfac` from `pixdim[0]`, −1 or else 1;
+//! `qoffset`) when `qform_code` is non-zero, else nibabel's fallback `diag(-pixdim[1],
+//! pixdim[2], pixdim[3])` with the volume's centre `(dims - 1) / 2` at 0; Analyze files (which
+//! nibabel loads as SPM Analyze) take that fallback centred on SPM's 1-based `origin` field
+//! when it is set and within `(-dims, 2 dims)` (a `.mat` file beside them is not read).
+//! Datatypes 2 (u8), 512 (u16), 4 (i16) and 16 (f32) are read.
 //! `dim[0]` is 3, or 4 for a series of volumes along `dim[4]` (time), of which one is read
 //! ([`super::read_volume_at`]); higher dimensions must have extent 1. A gzip-compressed single
 //! file is recognised by its first bytes whatever its name, and a `.gz` name that does not
@@ -18,12 +24,15 @@
 //!
 //! Writing: a NIfTI-1 single file: the header and the 4-byte extension flag are written here
 //! (`vox_offset` 352, magic `n+1`), in the requested byte order, followed by the samples, all
-//! through gzip for `.nii.gz`. The origin is stored as the qform/sform translation for other
-//! tools (code 1, scanner), although this crate's reader returns origin 0 as the conventions say.
+//! through gzip for `.nii.gz`. The sform (code 1, scanner, as dcm2niix writes) is the volume's
+//! affine, or without one the grid (spacing, the origin as translation); the qform (code 1) is
+//! the same map when it is rigid with `pixdim` as its axis lengths, else `qform_code` is 0.
+//! Without an affine the header is the one written before affines were kept.
 
 use super::output::StreamSpec;
 use super::payload::{fill, Payload, Start};
 use super::{check_shape, refuse_compression, signed_dims, Compression, Layout, WriteOptions};
+use crate::affine::Affine;
 use crate::error::VolumeError;
 use crate::scalar::ScalarType;
 use crate::volume::{ValueScale, VolumeHeader};
@@ -81,6 +90,17 @@ struct Fields {
     vox_offset: f64,
     scl_slope: f64,
     scl_inter: f64,
+    qform_code: i32,
+    sform_code: i32,
+    /// `quatern_b`, `quatern_c`, `quatern_d`.
+    quatern: [f64; 3],
+    /// `qoffset_x`, `qoffset_y`, `qoffset_z`.
+    qoffset: [f64; 3],
+    /// `srow_x`, `srow_y`, `srow_z`.
+    srow: [[f64; 4]; 3],
+    /// SPM's `origin` (Analyze's `originator`, five shorts at offset 253; 1-based voxel
+    /// indices of the world origin), zero for NIfTI.
+    spm_origin: [i64; 3],
     /// The magic says a `.hdr`/`.img` pair (Analyze files always are one).
     pair: bool,
 }
@@ -159,6 +179,12 @@ fn parse(path: &Path, raw: &[u8]) -> Result<Fields, VolumeError> {
             vox_offset: b.i64(168) as f64,
             scl_slope: b.f64(176),
             scl_inter: b.f64(184),
+            qform_code: b.i32(344),
+            sform_code: b.i32(348),
+            quatern: std::array::from_fn(|i| b.f64(352 + 8 * i)),
+            qoffset: std::array::from_fn(|i| b.f64(376 + 8 * i)),
+            srow: std::array::from_fn(|r| std::array::from_fn(|c| b.f64(400 + 32 * r + 8 * c))),
+            spm_origin: [0; 3],
             pair,
         });
     }
@@ -176,6 +202,16 @@ fn parse(path: &Path, raw: &[u8]) -> Result<Fields, VolumeError> {
         vox_offset: b.f32(108),
         scl_slope: b.f32(112),
         scl_inter: b.f32(116),
+        qform_code: i32::from(b.i16(252)),
+        sform_code: i32::from(b.i16(254)),
+        quatern: std::array::from_fn(|i| b.f32(256 + 4 * i)),
+        qoffset: std::array::from_fn(|i| b.f32(268 + 4 * i)),
+        srow: std::array::from_fn(|r| std::array::from_fn(|c| b.f32(280 + 16 * r + 4 * c))),
+        spm_origin: if flavour == Flavour::Analyze {
+            std::array::from_fn(|i| i64::from(b.i16(253 + 2 * i)))
+        } else {
+            [0; 3]
+        },
         pair,
     })
 }
@@ -307,6 +343,10 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
     let spacing = [1, 2, 3].map(|i| h.pixdim[i] as f32);
     let header = VolumeHeader { dims, spacing, origin: [0.0; 3], scalar_type, value_scale, affine: None };
     check_shape(&header, &header_path, "dim", "pixdim")?;
+    let (affine, affine_field) = best_affine(&h, dims);
+    affine.check().map_err(|m| VolumeError::field(&header_path, affine_field, m))?;
+    let header = VolumeHeader { affine: Some(affine), ..header };
+    check_shape(&header, &header_path, "dim", "pixdim")?;
     let vox_offset = h.vox_offset;
     let least = if h.pair {
         0.0
@@ -342,6 +382,102 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
         payload,
         time_points: time_points as usize,
     })
+}
+
+/// The index-to-world affine nibabel gives as `img.affine` (`get_best_affine`), and the header
+/// fields it came from: the sform when `sform_code` is set, else the qform when `qform_code` is
+/// set, else nibabel's fallback ([`base_affine`]; for Analyze, SPM's `origin` when it is sensible).
+fn best_affine(h: &Fields, dims: [usize; 3]) -> (Affine, &'static str) {
+    if h.flavour == Flavour::Analyze {
+        return (base_affine(h, dims, h.spm_origin), "origin");
+    }
+    if h.sform_code != 0 {
+        let linear = std::array::from_fn(|r| [h.srow[r][0], h.srow[r][1], h.srow[r][2]]);
+        return (Affine { linear, translation: h.srow.map(|row| row[3]) }, "srow_x, srow_y, srow_z");
+    }
+    if h.qform_code != 0 {
+        return (qform_affine(h), "quatern_b, quatern_c, quatern_d, qoffset");
+    }
+    (base_affine(h, dims, [0; 3]), "pixdim")
+}
+
+/// The qform (NIfTI-1 standard, as nibabel's `get_qform`): the rotation of the quaternion
+/// `(a, b, c, d)`, `a` computed from `b, c, d` (0 when they reach unit length, within single
+/// precision), times `diag(pixdim[1], pixdim[2], qfac * pixdim[3])`; `qfac` is `pixdim[0]`
+/// when that is −1, else 1 (nibabel's fix for other values), and `qoffset` the translation.
+fn qform_affine(h: &Fields) -> Affine {
+    let [b, c, d] = h.quatern;
+    let w2 = 1.0 - (b * b + c * c + d * d);
+    let a = if w2.abs() < 3.0 * f64::from(f32::EPSILON) || w2 < 0.0 { 0.0 } else { w2.sqrt() };
+    let rotation = quaternion_matrix([a, b, c, d]);
+    let qfac = if h.pixdim[0] == -1.0 { -1.0 } else { 1.0 };
+    let scale = [h.pixdim[1], h.pixdim[2], qfac * h.pixdim[3]];
+    Affine { linear: rotation.map(|row| std::array::from_fn(|col| row[col] * scale[col])), translation: h.qoffset }
+}
+
+/// The rotation matrix of a quaternion `(w, x, y, z)`, normalised (nibabel's `quat2mat`).
+fn quaternion_matrix([w, x, y, z]: [f64; 4]) -> [[f64; 3]; 3] {
+    let n = w * w + x * x + y * y + z * z;
+    if n < f64::EPSILON {
+        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    }
+    let s = 2.0 / n;
+    let (xs, ys, zs) = (x * s, y * s, z * s);
+    let (wx, wy, wz) = (w * xs, w * ys, w * zs);
+    let (xx, xy, xz) = (x * xs, x * ys, x * zs);
+    let (yy, yz, zz) = (y * ys, y * zs, z * zs);
+    [[1.0 - (yy + zz), xy - wz, xz + wy], [xy + wz, 1.0 - (xx + zz), yz - wx], [xz - wy, yz + wx, 1.0 - (xx + yy)]]
+}
+
+/// nibabel's affine of a header without sform or qform (`shape_zoom_affine` with x flipped,
+/// LAS): `diag(-pixdim[1], pixdim[2], pixdim[3])`, the translation putting voxel `centre` at 0;
+/// `centre` is the volume's centre `(dims - 1) / 2`, or SPM's 1-based `origin` less 1 when it is
+/// set and within `(-dims, 2 dims)` (nibabel's `get_origin_affine` of SPM Analyze files).
+fn base_affine(h: &Fields, dims: [usize; 3], spm_origin: [i64; 3]) -> Affine {
+    let n = dims.map(|d| d as i64);
+    let sensible =
+        spm_origin.iter().any(|&o| o != 0) && (0..3).all(|a| spm_origin[a] > -n[a] && spm_origin[a] < 2 * n[a]);
+    let centre: [f64; 3] =
+        std::array::from_fn(|a| if sensible { (spm_origin[a] - 1) as f64 } else { (n[a] - 1) as f64 / 2.0 });
+    let zooms = [-h.pixdim[1], h.pixdim[2], h.pixdim[3]];
+    let mut linear = [[0.0; 3]; 3];
+    for a in 0..3 {
+        linear[a][a] = zooms[a];
+    }
+    Affine { linear, translation: std::array::from_fn(|a| -centre[a] * zooms[a]) }
+}
+
+/// The quaternion `(b, c, d)` and `qfac` of a rotation (orthonormal columns; one with a mirror
+/// gets `qfac` −1 and its third column negated), as nifti1_io's `nifti_mat44_to_quatern`.
+fn quaternion_of(rotation: &[[f64; 3]; 3]) -> ([f64; 3], f64) {
+    let mut r = *rotation;
+    let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1]) - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+        + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]);
+    let qfac = if det < 0.0 { -1.0 } else { 1.0 };
+    for row in &mut r {
+        row[2] *= qfac;
+    }
+    let trace = r[0][0] + r[1][1] + r[2][2] + 1.0;
+    let (a, b, c, d) = if trace > 0.5 {
+        let a = 0.5 * trace.sqrt();
+        (a, 0.25 * (r[2][1] - r[1][2]) / a, 0.25 * (r[0][2] - r[2][0]) / a, 0.25 * (r[1][0] - r[0][1]) / a)
+    } else {
+        let xd = 1.0 + r[0][0] - (r[1][1] + r[2][2]);
+        let yd = 1.0 + r[1][1] - (r[0][0] + r[2][2]);
+        let zd = 1.0 + r[2][2] - (r[0][0] + r[1][1]);
+        if xd > 1.0 {
+            let b = 0.5 * xd.sqrt();
+            (0.25 * (r[2][1] - r[1][2]) / b, b, 0.25 * (r[0][1] + r[1][0]) / b, 0.25 * (r[0][2] + r[2][0]) / b)
+        } else if yd > 1.0 {
+            let c = 0.5 * yd.sqrt();
+            (0.25 * (r[0][2] - r[2][0]) / c, 0.25 * (r[0][1] + r[1][0]) / c, c, 0.25 * (r[1][2] + r[2][1]) / c)
+        } else {
+            let d = 0.5 * zd.sqrt();
+            (0.25 * (r[1][0] - r[0][1]) / d, 0.25 * (r[0][2] + r[2][0]) / d, 0.25 * (r[1][2] + r[2][1]) / d, d)
+        }
+    };
+    let sign = if a < 0.0 { -1.0 } else { 1.0 };
+    ([b, c, d].map(|q| q * sign), qfac)
 }
 
 /// The name of a NIfTI datatype code this reader does not take.
@@ -396,27 +532,49 @@ fn header_bytes(h: &VolumeHeader, big_endian: bool) -> Vec<u8> {
     let mut b = HeaderBytes { buf: vec![0; VOX_OFFSET], big_endian };
     let [nx, ny, nz] = h.dims.map(|d| d as i16);
     let [sx, sy, sz] = h.spacing;
-    let [ox, oy, oz] = h.origin;
     b.i32(0, HEADER_BYTES as i32); // sizeof_hdr
     for (i, d) in [3, nx, ny, nz, 1, 1, 1, 1].into_iter().enumerate() {
         b.i16(40 + 2 * i, d); // dim
     }
     b.i16(70, datatype_code(h.scalar_type));
     b.i16(72, (h.scalar_type.size_bytes() * 8) as i16); // bitpix
-    b.f32s(76, &[1.0, sx, sy, sz, 1.0, 1.0, 1.0, 1.0]); // pixdim, pixdim[0] = qfac
+    let (qform_code, quatern, qfac, srow) = xforms(h);
+    b.f32s(76, &[qfac, sx, sy, sz, 1.0, 1.0, 1.0, 1.0]); // pixdim, pixdim[0] = qfac
     b.f32(108, VOX_OFFSET as f32);
     b.f32(112, h.value_scale.slope as f32);
     b.f32(116, h.value_scale.inter as f32);
     b.buf[123] = 2; // xyzt_units: millimetres
     b.buf[148..157].copy_from_slice(b"sortfirst"); // descrip
-    b.i16(252, 1); // qform_code: scanner
+    b.i16(252, qform_code);
     b.i16(254, 1); // sform_code: scanner
-    b.f32s(268, &[ox, oy, oz]); // qoffset (quatern_b/c/d stay 0: identity)
-    b.f32s(280, &[sx, 0.0, 0.0, ox]); // srow_x
-    b.f32s(296, &[0.0, sy, 0.0, oy]); // srow_y
-    b.f32s(312, &[0.0, 0.0, sz, oz]); // srow_z
+    b.f32s(256, &quatern); // quatern_b, quatern_c, quatern_d
+    b.f32s(268, &[srow[0][3], srow[1][3], srow[2][3]]); // qoffset
+    for (r, row) in srow.iter().enumerate() {
+        b.f32s(280 + 16 * r, row); // srow_x, srow_y, srow_z
+    }
     b.buf[344..348].copy_from_slice(b"n+1\0");
     b.buf
+}
+
+/// The transforms written: `qform_code`, the quaternion `(b, c, d)`, `qfac` and the sform rows
+/// (code 1, scanner, as dcm2niix writes). Without an affine: the axis-aligned grid with the
+/// origin as translation (qform and sform code 1, identity quaternion). With one: the sform is
+/// the affine, and the qform (code 1) the same map when it is rigid with the header's spacing
+/// as its axis lengths (a quaternion holds only a rotation, `pixdim` the lengths); otherwise
+/// `qform_code` is 0 and the sform alone says where the volume lies.
+fn xforms(h: &VolumeHeader) -> (i16, [f32; 3], f32, [[f32; 4]; 3]) {
+    let a = h.world_affine();
+    let srow = std::array::from_fn(|r| {
+        let l = a.linear[r];
+        [l[0], l[1], l[2], a.translation[r]].map(|v| v as f32)
+    });
+    match a.grid_to_world(h.spacing, h.origin) {
+        Ok(rigid) => {
+            let (quatern, qfac) = quaternion_of(&rigid.rotation);
+            (1, quatern.map(|q| q as f32), qfac as f32, srow)
+        }
+        Err(_) => (0, [0.0; 3], 1.0, srow),
+    }
 }
 
 pub(super) fn writer(path: &Path, header: &VolumeHeader, options: WriteOptions) -> Result<StreamSpec, VolumeError> {

@@ -10,11 +10,15 @@
 //! (`little` or `big`, default little) and `data_file` (default: the data file's usual name,
 //! relative to the sidecar's directory) are optional. An optional
 //! `"value_scale": {"slope": s, "inter": i}` keeps a NIfTI value scale through a conversion to
-//! raw; it is written only when the scale is not the identity.
+//! raw; it is written only when the scale is not the identity. An optional `"affine"`, four rows
+//! of four numbers (nibabel's `img.affine`: index `(i, j, k)` to world RAS, last row
+//! `[0, 0, 0, 1]`), says where the volume lies; it is written when the header has one, each
+//! number in the fewest digits that read back as the same f64.
 
 use super::output::{Extra, StreamSpec};
 use super::payload::{Payload, Start};
 use super::{beside, check_shape, refuse_compression, signed_dims, text, Compression, Layout, WriteOptions};
+use crate::affine::Affine;
 use crate::error::VolumeError;
 use crate::scalar::ScalarType;
 use crate::volume::{ValueScale, VolumeHeader};
@@ -37,6 +41,8 @@ struct Sidecar {
     data_file: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     value_scale: Option<ValueScale>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    affine: Option<[[f64; 4]; 4]>,
 }
 
 /// The data file and the sidecar a path stands for: `X.raw` -> (`X.raw`, `X.raw.json`),
@@ -79,6 +85,24 @@ fn optional_triple(path: &Path, field: &str, value: Option<Vec<f32>>, default: f
     }
 }
 
+/// The affine of the sidecar's 4×4 `affine` (rows, as nibabel's `img.affine`): its last row
+/// must be `[0, 0, 0, 1]`.
+fn affine(path: &Path, m: [[f64; 4]; 4]) -> Result<Affine, VolumeError> {
+    if m[3] != [0.0, 0.0, 0.0, 1.0] {
+        return Err(VolumeError::field(
+            path,
+            "affine",
+            format!("the last row is {:?}; an index-to-world affine's is [0, 0, 0, 1]", m[3]),
+        ));
+    }
+    let a = Affine {
+        linear: std::array::from_fn(|r| [m[r][0], m[r][1], m[r][2]]),
+        translation: [m[0][3], m[1][3], m[2][3]],
+    };
+    a.check().map_err(|e| VolumeError::field(path, "affine", e))?;
+    Ok(a)
+}
+
 pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
     let (sidecar_path, default_data) = locate(path)?;
     let p = sidecar_path.as_path();
@@ -108,7 +132,7 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
         origin: optional_triple(p, "origin", sc.origin, 0.0)?,
         scalar_type,
         value_scale: sc.value_scale.unwrap_or_default(),
-        affine: None,
+        affine: sc.affine.map(|m| affine(p, m)).transpose()?,
     };
     check_shape(&header, p, "dims", "spacing")?;
     let data = sc.data_file.map(|n| beside(p, &n)).unwrap_or(default_data);
@@ -137,6 +161,7 @@ pub(super) fn writer(path: &Path, header: &VolumeHeader, options: WriteOptions) 
         byte_order: Some(if options.big_endian { "big" } else { "little" }.into()),
         data_file: data.file_name().map(|n| n.to_string_lossy().into_owned()),
         value_scale: (header.value_scale != ValueScale::default()).then_some(header.value_scale),
+        affine: header.affine.map(|a| a.matrix()),
     };
     let mut json =
         serde_json::to_vec_pretty(&sc).map_err(|source| VolumeError::Json { path: sidecar.clone(), source })?;

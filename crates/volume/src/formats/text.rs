@@ -98,12 +98,6 @@ pub(crate) fn numbers<T: FromStr>(path: &Path, field: &str, value: &str, n: usiz
     items.iter().map(|s| number(path, field, s)).collect()
 }
 
-/// Three numbers as an array.
-pub(crate) fn triple(path: &Path, field: &str, value: &str) -> Result<[f32; 3], VolumeError> {
-    let v: Vec<f32> = numbers(path, field, value, 3)?;
-    Ok([v[0], v[1], v[2]])
-}
-
 /// A boolean written `True`/`False` (any case) or `1`/`0`.
 pub(crate) fn boolean(path: &Path, field: &str, value: &str) -> Result<bool, VolumeError> {
     match value.trim().to_ascii_lowercase().as_str() {
