@@ -8,6 +8,7 @@
 //!   "spacing": [sx, sy, sz],
 //!   "origin": [ox, oy, oz],
 //!   "value_scale": {"slope": 1.0, "intercept": 0.0},   // data = slope * stored + intercept
+//!   "affine": [[..4], [..4], [..4], [0, 0, 0, 1]],   // version 3, optional: index to world (RAS)
 //!   "value_range": [min, max],       // stored minimum and maximum of the whole volume
 //!   "brick_size": 32,                // cells per brick and samples per chunk along each axis
 //!   "ghost": 1,                      // ghost layers stored around each brick's owned range
@@ -43,8 +44,14 @@
 //! `spacing` (3 f32), `origin` (3 f32), `value_scale.slope` and `.intercept` (f64),
 //! `value_range` (2 f32), `brick_size`, `ghost`, `n_bins`, `bricks.counts` (3), the number of
 //! bricks, then per brick its mask as 4 u64 words (bin `64w + i` is bit `i` of word `w`, word 0
-//! first) and its range (2 f32). In Python: `struct.pack("<Q", v)`, `struct.pack("<f", x)`,
+//! first) and its range (2 f32); from version 3, then 0 (no affine), or 1 and the affine's 16
+//! entries (f64, row by row). In Python: `struct.pack("<Q", v)`, `struct.pack("<f", x)`,
 //! `struct.pack("<d", x)`, `hashlib.sha256(...)`.
+//!
+//! **Affine.** Version 3 adds `affine`, the volume's index-to-world map in RAS as nibabel's
+//! `img.affine` rows ([`VolumeHeader::affine`]), absent when the volume had none; the store's
+//! grid (`spacing`, `origin`) is unchanged by it. Versions 1 and 2 (written before it) open
+//! with no affine.
 //!
 //! Version 1 stores (written before the checksum) still open: their fields are checked as above
 //! but nothing proves a consistent edit absent, so for them the check that every brick read
@@ -57,16 +64,20 @@ use serde_json::{json, Map, Value};
 use sha2::{Digest, Sha256};
 use sortfirst_volume::bricks::{BinMapping, ValueRange, DEFAULT_GHOST};
 use sortfirst_volume::volume::MAX_DIM;
-use sortfirst_volume::{BinMask, BrickGrid, ScalarType, ValueScale, VolumeError, VolumeHeader, N_BINS};
+use sortfirst_volume::{Affine, BinMask, BrickGrid, ScalarType, ValueScale, VolumeError, VolumeHeader, N_BINS};
 use std::path::Path;
 
 /// The key of the sortfirst object in the array's attributes.
 pub const ATTRIBUTE: &str = "sortfirst";
 
-/// The version of the layout this crate writes: 2, with a checksum of the attributes. It reads
-/// this version and version 1 (the same fields, no checksum); a store of another version is
-/// refused, so a future layout is never misread.
-pub const FORMAT_VERSION: u64 = 2;
+/// The version of the layout this crate writes: 3, with the volume's affine (when it has one)
+/// and a checksum of the attributes. It reads this version, version 2 (no affine) and version 1
+/// (no affine, no checksum); a store of another version is refused, so a future layout is never
+/// misread.
+pub const FORMAT_VERSION: u64 = 3;
+
+/// The first version with the `affine` field.
+const AFFINE_VERSION: u64 = 3;
 
 /// The oldest version this crate reads.
 pub const OLDEST_FORMAT_VERSION: u64 = 1;
@@ -108,7 +119,7 @@ impl StoreMetadata {
     pub fn to_json(&self) -> Value {
         let h = &self.header;
         let grid = self.grid();
-        json!({
+        let mut root = json!({
             "format_version": FORMAT_VERSION,
             "checksum": self.checksum(FORMAT_VERSION),
             "dims": h.dims,
@@ -125,7 +136,11 @@ impl StoreMetadata {
                 "bins": self.bins.iter().map(mask_to_hex).collect::<Vec<_>>(),
                 "ranges": self.ranges.iter().map(|r| r.map(f32_json)).collect::<Vec<_>>(),
             },
-        })
+        });
+        if let Some(a) = &h.affine {
+            root["affine"] = json!(a.matrix());
+        }
+        root
     }
 
     /// The canonical bytes of the fields (see the module documentation), for `version`.
@@ -152,6 +167,15 @@ impl StoreMetadata {
         for (mask, range) in self.bins.iter().zip(&self.ranges) {
             mask.0.iter().for_each(|&w| u(w, &mut out));
             range.iter().for_each(|&x| f(x, &mut out));
+        }
+        if version >= AFFINE_VERSION {
+            match &h.affine {
+                None => u(0, &mut out),
+                Some(a) => {
+                    u(1, &mut out);
+                    a.matrix().iter().flatten().for_each(|x| u(x.to_bits(), &mut out));
+                }
+            }
         }
         out
     }
@@ -251,9 +275,14 @@ impl StoreMetadata {
                 Ok(r)
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale, affine: None };
+        let affine = match root.get("affine") {
+            Some(v) if version >= AFFINE_VERSION => Some(affine_of(v).map_err(|m| f.err("affine", m))?),
+            _ => None,
+        };
+        let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale, affine };
         // The rules every volume file's header passes (spacing range, box within reach).
         header.validate_shape(path, "sortfirst.dims", "sortfirst.spacing").map_err(|e| match e {
+            VolumeError::BadField { field, message, .. } if field == "orientation" => f.err("affine", message),
             VolumeError::BadField { field, message, .. } => StoreError::metadata(path, field, message),
             other => StoreError::metadata(path, ATTRIBUTE, other.to_string()),
         })?;
@@ -368,6 +397,27 @@ pub(crate) fn mask_from_hex(s: &str) -> Option<BinMask> {
 /// since f64 has more than twice f32's precision.
 fn f32_json(x: f32) -> Value {
     x.to_string().parse::<f64>().map(Value::from).unwrap_or(Value::Null)
+}
+
+/// The affine of four rows of four finite numbers, the last `[0, 0, 0, 1]` (its usability is
+/// checked with the rest of the header).
+fn affine_of(v: &Value) -> Result<Affine, String> {
+    const EXPECTED: &str = "expected 4 rows of 4 finite numbers (index to world, RAS), the last [0, 0, 0, 1]";
+    let rows = v.as_array().filter(|a| a.len() == 4).ok_or(EXPECTED)?;
+    let mut m = [[0.0; 4]; 4];
+    for (row, value) in m.iter_mut().zip(rows) {
+        let a = value.as_array().filter(|a| a.len() == 4).ok_or(EXPECTED)?;
+        for (x, v) in row.iter_mut().zip(a) {
+            *x = v.as_f64().filter(|x| x.is_finite()).ok_or(EXPECTED)?;
+        }
+    }
+    if m[3] != [0.0, 0.0, 0.0, 1.0] {
+        return Err(format!("the last row is {:?}; {EXPECTED}", m[3]));
+    }
+    Ok(Affine {
+        linear: std::array::from_fn(|r| [m[r][0], m[r][1], m[r][2]]),
+        translation: [m[0][3], m[1][3], m[2][3]],
+    })
 }
 
 /// `[min, max]`: two finite numbers, `min <= max`.
@@ -514,6 +564,15 @@ mod tests {
         let m = sample();
         let back = StoreMetadata::from_json(Path::new("x.zarr"), &attributes(&m)).unwrap();
         assert_eq!(back, m);
+        // With an affine (rotated 90° about z, mirrored in z): kept exactly, in the checksum.
+        let affine =
+            Affine { linear: [[0.0, -0.5, 0.0], [0.1, 0.0, 0.0], [0.0, 0.0, -2.0]], translation: [7.5, -3.0, 1e-3] };
+        let mut m = sample();
+        m.header.affine = Some(affine);
+        let v = m.to_json();
+        assert_eq!(v["affine"][3], json!([0.0, 0.0, 0.0, 1.0]));
+        assert_eq!(parse(v).unwrap(), m);
+        assert_ne!(m.checksum(FORMAT_VERSION), sample().checksum(FORMAT_VERSION));
         assert_eq!(m.to_json()["spacing"][0].to_string(), "0.1");
         assert!(m.to_json()["checksum"].as_str().unwrap().starts_with("sha256:"));
     }
@@ -528,6 +587,18 @@ mod tests {
         v["added_by_another_tool"] = json!({"note": 1});
         let pretty: Value = serde_json::from_str(&serde_json::to_string_pretty(&v).unwrap()).unwrap();
         assert_eq!(parse(pretty).unwrap(), sample());
+    }
+
+    /// A version 2 store (written before the affine) opens with none, its checksum computed
+    /// without one.
+    #[test]
+    fn version_2_opens_without_an_affine() {
+        let mut v = sample().to_json();
+        v["format_version"] = json!(2);
+        v["checksum"] = json!(sample().checksum(2));
+        let m = parse(v).unwrap();
+        assert_eq!((m.format_version, m.header.affine), (2, None));
+        assert_eq!(m.header, sample().header);
     }
 
     /// A version 1 store (no checksum) opens when its fields agree; one with a checksum of the
@@ -570,12 +641,16 @@ mod tests {
     #[test]
     fn broken_fields_are_named() {
         type Break = fn(&mut Value);
-        let cases: [(&str, Break); 16] = [
+        let cases: [(&str, Break); 19] = [
+            ("sortfirst.affine", |v| v["affine"] = json!([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]])),
+            ("sortfirst.affine", |v| v["affine"] = json!([[1, 0, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])),
+            // An edit of the affine, consistent in itself.
+            ("sortfirst.checksum", |v| v["affine"] = json!([[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])),
             ("sortfirst.spacing", |v| v["spacing"] = json!([1.0, 0.0, 1.0])),
             ("sortfirst.spacing", |v| {
                 v.as_object_mut().unwrap().remove("spacing");
             }),
-            ("sortfirst.format_version", |v| v["format_version"] = json!(3)),
+            ("sortfirst.format_version", |v| v["format_version"] = json!(4)),
             ("sortfirst.format_version", |v| v["format_version"] = json!(0)),
             // Consistent with each other but not with the checksum.
             ("sortfirst.checksum", |v| v["spacing"][1] = json!(0.25)),

@@ -60,6 +60,12 @@ def canonical(m):
         mask = int(s, 16)
         for w in range(4): u(mask >> (64 * w) & (2**64 - 1))
         for x in r: f(x)
+    if m["format_version"] >= 3:
+        if "affine" in m:
+            u(1)
+            for row in m["affine"]: out.extend(struct.pack("<4d", *row))
+        else:
+            u(0)
     return bytes(out)
 want_sum = "sha256:" + hashlib.sha256(canonical(meta)).hexdigest()
 assert meta["checksum"] == want_sum, (meta["checksum"], want_sum)
@@ -174,8 +180,14 @@ fn python_zarr_reads_the_store() {
     assert_eq!(vol.scalar_type(), ScalarType::U16);
     let raw = dir.path().join("expected.u16");
     std::fs::write(&raw, data.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>()).unwrap();
-    for codec in Codec::ALL {
+    // Every other store with an affine, so the checksum is recomputed with and without one.
+    let affine = sortfirst_volume::Affine {
+        linear: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
+        translation: [0.1, 2.0, -3.5],
+    };
+    for (n, codec) in Codec::ALL.into_iter().enumerate() {
         let out = dir.path().join(format!("tiny-{codec}.zarr"));
+        let vol = vol.clone().with_affine((n % 2 == 1).then_some(affine)).unwrap();
         convert_volume(&vol, &out, 4, codec, &mut |_, _| {}).unwrap();
         let result = Command::new("python3")
             .arg("-c")

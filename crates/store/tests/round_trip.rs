@@ -251,3 +251,32 @@ fn a_store_converts_to_another_store_and_to_a_volume_file() {
     let err = convert(&empty, &dir.path().join("x.zarr"), 8, Codec::Zstd, &mut quiet()).unwrap_err();
     assert!(err.to_string().contains("no zarr.json in it"), "{err}");
 }
+
+/// A rotated NRRD keeps its affine through a store and back to a file (convert's two ways),
+/// exactly: the store and NRRD write each f64 in the digits that read back as itself.
+#[test]
+fn the_affine_survives_a_store_and_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = test_volume([9, 7, 5], ScalarType::U16);
+    let (c, s) = (0.6, 0.8);
+    let affine = sortfirst_volume::Affine {
+        linear: [[c * 0.5, -s * 2.0, 0.0], [s * 0.5, c * 2.0, 0.0], [0.0, 0.0, -1.5]],
+        translation: [-12.25, 30.0, 4.5],
+    };
+    let src = dir.path().join("rotated.nrrd");
+    formats::write_volume(&src, &vol.clone().with_affine(Some(affine)).unwrap()).unwrap();
+    let store = dir.path().join("rotated.zarr");
+    convert(&src, &store, 4, Codec::Zstd, &mut quiet()).unwrap();
+    assert_eq!(BrickStore::open(&store).unwrap().header().affine, Some(affine));
+    for name in ["back.nrrd", "back.raw"] {
+        let out = dir.path().join(name);
+        export(&store, &out, &mut quiet()).unwrap();
+        let back = formats::read_volume(&out).unwrap();
+        assert_eq!((back.affine(), back.data()), (Some(affine), vol.data()), "{name}");
+    }
+    // Without an affine the store has none either.
+    let plain = dir.path().join("plain.zarr");
+    convert_volume(&vol, &plain, 4, Codec::Zstd, &mut quiet()).unwrap();
+    assert_eq!(BrickStore::open(&plain).unwrap().header().affine, None);
+    assert!(!std::fs::read_to_string(plain.join("zarr.json")).unwrap().contains("affine"));
+}
