@@ -3,11 +3,11 @@
 
 use crate::errors::{from_chain, to_py, value_error};
 use numpy::ndarray::{ArrayViewD, Axis};
-use numpy::{dtype, Element, IntoPyArray, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods};
+use numpy::{dtype, Element, IntoPyArray, PyArray2, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods};
 use numpy::{PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{IntoPyDict, PyModule};
-use sortfirst::volume::{formats, Scalar, ScalarType, ValueScale, VoxelData};
+use sortfirst::volume::{formats, Affine, Scalar, ScalarType, ValueScale, VoxelData};
 use sortfirst::{Volume, VolumeHeader, VolumeView};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -26,12 +26,16 @@ pub enum Samples {
 
 /// A volume: samples on a regular grid, with their spacing and origin in world units.
 ///
-/// `Volume(array, spacing=(1, 1, 1), origin=(0, 0, 0), axes="zyx")`: a volume from a 3-D
-/// numpy array of uint8, uint16, int16 or float32 samples (NaN and infinities refused).
-/// `axes` names the array's axes from first to last: "zyx" (numpy's and zarr's order, x
-/// varying fastest) or "xyz" (nibabel's order); `spacing` and `origin` are given in the same
-/// order.
-/// Sample `(i, j, k)` (along x, y, z) lies at `origin + (i, j, k) * spacing`. An array
+/// `Volume(array, spacing=(1, 1, 1), origin=(0, 0, 0), axes="zyx", affine=None)`: a volume
+/// from a 3-D numpy array of uint8, uint16, int16 or float32 samples (NaN and infinities
+/// refused). `axes` names the array's axes from first to last: "zyx" (numpy's and zarr's
+/// order, x varying fastest) or "xyz" (nibabel's order); `spacing` and `origin` are given in
+/// the same order.
+/// Sample `(i, j, k)` (along x, y, z) lies at `origin + (i, j, k) * spacing` in the grid.
+/// `affine`, a 4×4 array-like, places it in the world (RAS): it maps the index `(i, j, k)`
+/// along x, y, z to world, whatever `axes` says, as nibabel's `img.affine` does for its
+/// `(x, y, z)` arrays (pass `img.affine` with `img.get_fdata()` and `axes="xyz"`, or with its
+/// transpose and `axes="zyx"`). An array
 /// whose memory order is x fastest (C-ordered "zyx", Fortran-ordered "xyz") is not copied:
 /// each `Renderer` made from the volume bricks it as it is then; another order is copied
 /// now.
@@ -47,17 +51,24 @@ const AXES: &[&str] = &["zyx", "xyz"];
 #[pymethods]
 impl PyVolume {
     #[new]
-    #[pyo3(signature = (array, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), axes="zyx"))]
-    #[pyo3(text_signature = "(array, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), axes='zyx')")]
-    fn new(array: &Bound<'_, PyAny>, spacing: (f32, f32, f32), origin: (f32, f32, f32), axes: &str) -> PyResult<Self> {
+    #[pyo3(signature = (array, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), axes="zyx", affine=None))]
+    #[pyo3(text_signature = "(array, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), axes='zyx', affine=None)")]
+    fn new(
+        array: &Bound<'_, PyAny>,
+        spacing: (f32, f32, f32),
+        origin: (f32, f32, f32),
+        axes: &str,
+        affine: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
         let xyz = match axes {
             "zyx" => false,
             "xyz" => true,
             _ => return Err(value_error(format!("axes {axes:?}: use one of {}", AXES.join(", ")))),
         };
         let in_xyz = |t: (f32, f32, f32)| if xyz { [t.0, t.1, t.2] } else { [t.2, t.1, t.0] };
+        let affine = affine.map(affine_of).transpose()?;
         let array = as_ndarray(array)?;
-        from_array(&array, xyz, in_xyz(spacing), in_xyz(origin))
+        from_array(&array, xyz, in_xyz(spacing), in_xyz(origin), affine)
     }
 
     /// Samples along x, y and z.
@@ -84,6 +95,14 @@ impl PyVolume {
     #[getter]
     fn origin(&self) -> (f32, f32, f32) {
         crate::triple(self.header.origin)
+    }
+
+    /// The 4×4 index-to-world affine (RAS, float64), as nibabel's `img.affine`: it maps the
+    /// index `(i, j, k)` along x, y, z to world. The file's (or the one given to `Volume`), else
+    /// the grid's, `diag(spacing)` with `origin` as translation.
+    #[getter]
+    fn affine<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        numpy::ndarray::arr2(&self.header.world_affine().matrix()).into_pyarray(py)
     }
 
     /// The stored sample type: "u8", "u16", "i16" or "f32".
@@ -190,16 +209,44 @@ fn as_ndarray<'py>(value: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyUntypedAr
     a.cast_into::<PyUntypedArray>().map_err(|e| value_error(format!("array: {e}")))
 }
 
+/// The affine of a 4×4 array-like (rows; the last `[0, 0, 0, 1]`), checked usable.
+fn affine_of(value: &Bound<'_, PyAny>) -> PyResult<Affine> {
+    let kwargs = [("dtype", "float64")].into_py_dict(value.py())?;
+    let a = PyModule::import(value.py(), "numpy")?.getattr("asarray")?.call((value,), Some(&kwargs))?;
+    let a: Bound<'_, PyArrayDyn<f64>> = a.cast_into().map_err(|e| value_error(format!("affine: {e}")))?;
+    let m = a.readonly();
+    let m = m.as_array();
+    if m.shape() != [4, 4] || [m[[3, 0]], m[[3, 1]], m[[3, 2]], m[[3, 3]]] != [0.0, 0.0, 0.0, 1.0] {
+        return Err(value_error(format!(
+            "affine: expected a 4x4 matrix whose last row is [0, 0, 0, 1] (index to world), got shape {:?}",
+            m.shape()
+        )));
+    }
+    let affine = Affine {
+        linear: std::array::from_fn(|r| std::array::from_fn(|c| m[[r, c]])),
+        translation: std::array::from_fn(|r| m[[r, 3]]),
+    };
+    affine.check().map_err(|e| value_error(format!("affine: {e}")))?;
+    Ok(affine)
+}
+
 /// The volume of a 3-D array whose axes are x, y, z (`xyz`) or z, y, x, with `spacing` and
-/// `origin` in x, y, z: the array itself when x varies fastest in memory, else a copy.
-fn from_array(array: &Bound<'_, PyUntypedArray>, xyz: bool, spacing: [f32; 3], origin: [f32; 3]) -> PyResult<PyVolume> {
+/// `origin` in x, y, z and the index-to-world `affine`: the array itself when x varies fastest
+/// in memory, else a copy.
+fn from_array(
+    array: &Bound<'_, PyUntypedArray>,
+    xyz: bool,
+    spacing: [f32; 3],
+    origin: [f32; 3],
+    affine: Option<Affine>,
+) -> PyResult<PyVolume> {
     if array.ndim() != 3 {
         return Err(value_error(format!("array: a volume needs a 3-D array, this one has shape {:?}", array.shape())));
     }
     let scalar_type = scalar_type(array)?;
     let shape = array.shape();
     let dims = if xyz { [shape[0], shape[1], shape[2]] } else { [shape[2], shape[1], shape[0]] };
-    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: ValueScale::default(), affine: None };
+    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: ValueScale::default(), affine };
     header.validate_shape(Path::new("array"), "shape", "spacing").map_err(|e| from_chain(&e))?;
     let copied = match scalar_type {
         ScalarType::U8 => typed::<u8>(array, xyz, &header)?,

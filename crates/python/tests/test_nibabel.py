@@ -1,5 +1,6 @@
 """Every NIfTI-1/2 and Analyze file of nibabel's test data (and the pairs nibabel writes) read
-as nibabel reads it: dims, spacing, stored values, scaling; the rest refused clearly."""
+as nibabel reads it: dims, spacing, stored values, scaling, the affine; the rest refused
+clearly."""
 
 import glob
 import os
@@ -28,6 +29,17 @@ def check_same(ours: sf.Volume, img, t=None):
     assert ours.spacing == pytest.approx(tuple(float(z) for z in img.header.get_zooms()[:3]))
     # nibabel moves the scaling into the image's data proxy on load.
     assert ours.value_scale == pytest.approx((float(img.dataobj.slope), float(img.dataobj.inter)))
+    check_affine(ours, img.affine)
+
+
+def check_affine(ours: sf.Volume, affine):
+    """Our affine is nibabel's: both computed in float64 from the header's float32 (NIfTI-1) or
+    float64 (NIfTI-2) fields, by the same formulas; nibabel computes the qform's quaternion `a`
+    in long double, so the two may differ in the last bits (1e-5 relative, well above them)."""
+    got = ours.affine
+    assert got.shape == (4, 4) and got.dtype == np.float64
+    scale = np.abs(affine).max()
+    np.testing.assert_allclose(got, affine, rtol=1e-5, atol=1e-5 * scale)
 
 
 def test_nibabel_test_files():
@@ -93,3 +105,74 @@ def test_a_series_renders_each_volume(tmp_path):
     for t, im in enumerate(images):
         assert np.array_equal(im, sf.Renderer(sf.Volume(frames[t])).render(size=(40, 40)))
     assert not np.array_equal(images[0], images[2])
+
+
+def oblique_affine():
+    """Rotated about two axes, mirrored in z, with the spacing (0.5, 1.5, 2) as axis lengths."""
+    c, s = np.cos(0.4), np.sin(0.4)
+    rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    rx = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    a = np.eye(4)
+    a[:3, :3] = rz @ rx @ np.diag([0.5, 1.5, -2.0])
+    a[:3, 3] = [-30.5, 12.25, 7.0]
+    return a
+
+
+@pytest.mark.parametrize("xform", ["sform", "qform", "both", "neither"])
+def test_affines_nibabel_writes(tmp_path, xform):
+    data = np.arange(7 * 6 * 5, dtype=np.int16).reshape(7, 6, 5)
+    img = nib.Nifti1Image(data, None)
+    affine = oblique_affine()
+    if xform in ("sform", "both"):
+        img.header.set_sform(affine, code=1)
+    if xform in ("qform", "both"):
+        img.header.set_qform(affine @ np.diag([1.0, 1.0, 1.0, 1.0]), code=1)
+    if xform == "neither":
+        img.header.set_sform(None, code=0)
+        img.header.set_qform(None, code=0)
+    img.header.set_zooms((0.5, 1.5, 2.0))
+    path = str(tmp_path / f"{xform}.nii")
+    nib.save(img, path)
+    back = nib.load(path)
+    if xform != "neither":
+        np.testing.assert_allclose(back.affine, affine, atol=1e-5)
+    check_affine(sf.open(path), back.affine)
+
+
+def test_affine_given_to_a_volume_and_written(tmp_path):
+    data = np.arange(7 * 6 * 5, dtype=np.uint16).reshape(7, 6, 5)  # (x, y, z) as nibabel's
+    affine = oblique_affine()
+    vol = sf.Volume(data, spacing=(0.5, 1.5, 2.0), axes="xyz", affine=affine)
+    np.testing.assert_array_equal(vol.affine, affine)
+    # The index is (x, y, z) whatever the axes: the same volume from the (z, y, x) array.
+    zyx = sf.Volume(np.ascontiguousarray(data.transpose(2, 1, 0)), spacing=(2.0, 1.5, 0.5), affine=affine)
+    np.testing.assert_array_equal(zyx.affine, affine)
+    assert zyx.dims == vol.dims == (7, 6, 5)
+    # Without one: the grid's.
+    plain = sf.Volume(data, spacing=(0.5, 1.5, 2.0), origin=(1.0, 2.0, 3.0), axes="xyz")
+    np.testing.assert_array_equal(plain.affine, [[0.5, 0, 0, 1], [0, 1.5, 0, 2], [0, 0, 2, 3], [0, 0, 0, 1]])
+    for bad, match in [(np.eye(3), "4x4"), (np.zeros((4, 4)), "4x4"), (np.diag([1.0, 0.0, 1.0, 1.0]), "singular")]:
+        with pytest.raises(ValueError, match=match):
+            sf.Volume(data, axes="xyz", affine=bad)
+    # A file read with nibabel and ours agree on where the volume lies.
+    path = str(tmp_path / "oblique.nii.gz")
+    nib.save(nib.Nifti1Image(data, affine), path)
+    check_affine(sf.open(path), nib.load(path).affine)
+
+
+@pytest.mark.parametrize("origin", [(3, 4, 5), (0, 0, 0), (30, 4, 5)])
+def test_analyze_spm_origin(tmp_path, origin):
+    """nibabel loads Analyze 7.5 as SPM Analyze: its affine is centred on SPM's 1-based
+    `origin` when that is set and within the volume's reach, else on the volume's centre."""
+    data = np.arange(7 * 6 * 5, dtype=np.int16).reshape(7, 6, 5)
+    hdr = nib.Spm2AnalyzeHeader()
+    hdr.set_data_shape(data.shape)
+    hdr.set_data_dtype(np.int16)
+    hdr.set_zooms((2.0, 3.0, 4.0))
+    hdr["origin"][:3] = origin
+    path = tmp_path / "spm.hdr"
+    path.write_bytes(hdr.binaryblock)
+    (tmp_path / "spm.img").write_bytes(data.tobytes(order="F"))
+    img = nib.load(str(path))
+    assert isinstance(img, nib.Spm2AnalyzeImage)
+    check_affine(sf.open(str(path)), img.affine)

@@ -24,10 +24,13 @@ class Volume:
         spacing: _Vec3 = (1.0, 1.0, 1.0),
         origin: _Vec3 = (0.0, 0.0, 0.0),
         axes: Literal["zyx", "xyz"] = "zyx",
+        affine: Optional[npt.ArrayLike] = None,
     ) -> Volume:
         """A volume from a 3-D uint8, uint16, int16 or float32 array whose axes are ``axes``
         (first to last: "zyx", numpy's order with x fastest, or "xyz", nibabel's); ``spacing``
-        and ``origin`` in the same order. NaN or infinite samples raise ``ValueError``."""
+        and ``origin`` in the same order. ``affine`` (4x4) places it in the world (RAS): it
+        maps the index ``(i, j, k)`` along x, y, z to world whatever ``axes`` says, as
+        nibabel's ``img.affine``. NaN or infinite samples raise ``ValueError``."""
     @property
     def dims(self) -> Tuple[int, int, int]:
         """Samples along x, y, z."""
@@ -40,6 +43,10 @@ class Volume:
     @property
     def origin(self) -> Tuple[float, float, float]:
         """World position of sample (0, 0, 0), in x, y, z."""
+    @property
+    def affine(self) -> npt.NDArray[np.float64]:
+        """The 4x4 index-to-world affine (RAS) as nibabel's ``img.affine``: the file's (or
+        the one given), else ``diag(spacing)`` with ``origin`` as translation."""
     @property
     def dtype(self) -> Literal["u8", "u16", "i16", "f32"]: ...
     @property
