@@ -222,7 +222,7 @@ fn info_path_and_convert_accept_a_store() {
     run_ok(&["convert", &vol, "-o", &p("s.zarr"), "--brick-size", "8"]);
 
     let info = run_ok(&["info", &p("s.zarr"), "--tf", "cloud"]);
-    assert!(info.contains("40 x 36 x 32") && info.contains("brick store, format 2"), "{info}");
+    assert!(info.contains("40 x 36 x 32") && info.contains("brick store, format 3"), "{info}");
     assert!(info.contains("(5 x 5 x 4) of 8 cells"), "{info}");
     let of_file = run_ok(&["info", &vol, "--tf", "cloud", "--brick-size", "8"]);
     assert_eq!(nonempty_counts(&info), nonempty_counts(&of_file), "the masks cull as the bricked file does");

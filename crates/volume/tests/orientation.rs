@@ -286,8 +286,12 @@ fn metaimage_transform_matrix_is_read_as_itk_does() {
     let p = put(dir.path(), "n.mha", &mha(3, "DimSize = 5 4 3", std::slice::from_ref(&v)));
     assert_eq!(read_header(&p).unwrap().affine, None);
     let bad = "DimSize = 5 4 3\nRotation = 1 0 0 1 0 0 0 0 1";
-    let e = read_header(&put(dir.path(), "b.mha", &mha(3, bad, &[v]))).unwrap_err().to_string();
+    let e = read_header(&put(dir.path(), "b.mha", &mha(3, bad, std::slice::from_ref(&v)))).unwrap_err().to_string();
     assert!(e.contains("Rotation") && e.contains("singular"), "{e}");
+    // A zero spacing is named as the spacing, not as the singular affine it makes.
+    let zero = "DimSize = 5 4 3\nTransformMatrix = 1 0 0 0 1 0 0 0 1\nElementSpacing = 1 0 1";
+    let e = read_header(&put(dir.path(), "z.mha", &mha(3, zero, &[v]))).unwrap_err().to_string();
+    assert!(e.contains("ElementSpacing") && e.contains("positive"), "{e}");
 }
 
 /// What NIfTI's 4-D test checks, for NRRD and MetaImage: the count, each volume, the refusals.

@@ -21,7 +21,7 @@
 
 use super::output::{Epilogue, Extra, StreamSpec};
 use super::payload::{Payload, Start};
-use super::{beside, check_shape, refuse_value_scale, signed_dims, text, Compression, Format, Layout, WriteOptions};
+use super::{beside, placed, refuse_value_scale, signed_dims, text, Compression, Format, Layout, WriteOptions};
 use crate::affine::Affine;
 use crate::error::VolumeError;
 use crate::scalar::ScalarType;
@@ -112,8 +112,9 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
         })?;
     let spacing_field =
         ["ElementSpacing", "ElementSize"].into_iter().find(|f| get(f).is_some()).unwrap_or("ElementSpacing");
-    let spacing = match get(spacing_field) {
-        Some(v) => first_three(path, spacing_field, v, n)?,
+    let spacing_value = get(spacing_field).map(|v| (spacing_field, v));
+    let spacing = match spacing_value {
+        Some((f, v)) => first_three(path, f, v, n)?,
         None => [1.0; 3],
     };
     let offset = ["Offset", "Origin", "Position"].into_iter().find_map(|f| Some((f, get(f)?)));
@@ -121,7 +122,7 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
         Some((f, v)) => first_three(path, f, v, n)?,
         None => [0.0; 3],
     };
-    let affine = affine(path, get, n, offset)?;
+    let affine = affine(path, get, n, spacing_value, offset)?;
     if get("BinaryData").is_some() && !flag("BinaryData")? {
         return Err(unsupported("BinaryData", "ASCII data (BinaryData = False) is not supported".into()));
     }
@@ -158,8 +159,8 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
     } else {
         (beside(path, data_file), 0)
     };
-    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: Default::default(), affine };
-    check_shape(&header, path, "DimSize", spacing_field)?;
+    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: Default::default(), affine: None };
+    let header = placed(header, affine, path, "DimSize", spacing_field)?;
     let start = if header_size == -1 { Start::FromEnd } else { Start::At(base + header_size as u64) };
     let mut payload = Payload { compression, stored_len, big_endian, ..Payload::raw(data_path, start, "DimSize") };
     payload.after = (time_points as u64 - 1).saturating_mul(header.data_bytes());
@@ -173,24 +174,26 @@ fn first_three(path: &Path, field: &str, value: &str, n: usize) -> Result<[f32; 
 }
 
 /// The affine of `TransformMatrix` (or `Rotation`, `Orientation`), `ElementSpacing` and
-/// `Offset`, converted from ITK's LPS to RAS; `None` when the header has no `TransformMatrix`.
+/// `Offset` (the `(field, value)` of each found), converted from ITK's LPS to RAS, with the
+/// field it came from; `None` when the header has no `TransformMatrix`.
 /// As ITK's MetaImageIO reads it, the matrix's values come a column at a time: value
 /// `c * NDims + r` is row `r` of index axis `c`'s direction (the transpose of the row-major
 /// direction matrix), and `world = Offset + Direction · diag(ElementSpacing) · index`. Of a
 /// 4-D header the spatial 3×3 block is taken. `AnatomicalOrientation` is ignored, as ITK does.
 fn affine<'a>(
     path: &Path,
-    get: impl Fn(&str) -> Option<&'a str>,
+    get: impl Fn(&'static str) -> Option<&'a str>,
     n: usize,
+    spacing: Option<(&str, &str)>,
     offset: Option<(&str, &str)>,
-) -> Result<Option<Affine>, VolumeError> {
+) -> Result<Option<(Affine, &'static str)>, VolumeError> {
     let Some((field, matrix)) =
         ["TransformMatrix", "Rotation", "Orientation"].into_iter().find_map(|f| Some((f, get(f)?)))
     else {
         return Ok(None);
     };
     let m: Vec<f64> = text::numbers(path, field, matrix, n * n)?;
-    let spacing: Vec<f64> = match ["ElementSpacing", "ElementSize"].into_iter().find_map(|f| Some((f, get(f)?))) {
+    let spacing: Vec<f64> = match spacing {
         Some((f, v)) => text::numbers(path, f, v, n)?,
         None => vec![1.0; n],
     };
@@ -199,9 +202,7 @@ fn affine<'a>(
         None => vec![0.0; n],
     };
     let linear = std::array::from_fn(|r| std::array::from_fn(|c| m[c * n + r] * spacing[c]));
-    let a = Affine::from_lps(linear, [origin[0], origin[1], origin[2]]);
-    a.check().map_err(|e| VolumeError::field(path, field, e))?;
-    Ok(Some(a))
+    Ok(Some((Affine::from_lps(linear, [origin[0], origin[1], origin[2]]), field)))
 }
 
 /// Width of the zero-padded `CompressedDataSize` placeholder of an attached header.

@@ -37,6 +37,7 @@ mod payload;
 mod raw;
 mod text;
 
+use crate::affine::Affine;
 use crate::error::VolumeError;
 use crate::scalar::VoxelData;
 use crate::volume::{Volume, VolumeHeader};
@@ -206,6 +207,25 @@ pub(crate) fn check_shape(
     spacing_field: &str,
 ) -> Result<(), VolumeError> {
     header.validate_shape(path, dims_field, spacing_field)
+}
+
+/// `header` placed in the world by `affine`, the affine taken from the header field(s) named
+/// `affine_field`, checked in this order so each error names the field at fault: the grid
+/// ([`check_shape`]: a bad spacing is named as the spacing, not as a singular affine), the
+/// affine ([`Affine::check`]: finite, not singular), then the whole (the world box in reach).
+pub(crate) fn placed(
+    header: VolumeHeader,
+    affine: Option<(Affine, &str)>,
+    path: &Path,
+    dims_field: &str,
+    spacing_field: &str,
+) -> Result<VolumeHeader, VolumeError> {
+    check_shape(&header, path, dims_field, spacing_field)?;
+    let Some((affine, affine_field)) = affine else { return Ok(header) };
+    affine.check().map_err(|m| VolumeError::field(path, affine_field, m))?;
+    let header = VolumeHeader { affine: Some(affine), ..header };
+    check_shape(&header, path, dims_field, spacing_field)?;
+    Ok(header)
 }
 
 /// Dimensions from signed header values: a negative extent is reported as such (and zero or

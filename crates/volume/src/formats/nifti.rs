@@ -31,7 +31,7 @@
 
 use super::output::StreamSpec;
 use super::payload::{fill, Payload, Start};
-use super::{check_shape, refuse_compression, signed_dims, Compression, Layout, WriteOptions};
+use super::{placed, refuse_compression, signed_dims, Compression, Layout, WriteOptions};
 use crate::affine::Affine;
 use crate::error::VolumeError;
 use crate::scalar::ScalarType;
@@ -342,11 +342,7 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
     };
     let spacing = [1, 2, 3].map(|i| h.pixdim[i] as f32);
     let header = VolumeHeader { dims, spacing, origin: [0.0; 3], scalar_type, value_scale, affine: None };
-    check_shape(&header, &header_path, "dim", "pixdim")?;
-    let (affine, affine_field) = best_affine(&h, dims);
-    affine.check().map_err(|m| VolumeError::field(&header_path, affine_field, m))?;
-    let header = VolumeHeader { affine: Some(affine), ..header };
-    check_shape(&header, &header_path, "dim", "pixdim")?;
+    let header = placed(header, Some(best_affine(&h, dims)), &header_path, "dim", "pixdim")?;
     let vox_offset = h.vox_offset;
     let least = if h.pair {
         0.0

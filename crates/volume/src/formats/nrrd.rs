@@ -22,7 +22,7 @@
 
 use super::output::{Epilogue, Extra, StreamSpec};
 use super::payload::{Payload, Start};
-use super::{beside, check_shape, refuse_value_scale, signed_dims, text, Compression, Format, Layout, WriteOptions};
+use super::{beside, placed, refuse_value_scale, signed_dims, text, Compression, Format, Layout, WriteOptions};
 use crate::affine::Affine;
 use crate::error::VolumeError;
 use crate::scalar::ScalarType;
@@ -135,7 +135,6 @@ fn affine(path: &Path, fields: &HashMap<String, String>, dimension: usize) -> Re
         linear: std::array::from_fn(|r| std::array::from_fn(|c| signs[r] * dirs[c][r])),
         translation: std::array::from_fn(|r| signs[r] * origin[r]),
     };
-    a.check().map_err(|m| VolumeError::field(path, "space directions", m))?;
     Ok(Some(a))
 }
 
@@ -297,8 +296,8 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
         None => (path.to_path_buf(), header_text.end),
     };
     let affine = affine(path, &fields, dimension)?;
-    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: Default::default(), affine };
-    check_shape(&header, path, "sizes", spacing_field)?;
+    let header = VolumeHeader { dims, spacing, origin, scalar_type, value_scale: Default::default(), affine: None };
+    let header = placed(header, affine.map(|a| (a, "space directions")), path, "sizes", spacing_field)?;
     let skip = byte_skip.max(0) as u64;
     let mut payload = match compression {
         Compression::None if byte_skip == -1 => Payload::raw(data_path, Start::FromEnd, "sizes"),

@@ -17,7 +17,7 @@
 
 use super::output::{Extra, StreamSpec};
 use super::payload::{Payload, Start};
-use super::{beside, check_shape, refuse_compression, signed_dims, text, Compression, Layout, WriteOptions};
+use super::{beside, placed, refuse_compression, signed_dims, text, Compression, Layout, WriteOptions};
 use crate::affine::Affine;
 use crate::error::VolumeError;
 use crate::scalar::ScalarType;
@@ -86,7 +86,7 @@ fn optional_triple(path: &Path, field: &str, value: Option<Vec<f32>>, default: f
 }
 
 /// The affine of the sidecar's 4×4 `affine` (rows, as nibabel's `img.affine`): its last row
-/// must be `[0, 0, 0, 1]`.
+/// must be `[0, 0, 0, 1]` (the rest is checked by [`placed`]).
 fn affine(path: &Path, m: [[f64; 4]; 4]) -> Result<Affine, VolumeError> {
     if m[3] != [0.0, 0.0, 0.0, 1.0] {
         return Err(VolumeError::field(
@@ -95,12 +95,10 @@ fn affine(path: &Path, m: [[f64; 4]; 4]) -> Result<Affine, VolumeError> {
             format!("the last row is {:?}; an index-to-world affine's is [0, 0, 0, 1]", m[3]),
         ));
     }
-    let a = Affine {
+    Ok(Affine {
         linear: std::array::from_fn(|r| [m[r][0], m[r][1], m[r][2]]),
         translation: [m[0][3], m[1][3], m[2][3]],
-    };
-    a.check().map_err(|e| VolumeError::field(path, "affine", e))?;
-    Ok(a)
+    })
 }
 
 pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
@@ -132,9 +130,10 @@ pub(super) fn layout(path: &Path) -> Result<Layout, VolumeError> {
         origin: optional_triple(p, "origin", sc.origin, 0.0)?,
         scalar_type,
         value_scale: sc.value_scale.unwrap_or_default(),
-        affine: sc.affine.map(|m| affine(p, m)).transpose()?,
+        affine: None,
     };
-    check_shape(&header, p, "dims", "spacing")?;
+    let affine = sc.affine.map(|m| affine(p, m)).transpose()?;
+    let header = placed(header, affine.map(|a| (a, "affine")), p, "dims", "spacing")?;
     let data = sc.data_file.map(|n| beside(p, &n)).unwrap_or(default_data);
     let mut payload = Payload::raw(data, Start::At(0), "dims");
     payload.big_endian = big_endian;
