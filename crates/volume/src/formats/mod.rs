@@ -13,9 +13,15 @@
 //! header or a gzip bomb cannot make a reader allocate without bound. A data file longer or
 //! shorter than its header says is an error, not silently cropped or padded.
 //!
-//! All formats are read as axis-aligned grids (conventions): rotations (NIfTI sform/qform, NRRD
-//! `space directions`, MetaImage `TransformMatrix`) are not applied; NRRD direction vectors give
-//! the spacing by their length.
+//! Every reader gives the grid it always gave (`origin + index * spacing`, the spacing and origin
+//! of each format's rules below) and, beside it, the file's index-to-world affine in RAS
+//! ([`crate::Affine`], [`VolumeHeader::affine`]): NIfTI's as nibabel's `img.affine` (sform, else
+//! qform, else nibabel's fallback), NRRD's `space directions` and `space origin` in an
+//! anatomical `space`, MetaImage's `TransformMatrix`, `ElementSpacing` and `Offset` (LPS, as
+//! ITK), the raw sidecar's `affine`; `None` where the file says nothing about orientation. An
+//! affine that cannot place a volume (singular, non-finite) is an error naming its fields. The
+//! writers keep it (NIfTI sform and, when rigid, qform; NRRD `space: right-anterior-superior`;
+//! MetaImage in LPS; the sidecar's `affine`), and write what they always wrote without one.
 //!
 //! Writing streams whole z-planes through a [`SlabWriter`] into a temporary file in the
 //! destination's directory, renamed into place by [`SlabWriter::finish`]: a reader never sees a
@@ -31,6 +37,7 @@ mod payload;
 mod raw;
 mod text;
 
+use crate::affine::Affine;
 use crate::error::VolumeError;
 use crate::scalar::VoxelData;
 use crate::volume::{Volume, VolumeHeader};
@@ -161,7 +168,8 @@ pub(crate) struct Layout {
     pub spacing_field: &'static str,
     /// Where the samples of volume 0 are (and how many bytes of later volumes follow).
     pub payload: payload::Payload,
-    /// Volumes in the file: 1, or a 4-D series' length (NIfTI `dim[4]`), one after another.
+    /// Volumes in the file: 1, or a 4-D series' length (NIfTI `dim[4]`, NRRD's and MetaImage's
+    /// fourth size), one after another.
     pub time_points: usize,
 }
 
@@ -201,6 +209,25 @@ pub(crate) fn check_shape(
     header.validate_shape(path, dims_field, spacing_field)
 }
 
+/// `header` placed in the world by `affine`, the affine taken from the header field(s) named
+/// `affine_field`, checked in this order so each error names the field at fault: the grid
+/// ([`check_shape`]: a bad spacing is named as the spacing, not as a singular affine), the
+/// affine ([`Affine::check`]: finite, not singular), then the whole (the world box in reach).
+pub(crate) fn placed(
+    header: VolumeHeader,
+    affine: Option<(Affine, &str)>,
+    path: &Path,
+    dims_field: &str,
+    spacing_field: &str,
+) -> Result<VolumeHeader, VolumeError> {
+    check_shape(&header, path, dims_field, spacing_field)?;
+    let Some((affine, affine_field)) = affine else { return Ok(header) };
+    affine.check().map_err(|m| VolumeError::field(path, affine_field, m))?;
+    let header = VolumeHeader { affine: Some(affine), ..header };
+    check_shape(&header, path, dims_field, spacing_field)?;
+    Ok(header)
+}
+
 /// Dimensions from signed header values: a negative extent is reported as such (and zero or
 /// huge extents are left to [`VolumeHeader::validate`]), so no reader casts a negative number
 /// into a huge unsigned one.
@@ -238,7 +265,8 @@ pub fn read_header(path: &Path) -> Result<VolumeHeader, VolumeError> {
     Ok(layout(path)?.header)
 }
 
-/// How many volumes a file holds: 1, or the length of a 4-D series (NIfTI `dim[4]`).
+/// How many volumes a file holds: 1, or the length of a 4-D series (NIfTI `dim[4]`, NRRD
+/// `sizes`, MetaImage `DimSize`).
 pub fn time_points(path: &Path) -> Result<usize, VolumeError> {
     Ok(layout(path)?.time_points)
 }
@@ -251,7 +279,7 @@ pub fn read_volume(path: &Path) -> Result<Volume, VolumeError> {
 }
 
 /// [`read_volume`], or with `Some(t)` volume `t` (from 0) of a file holding a series of
-/// volumes (a 4-D NIfTI; a 3-D file holds volume 0).
+/// volumes (a 4-D NIfTI, NRRD or MetaImage; a 3-D file holds volume 0).
 pub fn read_volume_at(path: &Path, time: Option<usize>) -> Result<Volume, VolumeError> {
     let l = layout(path)?;
     match time {
