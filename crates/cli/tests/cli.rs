@@ -329,3 +329,46 @@ fn a_4d_file_renders_the_volume_that_time_picks() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("volume 2 asked for; the file holds 2"), "{err}");
 }
+
+#[test]
+fn a_mirrored_nrrd_renders_the_world_by_default_and_its_grid_with_space_index() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    run_ok(&["generate", "shepp-logan", "--dims", "24,20,16", "-o", &path("grid.nrrd")]);
+    // The same samples declared as an LPS scan: x and y point left and posterior, so the
+    // world (RAS) sees them mirrored in x and y.
+    let raw = std::fs::read(path("grid.nrrd")).unwrap();
+    let end = raw.windows(2).position(|w| w == b"\n\n").unwrap() + 2;
+    let text = String::from_utf8_lossy(&raw[..end]).to_string();
+    assert!(text.contains("space directions"), "{text}");
+    let lps: String =
+        text.lines().filter(|l| !l.starts_with("space")).map(|l| format!("{l}\n")).collect::<String>().replace(
+            "\n\n",
+            "\nspace: left-posterior-superior\nspace directions: (1,0,0) (0,1,0) (0,0,1)\nspace origin: (0,0,0)\n\n",
+        );
+    let mut file = lps.into_bytes();
+    file.extend_from_slice(&raw[end..]);
+    std::fs::write(path("lps.nrrd"), file).unwrap();
+
+    let info = run_ok(&["info", &path("lps.nrrd")]);
+    assert!(info.contains("orientation: LPS"), "{info}");
+    assert!(run_ok(&["info", &path("grid.nrrd")]).contains("orientation: none in the file"));
+    let render = |input: &str, extra: &[&str], out: &str| {
+        let mut args = vec!["render", input, "--tf", "grey-ramp", "--size", "48x40", "-o", out];
+        args.extend_from_slice(extra);
+        run_ok(&args);
+        png_pixels(Path::new(out)).2
+    };
+    let grid = render(&path("grid.nrrd"), &[], &path("grid.png"));
+    assert_eq!(
+        render(&path("lps.nrrd"), &["--space", "index"], &path("index.png")),
+        grid,
+        "index space: today's image"
+    );
+    let world = render(&path("lps.nrrd"), &[], &path("world.png"));
+    assert!(max_diff(&world, &grid) > 40, "world space shows the volume mirrored in x and y");
+    // A path written in world space (`sortfirst path`) looks at the world box.
+    run_ok(&["path", &path("lps.nrrd"), "--orbit", "10,2", "-o", &path("p.json")]);
+    let p = std::fs::read_to_string(path("p.json")).unwrap();
+    assert!(p.contains("-11.5") || p.contains("-9.5"), "the focal point is the world box's centre: {p:.300}");
+}

@@ -168,3 +168,35 @@ def test_the_memory_limit_raises_memory_error():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("MemoryError") and "SORTFIRST_MEMORY_LIMIT" in out.stdout, out.stdout
+
+
+def blobs(shape=(20, 26, 30)):
+    """Two blobs off every axis of symmetry (z, y, x order), so a mirror shows."""
+    z, y, x = np.meshgrid(*[np.arange(n, dtype=float) for n in shape], indexing="ij")
+    f = 220 * np.exp(-((x - 10) ** 2 + (y - 11) ** 2 + (z - 8) ** 2) / 40) + 160 * np.exp(-((x - 21) ** 2 + (y - 19) ** 2 + (z - 12) ** 2) / 25)
+    return np.clip(f, 0, 255).astype(np.uint8)
+
+
+def test_world_space_shows_a_mirrored_array_as_its_affine_places_it():
+    a = blobs()
+    nx = a.shape[2]
+    plain = sf.Volume(a)
+    assert np.array_equal(plain.affine, np.eye(4)), "no affine: the grid's"
+    flip = np.diag([-1.0, 1.0, 1.0, 1.0])
+    flip[0, 3] = nx - 1
+    mirrored = sf.Volume(np.ascontiguousarray(a[:, :, ::-1]), affine=flip)
+    assert np.array_equal(mirrored.affine, flip)
+    assert mirrored.bounds == plain.bounds
+    camera = sf.Renderer(plain, tf="grey-ramp").default_camera()
+    want = sf.Renderer(plain, tf="grey-ramp", ert=1.0).render(camera, size=(64, 52))
+    assert want[..., 3].astype(bool).sum() > 300
+    got = sf.Renderer(mirrored, tf="grey-ramp", ert=1.0).render(camera, size=(64, 52))
+    assert np.abs(got.astype(int) - want).max() <= 1
+    index = sf.Renderer(mirrored, tf="grey-ramp", ert=1.0, space="index").render(camera, size=(64, 52))
+    assert np.abs(index.astype(int) - want).max() > 40, "index space shows the stored grid"
+    with pytest.raises(ValueError, match="space"):
+        sf.Renderer(plain, space="scanner")
+    sheared = np.eye(4)
+    sheared[0, 1] = 0.4
+    with pytest.raises(ValueError, match="--space index|index"):
+        sf.Renderer(sf.Volume(a, affine=sheared))

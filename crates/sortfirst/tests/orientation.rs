@@ -307,3 +307,83 @@ fn sort_last_and_shadows_see_the_world_too() {
     // The mirror is exact in floating point (x ↦ 29 − x): so is the image.
     assert_eq!(a, b, "shadowed: the mirrored storage differs by {}/255", max_diff(&a, &b));
 }
+
+/// The MRI head (`SORTFIRST_TEST_DATA`), as its file places it.
+fn head() -> Volume {
+    let dir = std::env::var("SORTFIRST_TEST_DATA").expect("SORTFIRST_TEST_DATA names the directory of the MRI head");
+    sortfirst::volume::formats::read_volume(&std::path::Path::new(&dir).join("mni152_t1_1mm.nii.gz")).unwrap()
+}
+
+/// `vol`'s samples rearranged: sample `(i, j, k)` of the result is `vol`'s sample `at(i, j, k)`.
+fn rearranged(vol: &Volume, dims: [usize; 3], at: impl Fn(usize, usize, usize) -> (usize, usize, usize)) -> Vec<u8> {
+    let sortfirst::volume::VoxelData::U8(src) = vol.data() else { panic!("the head is u8") };
+    let mut out = Vec::with_capacity(src.len());
+    for k in 0..dims[2] {
+        for j in 0..dims[1] {
+            for i in 0..dims[0] {
+                let (a, b, c) = at(i, j, k);
+                out.push(src[vol.index(a, b, c)]);
+            }
+        }
+    }
+    out
+}
+
+#[test]
+#[ignore = "needs the MRI head: SORTFIRST_TEST_DATA"]
+fn mri_head_stored_mirrored_or_transposed_with_its_affine_renders_the_same_world_through_files() {
+    let original = head();
+    let a = original.affine().expect("the head's sform");
+    let [nx, ny, nz] = original.dims();
+    let dir = tempfile::tempdir().unwrap();
+    // Flipped along x on disk, the header's x column negated and its origin moved to the far
+    // end: the same world. Written as NIfTI (sform), read back.
+    let mut flip = a;
+    for r in 0..3 {
+        flip.translation[r] += a.linear[r][0] * (nx - 1) as f64;
+        flip.linear[r][0] = -a.linear[r][0];
+    }
+    let flipped = Volume::from_vec(
+        original.dims(),
+        original.spacing(),
+        rearranged(&original, [nx, ny, nz], |i, j, k| (nx - 1 - i, j, k)),
+    )
+    .unwrap()
+    .with_affine(Some(flip))
+    .unwrap();
+    let nii = dir.path().join("flipped.nii.gz");
+    sortfirst::volume::formats::write_volume(&nii, &flipped).unwrap();
+    let flipped = sortfirst::volume::formats::read_volume(&nii).unwrap();
+    assert_eq!(flipped.affine().unwrap().orientation().code, "LAS");
+    // Transposed (z fastest): index axis 0 is world z. Written as NRRD, read back.
+    let s = original.spacing();
+    let mut perm = Affine { linear: [[0.0; 3]; 3], translation: a.translation };
+    for r in 0..3 {
+        perm.linear[r] = [a.linear[r][2], a.linear[r][1], a.linear[r][0]];
+    }
+    let transposed =
+        Volume::from_vec([nz, ny, nx], [s[2], s[1], s[0]], rearranged(&original, [nz, ny, nx], |i, j, k| (k, j, i)))
+            .unwrap()
+            .with_affine(Some(perm))
+            .unwrap();
+    let nrrd = dir.path().join("transposed.nrrd");
+    sortfirst::volume::formats::write_volume(&nrrd, &transposed).unwrap();
+    let transposed = sortfirst::volume::formats::read_volume(&nrrd).unwrap();
+    assert_eq!(transposed.affine().unwrap().orientation().code, "SAR");
+
+    let tf = TransferFunction::builtin("grey-ramp").unwrap();
+    let render = |v: &Volume| {
+        let mut o = options(Space::World);
+        o.params.ert_threshold = 1.0;
+        let mut r = Renderer::from_volume(v, tf.clone(), o).unwrap();
+        let cam = Renderer::from_volume(&original, tf.clone(), options(Space::World)).unwrap().default_camera();
+        r.render(&cam, 160, 140).unwrap()
+    };
+    let want = render(&original);
+    assert!(want.pixels.chunks(4).filter(|p| p[3] > 0).count() > 1500, "the head is in view");
+    for (name, v) in [("flipped NIfTI", &flipped), ("transposed NRRD", &transposed)] {
+        let got = render(v);
+        let d = max_diff(&got, &want);
+        assert!(d <= 1, "{name}: differs by {d}/255");
+    }
+}
