@@ -165,6 +165,7 @@ pub fn run(args: &Config) -> Result<()> {
                 ert_threshold,
                 shading: None,
                 background: [0.0; 3],
+                clip: Default::default(),
             };
             reference::render(vol, tf, &cam.frame(rs, rs), &rparams);
             let ref_ms = ms(t.elapsed()) * (args.size * args.size) as f64 / (rs * rs) as f64;

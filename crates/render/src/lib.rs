@@ -25,7 +25,7 @@ pub mod visibility;
 pub use classify::{Classifier, LUT_SIZE};
 pub use image::{Image, Rect};
 pub use passes::{render_pass, OpenPixels, RegionRays};
-pub use raycast::{render, render_region, RenderParams, RenderStats, Simd, SimdMode};
+pub use raycast::{render, render_region, Clip, RenderParams, RenderStats, Simd, SimdMode};
 pub use shading::Shading;
 pub use visibility::Visibility;
 

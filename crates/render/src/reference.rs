@@ -6,6 +6,7 @@
 //! compositing.
 
 use crate::image::Image;
+use crate::raycast::Clip;
 use crate::shading::Shading;
 use glam::Vec3;
 use rayon::prelude::*;
@@ -22,6 +23,8 @@ pub struct ReferenceParams {
     pub ert_threshold: f32,
     pub shading: Option<Shading>,
     pub background: [f32; 3],
+    /// Crop box and clip plane: samples outside are not taken.
+    pub clip: Clip,
 }
 
 /// Renders `volume` with the plain marcher, rows in parallel.
@@ -71,6 +74,9 @@ fn march(volume: &Volume, tf: &TransferFunction, origin: Vec3, dir: Vec3, params
             }
             k += 1;
             let p = origin + dir * t;
+            if !kept(volume, &params.clip, p) {
+                continue;
+            }
             let v = sample(volume, p);
             let x = scale.to_data(v as f64);
             let a = tf.opacity(x).clamp(0.0, 1.0);
@@ -101,6 +107,16 @@ fn march(volume: &Volume, tf: &TransferFunction, origin: Vec3, dir: Vec3, params
         (color[2] + w * bg[2] as f64) as f32,
         alpha as f32,
     ]
+}
+
+/// Whether world point `p` lies in the crop box (fractions of the index extent) and on the
+/// kept side of the clip plane.
+fn kept(volume: &Volume, clip: &Clip, p: Vec3) -> bool {
+    let q = (p - Vec3::from(volume.origin())) / Vec3::from(volume.spacing());
+    let far = Vec3::from(volume.dims().map(|d| d as f32 - 1.0));
+    let in_box = clip.crop.is_none_or(|[lo, hi]| (0..3).all(|a| q[a] >= lo[a] * far[a] && q[a] <= hi[a] * far[a]));
+    let in_half = clip.plane.is_none_or(|[point, n]| Vec3::from(n).dot(p - Vec3::from(point)) >= 0.0);
+    in_box && in_half
 }
 
 /// Trilinear interpolation at world point `p`, clamped to the volume.

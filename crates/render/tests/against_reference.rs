@@ -67,6 +67,7 @@ fn reference(vol: &Volume, tf: &TransferFunction, cam: &Camera, s: &Setup) -> Im
         ert_threshold: s.ert,
         shading: s.shading,
         background: [0.0; 3],
+        clip: Default::default(),
     };
     reference::render(vol, tf, &cam.frame(64, 48), &params)
 }
@@ -208,5 +209,46 @@ fn image_is_identical_for_any_thread_count_and_tile_size() {
     assert!(coverage(&images[0]) > 0.05, "coverage {}", coverage(&images[0]));
     for img in &images[1..] {
         assert_eq!(img.pixels, images[0].pixels);
+    }
+}
+
+#[test]
+fn a_crop_box_and_a_clip_plane_match_the_reference_and_keep_culling_exact() {
+    let vol = blobs::<u8>([40, 36, 30], [1.0, 1.2, 0.9], 255.0);
+    let tf = tf(255.0, 0.5);
+    let cam = camera(&vol, [1.0, -0.7, 0.5], false);
+    let clips = [
+        sortfirst_render::Clip { crop: Some([[0.0, 0.1, 0.0], [0.45, 1.0, 0.9]]), plane: None },
+        sortfirst_render::Clip { crop: None, plane: Some([[20.0, 21.0, 13.0], [-1.0, 0.4, 0.2]]) },
+        sortfirst_render::Clip {
+            crop: Some([[0.0, 0.3, 0.0], [1.0, 1.0, 0.8]]),
+            plane: Some([[18.0, 0.0, 0.0], [1.0, 0.0, 0.0]]),
+        },
+    ];
+    let full = {
+        let s = Setup { ert: 1.0, shading: None, dt: 0.45 };
+        fast(&vol, &tf, &cam, 8, &s, true)
+    };
+    for (n, clip) in clips.iter().enumerate() {
+        let bv = BrickedVolume::from_volume(&vol, 8).unwrap();
+        let cls = Classifier::new(&tf, vol.value_range(), vol.value_scale(), bv.mapping(), 0.45, vol.min_spacing());
+        let frame = cam.frame(64, 48);
+        let params = RenderParams { ert_threshold: 1.0, clip: *clip, ..RenderParams::default() };
+        let on = render(&bv, &Visibility::classify(&bv, &cls), &cls, &frame, &params).0;
+        let off = render(&bv, &Visibility::all(bv.bricks().len()), &cls, &frame, &params).0;
+        assert_eq!(on.pixels, off.pixels, "clip {n}: culling changed the image");
+        let rp = ReferenceParams {
+            sample_distance: 0.45,
+            unit_distance: vol.min_spacing(),
+            ert_threshold: 1.0,
+            shading: None,
+            background: [0.0; 3],
+            clip: *clip,
+        };
+        let want = reference::render(&vol, &tf, &frame, &rp);
+        common::assert_close(&format!("clip{n}"), &on, &want, 1);
+        let removed =
+            full.pixels.iter().zip(&on.pixels).filter(|(a, b)| (0..4).any(|c| (a[c] - b[c]).abs() > 0.05)).count();
+        assert!(removed > 50, "clip {n} removes part of the picture ({removed} pixels)");
     }
 }

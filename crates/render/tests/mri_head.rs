@@ -41,6 +41,7 @@ fn mri_head_matches_the_reference_marcher() {
                 ert_threshold: 0.99,
                 shading,
                 background: [0.0; 3],
+                clip: Default::default(),
             },
         );
         common::save_png(&format!("mri-head-reference-{}", shading.is_some()), &want);

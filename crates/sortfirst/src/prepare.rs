@@ -3,7 +3,7 @@
 
 use crate::error::Error;
 use sortfirst_cluster::VolumeSource;
-use sortfirst_render::{Classifier, Visibility};
+use sortfirst_render::{Classifier, Clip, Visibility};
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_shadows::LightKind;
 use sortfirst_store::{BrickStore, ZarrInput};
@@ -111,6 +111,17 @@ impl Prepared {
             None => camera.clone(),
             Some(m) => camera.moved(|p| m.point_to_grid(p), |v| m.direction_to_grid(v), m.mirrors()),
         }
+    }
+
+    /// `clip` with its plane, given where cameras are given, in grid space (the crop box is
+    /// in the volume's own index axes already).
+    pub fn clip_in_grid(&self, clip: Clip) -> Clip {
+        let Some(m) = &self.world else { return clip };
+        let f32s = |v: [f64; 3]| v.map(|x| x as f32);
+        let plane = clip
+            .plane
+            .map(|[p, n]| [f32s(m.point_to_grid(p.map(f64::from))), f32s(m.direction_to_grid(n.map(f64::from)))]);
+        Clip { plane, ..clip }
     }
 
     /// `light`, given where cameras are given, in grid space ([`Prepared::camera_in_grid`]).

@@ -331,6 +331,14 @@ pub fn run_frames_kept(
         *kept = KeptUnits { key: Some(key), states: None };
     }
     let here = units.here();
+    view.params.clip.check().map_err(|message| Error::Setting { name: "clip", message })?;
+    if view.params.clip.is_some() && matches!(distribution, Distribution::Shadows(_)) {
+        return Err(Error::Unsupported(
+            "a crop box or clip plane is for ray casting (every other distribution); shadowed frames slice the whole volume"
+                .into(),
+        ));
+    }
+    let view = &View { params: RenderParams { clip: prep.clip_in_grid(view.params.clip), ..view.params }, ..*view };
     let moved: Vec<Camera>;
     let cameras = if prep.world.is_some() {
         moved = cameras.iter().map(|c| prep.camera_in_grid(c)).collect();

@@ -387,3 +387,61 @@ fn mri_head_stored_mirrored_or_transposed_with_its_affine_renders_the_same_world
         assert!(d <= 1, "{name}: differs by {d}/255");
     }
 }
+
+#[test]
+fn a_world_clip_plane_and_a_crop_box_keep_every_invariant() {
+    let clip = sortfirst::render::Clip {
+        crop: Some([[0.0, 0.2, 0.0], [0.8, 1.0, 1.0]]),
+        plane: Some([[12.0, 14.0, 8.0], [0.7, -0.5, 0.3]]),
+    };
+    let clipped = |mut o: Options| {
+        o.params.clip = clip;
+        o
+    };
+    let cam = camera();
+    // The world plane cuts the mirrored storage where it cuts the plain one (the crop box is
+    // in each volume's own axes, so it is left out here).
+    let plane_only = |mut o: Options| {
+        o.params.clip = sortfirst::render::Clip { crop: None, ..clip };
+        o
+    };
+    let [nx, _, _] = DIMS;
+    let sx = f64::from(SPACING[0]);
+    let mirror = Affine {
+        linear: [[-sx, 0.0, 0.0], [0.0, f64::from(SPACING[1]), 0.0], [0.0, 0.0, f64::from(SPACING[2])]],
+        translation: [(nx - 1) as f64 * sx, 0.0, 0.0],
+    };
+    let flipped = volume(DIMS, SPACING, Some(mirror), |i, j, k| field([(nx - 1 - i) as f64, j as f64, k as f64]));
+    let plain_cut =
+        Renderer::from_volume(&plain(), tf(), plane_only(options(Space::World))).unwrap().render(&cam, 64, 52).unwrap();
+    let mirrored_cut =
+        Renderer::from_volume(&flipped, tf(), plane_only(options(Space::World))).unwrap().render(&cam, 64, 52).unwrap();
+    assert!(
+        max_diff(&plain_cut, &mirrored_cut) <= 1,
+        "the plane moved with the mirror: {}",
+        max_diff(&plain_cut, &mirrored_cut)
+    );
+    assert!(max_diff(&plain_cut, &render(&plain(), &cam, Space::World)) > 40, "the plane cuts the picture");
+    // Units, culling and sort-last on the oblique volume, clipped.
+    let vol = volume(DIMS, SPACING, Some(oblique_affine()), |i, j, k| field([i as f64, j as f64, k as f64]));
+    let cam = Renderer::from_volume(&vol, tf(), Options::default()).unwrap().default_camera();
+    let want = Renderer::from_volume(&vol, tf(), clipped(Options::default())).unwrap().render(&cam, 61, 47).unwrap();
+    for n in [3, 4] {
+        let got =
+            Renderer::from_volume(&vol, tf(), clipped(Options::sort_first(n))).unwrap().render(&cam, 61, 47).unwrap();
+        assert_eq!(got, want, "{n} sort-first units, clipped");
+    }
+    let mut no_culling = clipped(Options::default());
+    no_culling.prepare.culling = false;
+    assert_eq!(Renderer::from_volume(&vol, tf(), no_culling).unwrap().render(&cam, 61, 47).unwrap(), want);
+    let mut sl = clipped(options(Space::World));
+    sl.distribution = Distribution::SortLast(SortLastOptions::default().into());
+    sl.units = Units::new(Backend::Threads, 3);
+    let one = Renderer::from_volume(&vol, tf(), clipped(options(Space::World))).unwrap().render(&cam, 61, 47).unwrap();
+    let got = Renderer::from_volume(&vol, tf(), sl).unwrap().render(&cam, 61, 47).unwrap();
+    assert!(max_diff(&got, &one) <= 1, "sort-last, clipped: {}", max_diff(&got, &one));
+    let mut sh = clipped(Options::default());
+    sh.distribution = Distribution::Shadows(Shadows::default());
+    let err = Renderer::from_volume(&vol, tf(), sh).unwrap().render(&cam, 30, 20).expect_err("shadows refuse clipping");
+    assert!(err.to_string().contains("clip"), "{err}");
+}

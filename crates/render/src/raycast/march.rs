@@ -48,6 +48,9 @@ pub(crate) struct Marcher<'a> {
     /// The brick grid, for the brick DDA.
     grid: DdaGrid,
     lattice: Lattice,
+    /// The crop box in voxel coordinates and the clip plane (world point, unit normal).
+    crop: Option<Bounds>,
+    plane: Option<(Vec3, Vec3)>,
 }
 
 impl<'a> Marcher<'a> {
@@ -95,7 +98,36 @@ impl<'a> Marcher<'a> {
             far,
             grid: DdaGrid::new(Vec3::ZERO, grid.brick_size() as f32, grid.counts(), far),
             lattice: Lattice::new(cls.sample_distance()),
+            crop: params.clip.crop.map(|[lo, hi]| Bounds { lo: Vec3::from(lo) * far, hi: Vec3::from(hi) * far }),
+            plane: params.clip.plane.map(|[p, n]| (Vec3::from(p), Vec3::from(n).normalize())),
         }
+    }
+
+    /// The part of `[ta, tb]` of a ray (world `origin`, `dir`; `ray` in voxel space) inside
+    /// the crop box and on the kept side of the clip plane, if any.
+    #[inline(always)]
+    fn clip(&self, ray: &Ray, origin: Vec3, dir: Vec3, ta: f32, tb: f32) -> Option<(f32, f32)> {
+        let (mut t0, mut t1) = match &self.crop {
+            Some(c) => c.clip(ray, ta, tb)?,
+            None => (ta, tb),
+        };
+        if let Some((p, n)) = self.plane {
+            // n · (origin + t dir − p) ≥ 0
+            let (along, at0) = (n.dot(dir), n.dot(origin - p));
+            if along == 0.0 {
+                if at0 < 0.0 {
+                    return None;
+                }
+            } else {
+                let t = -at0 / along;
+                if along > 0.0 {
+                    t0 = if t > t0 { t } else { t0 };
+                } else {
+                    t1 = if t < t1 { t } else { t1 };
+                }
+            }
+        }
+        (t0 < t1).then_some((t0, t1))
     }
 
     /// Whether a ray waiting in front of `brick` can go on in this pass.
@@ -138,7 +170,11 @@ impl<'a> Marcher<'a> {
                 let Some((_, t1)) = self.content.and_then(|c| c.clip(&ray, t0, t1)) else {
                     return Slot::Done([bg[0], bg[1], bg[2], 0.0]);
                 };
-                let state = RayState { rgba: [0.0; 4], k: self.lattice.skip_to(0, t0), done: false };
+                // Clipping moves where sampling starts and ends, never the lattice.
+                let Some((first, t1)) = self.clip(&ray, origin, dir, t0, t1) else {
+                    return Slot::Done([bg[0], bg[1], bg[2], 0.0]);
+                };
+                let state = RayState { rgba: [0.0; 4], k: self.lattice.skip_to(0, first), done: false };
                 Waiting { state, dda: Dda::in_grid(&self.grid, o, d, ray.inv_d, t0), t: t0, t1 }
             }
         };

@@ -55,11 +55,55 @@ pub struct RenderParams {
     pub tile_size: usize,
     /// Colour behind the volume.
     pub background: [f32; 3],
+    /// The part of the volume that is shown: a crop box and a clip plane.
+    pub clip: Clip,
 }
 
 impl Default for RenderParams {
     fn default() -> Self {
-        Self { ert_threshold: crate::DEFAULT_ERT_THRESHOLD, shading: None, tile_size: 16, background: [0.0; 3] }
+        Self {
+            ert_threshold: crate::DEFAULT_ERT_THRESHOLD,
+            shading: None,
+            tile_size: 16,
+            background: [0.0; 3],
+            clip: Clip::default(),
+        }
+    }
+}
+
+/// What part of the volume is shown. A sample is taken only inside the crop box and on the
+/// kept side of the plane; the samples kept stay where they are on the ray's lattice, so
+/// every invariant (any units, any partition, culling on or off) holds with clipping too.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Clip {
+    /// The crop box as fractions of the volume's extent along each index axis: `[lo, hi]`
+    /// with `0 ≤ lo < hi ≤ 1` (ParaView's cropping region, in the volume's own axes).
+    pub crop: Option<[[f32; 3]; 2]>,
+    /// A plane `[point, normal]` in grid space (where the volume lies at `origin + index *
+    /// spacing`): the side the normal points to is kept.
+    pub plane: Option<[[f32; 3]; 2]>,
+}
+
+impl Clip {
+    /// Why the clip cannot be used, if it cannot: a crop box outside `[0, 1]` or empty, a
+    /// plane that is not finite or has no normal.
+    pub fn check(&self) -> Result<(), String> {
+        if let Some([lo, hi]) = self.crop {
+            if (0..3).any(|a| !(0.0 <= lo[a] && lo[a] < hi[a] && hi[a] <= 1.0)) {
+                return Err(format!("crop box {lo:?}..{hi:?}: each axis needs 0 <= low < high <= 1"));
+            }
+        }
+        if let Some([p, n]) = self.plane {
+            if p.iter().chain(&n).any(|v| !v.is_finite()) || n.iter().all(|&v| v == 0.0) {
+                return Err(format!("clip plane through {p:?} with normal {n:?}: finite, the normal non-zero"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether anything is clipped.
+    pub fn is_some(&self) -> bool {
+        self.crop.is_some() || self.plane.is_some()
     }
 }
 
