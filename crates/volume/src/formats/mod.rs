@@ -1,10 +1,12 @@
 //! File formats: volumes in and out of raw + JSON sidecar, NIfTI (read: NIfTI-1, NIfTI-2,
-//! `.hdr`/`.img` pairs and Analyze 7.5; written: NIfTI-1), NRRD and MetaImage files.
+//! `.hdr`/`.img` pairs and Analyze 7.5; written: NIfTI-1), NRRD and MetaImage files, and DICOM
+//! series read (a directory of slice files, a `DICOMDIR`, one file; the rules in [`dicom`]'s
+//! module documentation).
 //!
 //! Every format is read and written for u8, u16, i16 and f32 samples, each kept in its own type
 //! (a 16-bit CT stays 16-bit; nothing is converted to f32). The format is chosen from the file
 //! name ([`Format::from_path`]) and, when reading a file whose name says nothing, from its first
-//! bytes.
+//! bytes (a directory is a DICOM series; `DICM` at byte 128 a DICOM file).
 //!
 //! Reading follows the crate's invariant: a reader returns a valid [`Volume`] or a
 //! [`VolumeError`] naming the file and the field at fault. The header is checked
@@ -12,6 +14,11 @@
 //! allocated, and voxel data is read with a size cap (the header's byte count), so a corrupt
 //! header or a gzip bomb cannot make a reader allocate without bound. A data file longer or
 //! shorter than its header says is an error, not silently cropped or padded.
+//!
+//! DICOM does not fit a [`Layout`] (one file holding the samples): its branch of
+//! [`read_volume_with`] reads the slice headers, checks and sorts them into a grid, and decodes
+//! the slices itself, in parallel; the header-only path ([`read_header_with`]) reads no pixel
+//! data. A DICOM series is one volume; [`ReadOptions::series`] picks one of several.
 //!
 //! All formats are read as axis-aligned grids (conventions): rotations (NIfTI sform/qform, NRRD
 //! `space directions`, MetaImage `TransformMatrix`) are not applied; NRRD direction vectors give
@@ -23,6 +30,7 @@
 //! written in place). A file the name only implies (a detached header's data file, a sidecar)
 //! is written only when it does not exist or belongs to the volume being replaced.
 
+mod dicom;
 mod metaimage;
 mod nifti;
 mod nrrd;
@@ -36,6 +44,8 @@ use crate::scalar::VoxelData;
 use crate::volume::{Volume, VolumeHeader};
 use std::io::Read;
 use std::path::{Path, PathBuf};
+
+pub use dicom::{is_dicom_dir, series as dicom_series, SeriesInfo};
 
 /// Streams a volume to a file slab by slab (whole z-planes, `i` fastest), so a generator never
 /// needs the whole volume in memory. Writes to a temporary name; `finish` renames it into place.
@@ -61,13 +71,16 @@ pub enum Format {
     Nrrd,
     /// MetaImage, detached header `.mhd` plus data file or attached `.mha`.
     MetaImage,
+    /// DICOM (read only): a directory of slice files, a `DICOMDIR`, or one `.dcm` file.
+    Dicom,
 }
 
 impl Format {
-    pub const ALL: [Format; 4] = [Format::Raw, Format::Nifti, Format::Nrrd, Format::MetaImage];
+    pub const ALL: [Format; 5] = [Format::Raw, Format::Nifti, Format::Nrrd, Format::MetaImage, Format::Dicom];
 
     /// The format a file name stands for (case-insensitive): `.raw`/`.json` raw + sidecar,
-    /// `.nii`/`.nii.gz` NIfTI, `.nrrd`/`.nhdr` NRRD, `.mhd`/`.mha` MetaImage.
+    /// `.nii`/`.nii.gz` NIfTI, `.nrrd`/`.nhdr` NRRD, `.mhd`/`.mha` MetaImage, `.dcm` and
+    /// `DICOMDIR` DICOM (slice files often have no extension: [`Format::detect`] looks inside).
     pub fn from_path(path: &Path) -> Option<Format> {
         let name = path.file_name()?.to_string_lossy().to_ascii_lowercase();
         let ends = |suffixes: &[&str]| suffixes.iter().any(|s| name.ends_with(s));
@@ -79,6 +92,8 @@ impl Format {
             Some(Format::Nrrd)
         } else if ends(&[".mhd", ".mha"]) {
             Some(Format::MetaImage)
+        } else if ends(&[".dcm"]) || name == "dicomdir" {
+            Some(Format::Dicom)
         } else {
             None
         }
@@ -91,11 +106,16 @@ impl Format {
             Format::Nifti => "NIfTI",
             Format::Nrrd => "NRRD",
             Format::MetaImage => "MetaImage",
+            Format::Dicom => "DICOM",
         }
     }
 
-    /// The format of an existing file: from its name, else from its first bytes.
-    fn detect(path: &Path) -> Result<Format, VolumeError> {
+    /// The format of an existing file: a directory is a DICOM series; else from its name, else
+    /// from its first bytes.
+    pub fn detect(path: &Path) -> Result<Format, VolumeError> {
+        if path.is_dir() {
+            return Ok(Format::Dicom);
+        }
         if let Some(f) = Format::from_path(path) {
             return Ok(f);
         }
@@ -113,6 +133,8 @@ impl Format {
             Ok(Format::Nifti)
         } else if ["ObjectType", "NDims"].iter().any(|k| text.trim_start().starts_with(k)) {
             Ok(Format::MetaImage)
+        } else if head.get(128..132) == Some(b"DICM") {
+            Ok(Format::Dicom)
         } else {
             Err(unknown_format(path))
         }
@@ -123,7 +145,7 @@ fn unknown_format(path: &Path) -> VolumeError {
     VolumeError::Unsupported {
         path: path.to_path_buf(),
         message: "unknown file format; use .raw (+ .raw.json sidecar), .nii, .nii.gz, .hdr/.img, .nrrd, \
-                  .nhdr, .mhd or .mha"
+                  .nhdr, .mhd, .mha, or DICOM (a directory of slices, DICOMDIR, .dcm)"
             .into(),
     }
 }
@@ -228,6 +250,31 @@ fn layout(path: &Path) -> Result<Layout, VolumeError> {
         Format::Nifti => nifti::layout(path),
         Format::Nrrd => nrrd::layout(path),
         Format::MetaImage => metaimage::layout(path),
+        Format::Dicom => Err(VolumeError::Unsupported {
+            path: path.to_path_buf(),
+            message: "a DICOM series is read slice by slice, not as one file of samples".into(),
+        }),
+    }
+}
+
+/// Which volume of an input to read, where it holds several.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// Volume `t` (from 0) of a 4-D file; a 3-D file, or a DICOM series, holds volume 0.
+    pub time: Option<usize>,
+    /// The DICOM series to read, by `SeriesInstanceUID` or `SeriesNumber`; needed where a path
+    /// holds several ([`dicom_series`] lists them). Other formats refuse it.
+    pub series: Option<String>,
+}
+
+/// Refuses a series choice for a format other than DICOM.
+fn refuse_series(path: &Path, options: &ReadOptions) -> Result<(), VolumeError> {
+    match &options.series {
+        Some(s) => Err(VolumeError::Unsupported {
+            path: path.to_path_buf(),
+            message: format!("series {s:?} asked for, but only a DICOM input holds series"),
+        }),
+        None => Ok(()),
     }
 }
 
@@ -235,11 +282,24 @@ fn layout(path: &Path) -> Result<Layout, VolumeError> {
 /// (dimensions, spacing, origin, value scale) but not against the memory limit, so this works
 /// for volumes larger than memory.
 pub fn read_header(path: &Path) -> Result<VolumeHeader, VolumeError> {
+    read_header_with(path, &ReadOptions::default())
+}
+
+/// [`read_header`] of the DICOM series `options.series` picks (DICOM: the slice headers only).
+pub fn read_header_with(path: &Path, options: &ReadOptions) -> Result<VolumeHeader, VolumeError> {
+    if Format::detect(path)? == Format::Dicom {
+        return dicom::read_header(path, options.series.as_deref());
+    }
+    refuse_series(path, options)?;
     Ok(layout(path)?.header)
 }
 
-/// How many volumes a file holds: 1, or the length of a 4-D series (NIfTI `dim[4]`).
+/// How many volumes a file holds: 1, or the length of a 4-D series (NIfTI `dim[4]`); a DICOM
+/// series is one volume.
 pub fn time_points(path: &Path) -> Result<usize, VolumeError> {
+    if Format::detect(path)? == Format::Dicom {
+        return Ok(1);
+    }
     Ok(layout(path)?.time_points)
 }
 
@@ -253,8 +313,23 @@ pub fn read_volume(path: &Path) -> Result<Volume, VolumeError> {
 /// [`read_volume`], or with `Some(t)` volume `t` (from 0) of a file holding a series of
 /// volumes (a 4-D NIfTI; a 3-D file holds volume 0).
 pub fn read_volume_at(path: &Path, time: Option<usize>) -> Result<Volume, VolumeError> {
+    read_volume_with(path, &ReadOptions { time, series: None })
+}
+
+/// Reads the volume `options` picks: a time point of a 4-D file, a series of a DICOM input.
+pub fn read_volume_with(path: &Path, options: &ReadOptions) -> Result<Volume, VolumeError> {
+    if Format::detect(path)? == Format::Dicom {
+        return match options.time {
+            None | Some(0) => dicom::read_volume(path, options.series.as_deref()),
+            Some(t) => Err(VolumeError::Unsupported {
+                path: path.to_path_buf(),
+                message: format!("volume {t} asked for; a DICOM series is one volume (0)"),
+            }),
+        };
+    }
+    refuse_series(path, options)?;
     let l = layout(path)?;
-    match time {
+    match options.time {
         Some(t) => read_layout(l.at(t)?),
         None if l.time_points > 1 => Err(VolumeError::field(
             &l.header_path,
@@ -301,6 +376,12 @@ pub fn create_writer_with(
         Format::Nifti => nifti::writer(path, header, options)?,
         Format::Nrrd => nrrd::writer(path, header, options)?,
         Format::MetaImage => metaimage::writer(path, header, options)?,
+        Format::Dicom => {
+            return Err(VolumeError::Output {
+                path: path.to_path_buf(),
+                message: "DICOM is read, not written; write .nii, .nrrd, .mha or .raw".into(),
+            })
+        }
     };
     check_implied_files(path, &spec)?;
     Ok(Box::new(output::StreamWriter::create(spec, header)?))
