@@ -71,6 +71,10 @@ pub struct LookArgs {
     /// Which volume of a 4-D file (a series along time) to render, from 0.
     #[arg(long)]
     pub time: Option<usize>,
+    /// Which series of a DICOM directory or DICOMDIR to render: its SeriesInstanceUID or
+    /// SeriesNumber (`sortfirst info` lists them).
+    #[arg(long, value_name = "UID|NUMBER")]
+    pub series: Option<String>,
 }
 
 impl LookArgs {
@@ -85,6 +89,7 @@ impl LookArgs {
             unit_distance: self.unit_distance,
             culling: self.culling.is_on(),
             time: self.time,
+            series: self.series.clone(),
         }
     }
 

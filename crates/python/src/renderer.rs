@@ -147,7 +147,7 @@ impl PyRenderer {
         };
         let params = render_params(shade, ert, background)?;
         let options = Options {
-            prepare: PrepareOptions { brick_size, sample_distance, unit_distance, culling, time: None },
+            prepare: PrepareOptions { brick_size, sample_distance, unit_distance, culling, time: None, series: None },
             distribution,
             units: Units::new(backend, units),
             params,

@@ -99,6 +99,13 @@ impl PyVolume {
         (self.header.value_scale.slope, self.header.value_scale.inter)
     }
 
+    /// The index-to-world (RAS) affine as 4×4 rows, as nibabel's `img.affine`, when the file
+    /// places the volume (a DICOM series does); `None`: world space is the grid.
+    #[getter]
+    fn affine(&self) -> Option<[[f64; 4]; 4]> {
+        self.header.affine.map(|a| a.matrix())
+    }
+
     /// Whether the samples are a brick store, read brick by brick as frames need them.
     #[getter]
     fn is_store(&self) -> bool {
@@ -152,33 +159,46 @@ impl PyVolume {
 }
 
 /// Opens a volume file (NIfTI-1/-2 and their .hdr/.img pairs, Analyze 7.5, NRRD, MetaImage,
-/// raw with a JSON sidecar) or a brick store (`sortfirst convert`'s Zarr directory), as the
-/// command line does. `time` picks one volume of a 4-D file (from 0); without it such a file
-/// raises `ValueError` with its count (`time_points(path)` tells it).
+/// raw with a JSON sidecar), a DICOM series (a directory of slice files, a DICOMDIR, one file)
+/// or a brick store (`sortfirst convert`'s Zarr directory), as the command line does. `time`
+/// picks one volume of a 4-D file (from 0); without it such a file raises `ValueError` with its
+/// count (`time_points(path)` tells it). `series` picks a DICOM series by UID or number; without
+/// it a path holding several raises `ValueError` listing them.
 #[pyfunction]
-#[pyo3(signature = (path, time=None))]
-pub fn open(py: Python<'_>, path: PathBuf, time: Option<usize>) -> PyResult<PyVolume> {
+#[pyo3(signature = (path, time=None, series=None))]
+pub fn open(py: Python<'_>, path: PathBuf, time: Option<usize>, series: Option<String>) -> PyResult<PyVolume> {
     if sortfirst::prepare::is_store(&path) {
-        if let Some(t) = time {
-            return Err(value_error(format!("time {t}: {} is a brick store, which holds one volume", path.display())));
+        if time.is_some() || series.is_some() {
+            return Err(value_error(format!(
+                "time or series: {} is a brick store, which holds one volume",
+                path.display()
+            )));
         }
         let header = sortfirst::prepare::read_header(&path).map_err(to_py)?;
         return Ok(PyVolume { samples: Samples::Store(path), header });
     }
+    let options = formats::ReadOptions { time, series };
     let volume = py
-        .detach(|| formats::read_volume_at(&path, time))
+        .detach(|| formats::read_volume_with(&path, &options))
         .map_err(|e| to_py(sortfirst::Error::Read { path: path.clone(), source: e.into() }))?;
     let header = volume.header();
     Ok(PyVolume { samples: Samples::Memory(Arc::new(volume)), header })
 }
 
-/// How many volumes a file holds: 1, or the length of a 4-D series (1 for a brick store).
+/// How many volumes a file holds: 1, or the length of a 4-D series (1 for a brick store and a
+/// DICOM series; `series` picks the DICOM series, whose headers are then read to check it).
 #[pyfunction]
-pub fn time_points(path: PathBuf) -> PyResult<usize> {
+#[pyo3(signature = (path, series=None))]
+pub fn time_points(path: PathBuf, series: Option<String>) -> PyResult<usize> {
     if sortfirst::prepare::is_store(&path) {
         return Ok(1);
     }
-    formats::time_points(&path).map_err(|e| to_py(sortfirst::Error::Read { path, source: e.into() }))
+    let read =
+        |e: sortfirst::volume::VolumeError| to_py(sortfirst::Error::Read { path: path.clone(), source: e.into() });
+    if series.is_some() {
+        formats::read_header_with(&path, &formats::ReadOptions { time: None, series }).map_err(read)?;
+    }
+    formats::time_points(&path).map_err(read)
 }
 
 /// `value` as a numpy array (`numpy.asarray` for other array-likes).

@@ -21,7 +21,7 @@ pub const DEFAULT_BRICK_SIZE: usize = 32;
 pub const MAX_SAMPLES_PER_RAY: f32 = 1e6;
 
 /// How a volume is bricked and sampled.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct PrepareOptions {
     /// Brick edge in cells (a store keeps the one it was converted with).
     pub brick_size: usize,
@@ -35,11 +35,21 @@ pub struct PrepareOptions {
     /// Which volume of a file holding a 4-D series to read (from 0); `None`: the file must
     /// hold one volume. A brick store holds one.
     pub time: Option<usize>,
+    /// Which series of a DICOM input to read (`SeriesInstanceUID` or `SeriesNumber`); `None`:
+    /// the input must hold one. Other inputs refuse it.
+    pub series: Option<String>,
 }
 
 impl Default for PrepareOptions {
     fn default() -> Self {
-        Self { brick_size: DEFAULT_BRICK_SIZE, sample_distance: None, unit_distance: None, culling: true, time: None }
+        Self {
+            brick_size: DEFAULT_BRICK_SIZE,
+            sample_distance: None,
+            unit_distance: None,
+            culling: true,
+            time: None,
+            series: None,
+        }
     }
 }
 
@@ -114,10 +124,10 @@ pub fn default_camera(bounds: ([f32; 3], [f32; 3])) -> Camera {
 }
 
 /// Whether `path` is a brick store (a Zarr array directory, as `sortfirst convert` writes), or
-/// meant as one: any directory (volume files are files), so that opening it says what is
-/// missing rather than "Is a directory".
+/// meant as one: a `.zarr` path, or any directory that holds no DICOM series (volume files are
+/// files), so that opening it says what is missing rather than "Is a directory".
 pub fn is_store(path: &Path) -> bool {
-    path.is_dir() || path.extension().is_some_and(|e| e.eq_ignore_ascii_case("zarr"))
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("zarr")) || (path.is_dir() && !formats::is_dicom_dir(path))
 }
 
 /// The header of a volume file, a brick store or a plain Zarr v3 array, reading no sample.
@@ -130,13 +140,18 @@ pub fn read_header(path: &Path) -> Result<VolumeHeader, Error> {
     formats::read_header(path).map_err(|source| Error::Read { path: path.into(), source: source.into() })
 }
 
+/// The volume file reader's choice of volume, from `opts`.
+fn read_options(opts: &PrepareOptions) -> formats::ReadOptions {
+    formats::ReadOptions { time: opts.time, series: opts.series.clone() }
+}
+
 /// Opens `path` (a volume file, read whole, or a brick store, opened) and prepares it for `tf`.
 pub fn open(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) -> Result<Prepared, Error> {
     if is_store(path) {
         return prepare_store(path, tf, opts);
     }
     let t = Instant::now();
-    let vol = formats::read_volume_at(path, opts.time)
+    let vol = formats::read_volume_with(path, &read_options(opts))
         .map_err(|source| Error::Read { path: path.into(), source: source.into() })?;
     let load_time = t.elapsed();
     Ok(Prepared { load_time, ..prepare(&vol, tf, opts)? })
@@ -157,11 +172,14 @@ pub fn open_in_memory(path: &Path, tf: &TransferFunction, opts: &PrepareOptions)
     Ok(Prepared { load_time, ..prepare_bricked(Arc::new(bricked), header, tf, opts, Duration::ZERO)? })
 }
 
-/// Refuses a time step for a brick store, which holds one volume.
+/// Refuses a time step or a DICOM series for a brick store, which holds one volume.
 fn one_volume(opts: &PrepareOptions) -> Result<(), Error> {
-    match opts.time {
-        Some(t) => Err(Error::Setting { name: "time", message: format!("{t}: a brick store holds one volume") }),
-        None => Ok(()),
+    match (opts.time, &opts.series) {
+        (Some(t), _) => Err(Error::Setting { name: "time", message: format!("{t}: a brick store holds one volume") }),
+        (_, Some(s)) => {
+            Err(Error::Setting { name: "series", message: format!("{s}: a brick store holds one volume, no series") })
+        }
+        (None, None) => Ok(()),
     }
 }
 

@@ -44,6 +44,9 @@ pub struct ConvertArgs {
     /// (`--dims 2048,1024,1878 --mirror y`).
     #[arg(long, value_enum, requires = "generate")]
     pub mirror: Option<MirrorAxis>,
+    /// Which series of a DICOM input to convert (SeriesInstanceUID or SeriesNumber).
+    #[arg(long, value_name = "UID|NUMBER")]
+    pub series: Option<String>,
     /// Which volume of a 4-D input file (a series along time) to convert, from 0.
     #[arg(long, conflicts_with = "generate")]
     pub time: Option<usize>,
@@ -71,8 +74,8 @@ pub fn run(args: ConvertArgs) -> Result<()> {
     let (brick_size, codec) = (args.brick_size.unwrap_or(DEFAULT_BRICK_SIZE), args.codec.unwrap_or_default());
     let converting = |input: &Path| format!("converting {} to {}", input.display(), args.output.display());
     let summary = match (&args.input, args.generate, args.dims) {
-        (Some(input), None, _) if args.time.is_some() => {
-            let vol = read_input(input, args.time)?;
+        (Some(input), None, _) if args.time.is_some() || args.series.is_some() => {
+            let vol = read_input(input, &args)?;
             sortfirst_store::convert_volume(&vol, &args.output, brick_size, codec, &mut progress)
                 .with_context(|| converting(input))?
         }
@@ -131,17 +134,18 @@ fn to_volume_file(args: &ConvertArgs, progress: &mut dyn FnMut(usize, usize)) ->
         sortfirst_store::export(input, out, progress)
             .with_context(|| format!("converting {} to {}", input.display(), out.display()))?
     } else {
-        let vol = read_input(input, args.time)?;
+        let vol = read_input(input, args)?;
         formats::write_volume(out, &vol).with_context(|| format!("writing {}", out.display()))?;
         vol.header()
     };
     Ok(header)
 }
 
-/// The input volume file read whole (volume `time` of a 4-D series).
-fn read_input(input: &Path, time: Option<usize>) -> Result<Volume> {
-    if time.is_some() && sortfirst::prepare::is_store(input) {
-        bail!("--time picks a volume of a 4-D file; {} is a store, which holds one", input.display());
+/// The input volume file read whole (the volume `--time` and `--series` pick).
+fn read_input(input: &Path, args: &ConvertArgs) -> Result<Volume> {
+    if (args.time.is_some() || args.series.is_some()) && sortfirst::prepare::is_store(input) {
+        bail!("--time and --series pick a volume; {} is a store, which holds one", input.display());
     }
-    formats::read_volume_at(input, time).with_context(|| format!("reading {}", input.display()))
+    let options = formats::ReadOptions { time: args.time, series: args.series.clone() };
+    formats::read_volume_with(input, &options).with_context(|| format!("reading {}", input.display()))
 }

@@ -1,6 +1,6 @@
 //! `sortfirst info FILE|STORE [--tf TF] [--brick-size N] [--verify]`: what a volume holds, and
 //! how it bricks. A brick store is described from its metadata alone (no chunk is read unless
-//! `--verify` asks); a plain Zarr v3 array by its header.
+//! `--verify` asks); a plain Zarr v3 array by its header. A DICOM input lists its series first.
 
 use crate::pipeline;
 use anyhow::{bail, Context, Result};
@@ -34,6 +34,23 @@ pub struct InfoArgs {
     /// Which volume of a 4-D file (a series along time) to describe, from 0 (default 0).
     #[arg(long)]
     pub time: Option<usize>,
+    /// Which series of a DICOM input to describe (SeriesInstanceUID or SeriesNumber).
+    #[arg(long, value_name = "UID|NUMBER")]
+    pub series: Option<String>,
+}
+
+/// Lists the series of a DICOM input; whether one volume is to be described (one series, or
+/// `chosen` one).
+fn print_dicom_series(path: &Path, chosen: bool) -> Result<bool> {
+    let series = formats::dicom_series(path)?;
+    for s in &series {
+        println!("dicom:       {s}");
+    }
+    if series.len() > 1 && !chosen {
+        println!("             {} series; --series UID|NUMBER describes one", series.len());
+        return Ok(false);
+    }
+    Ok(true)
 }
 
 /// Bins of the histogram summary.
@@ -41,16 +58,22 @@ const HIST_BINS: usize = 16;
 
 pub fn run(args: InfoArgs) -> Result<()> {
     if is_store(&args.file) {
-        if args.time.is_some() {
-            bail!("--time picks a volume of a 4-D file; {} is a store, which holds one", args.file.display());
+        if args.time.is_some() || args.series.is_some() {
+            bail!("--time and --series pick a volume; {} is a store, which holds one", args.file.display());
         }
         return run_zarr(&args);
     }
     let brick_size = args.brick_size.unwrap_or(DEFAULT_BRICK_SIZE);
     let read = || format!("reading {}", args.file.display());
-    let series = formats::time_points(&args.file).with_context(read)?;
-    let vol = formats::read_volume_at(&args.file, Some(args.time.unwrap_or(0))).with_context(read)?;
     println!("file:        {}", args.file.display());
+    if formats::Format::detect(&args.file).ok() == Some(formats::Format::Dicom)
+        && !print_dicom_series(&args.file, args.series.is_some()).with_context(read)?
+    {
+        return Ok(());
+    }
+    let series = formats::time_points(&args.file).with_context(read)?;
+    let options = formats::ReadOptions { time: Some(args.time.unwrap_or(0)), series: args.series.clone() };
+    let vol = formats::read_volume_with(&args.file, &options).with_context(read)?;
     if series > 1 {
         println!(
             "series:      {series} volumes along time; this is volume {} (--time T picks one)",

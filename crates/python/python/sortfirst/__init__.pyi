@@ -46,6 +46,10 @@ class Volume:
     def value_scale(self) -> Tuple[float, float]:
         """``(slope, intercept)`` from stored values to data units."""
     @property
+    def affine(self) -> Optional[list[list[float]]]:
+        """The index-to-world (RAS) affine as 4×4 rows, as nibabel's ``img.affine``, when the
+        file places the volume (a DICOM series does); ``None``: world space is the grid."""
+    @property
     def is_store(self) -> bool:
         """Whether the samples are a brick store, read brick by brick."""
     @property
@@ -54,12 +58,14 @@ class Volume:
     def to_numpy(self) -> np.ndarray:
         """The samples as a new ``(z, y, x)`` array (not for a brick store)."""
 
-def open(path: _StrPath, time: Optional[int] = None) -> Volume:
+def open(path: _StrPath, time: Optional[int] = None, series: Optional[str] = None) -> Volume:
     """Opens a volume file (NIfTI-1/-2, .hdr/.img pairs, Analyze 7.5, NRRD, MetaImage, raw +
-    sidecar) or a brick store; ``time`` picks one volume of a 4-D file."""
+    sidecar), a DICOM series (a directory of slices, a DICOMDIR, one file) or a brick store;
+    ``time`` picks one volume of a 4-D file, ``series`` one DICOM series (UID or number)."""
 
-def time_points(path: _StrPath) -> int:
-    """How many volumes a file holds: 1, or the length of a 4-D series."""
+def time_points(path: _StrPath, series: Optional[str] = None) -> int:
+    """How many volumes a file holds: 1, or the length of a 4-D series (1 for a DICOM
+    series, which ``series`` picks and checks)."""
 
 @final
 class TransferFunction:

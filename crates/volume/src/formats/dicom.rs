@@ -115,20 +115,25 @@ fn has_magic(path: &Path) -> bool {
 /// Whether a directory holds DICOM input: a `DICOMDIR`, or a file with the DICOM preamble (so
 /// that a caller can tell a DICOM directory from another kind, such as a brick store).
 pub fn is_dicom_dir(path: &Path) -> bool {
-    path.join("DICOMDIR").is_file() || directory_files(path).is_ok_and(|files| !files.is_empty())
+    path.join("DICOMDIR").is_file()
+        || std::fs::read_dir(path).is_ok_and(|mut entries| entries.any(|e| e.is_ok_and(|e| is_slice_file(&e))))
 }
 
-/// The DICOM files of a directory: regular, not hidden, with the preamble; sorted by name so
-/// that listings and errors are the same on every run.
+/// Whether a directory entry is read as a slice file: regular, not hidden, with the preamble.
+fn is_slice_file(entry: &std::fs::DirEntry) -> bool {
+    let path = entry.path();
+    !entry.file_name().to_string_lossy().starts_with('.') && path.is_file() && has_magic(&path)
+}
+
+/// The slice files of a directory ([`is_slice_file`]), sorted by name so that listings and
+/// errors are the same on every run.
 fn directory_files(dir: &Path) -> Result<Vec<PathBuf>, VolumeError> {
     let entries = std::fs::read_dir(dir).map_err(|e| VolumeError::io(dir, e))?;
     let mut files = Vec::new();
     for entry in entries {
         let entry = entry.map_err(|e| VolumeError::io(dir, e))?;
-        let path = entry.path();
-        let hidden = entry.file_name().to_string_lossy().starts_with('.');
-        if !hidden && path.is_file() && has_magic(&path) {
-            files.push(path);
+        if is_slice_file(&entry) {
+            files.push(entry.path());
         }
     }
     files.sort();
