@@ -1,7 +1,10 @@
 //! DICOM input on the command line: `info` lists the series, `--series` picks one, and a series
 //! renders bit for bit as the same samples written as NRRD with the same spacing.
 
+// Helpers shared by several test crates; this one uses part of each.
+#[allow(dead_code)]
 mod common;
+#[allow(dead_code)]
 #[path = "../../volume/tests/dicom_writer/mod.rs"]
 mod dicom_writer;
 
