@@ -92,6 +92,45 @@ fn every_supported_transfer_syntax_decodes_the_same_samples() {
 }
 
 #[test]
+fn a_baseline_jpeg_slice_decodes_to_its_8_bit_samples() {
+    let (columns, rows) = (24u16, 20u16);
+    let grey: Vec<u8> = (0..rows as usize * columns as usize).map(|n| (n % 24 * 8 + n / 24 * 3) as u8).collect();
+    let mut jpeg = Vec::new();
+    jpeg_encoder::Encoder::new(&mut jpeg, 100).encode(&grey, columns, rows, jpeg_encoder::ColorType::Luma).unwrap();
+    if jpeg.len() % 2 == 1 {
+        jpeg.push(0);
+    }
+    let mut obj = dicom_object::InMemDicomObject::new_empty();
+    let mut put = |tag, vr, v: PrimitiveValue| {
+        obj.put(DataElement::new(tag, vr, v));
+    };
+    put(tags::SOP_CLASS_UID, VR::UI, PrimitiveValue::from("1.2.840.10008.5.1.4.1.1.7"));
+    put(tags::SOP_INSTANCE_UID, VR::UI, PrimitiveValue::from("1.2.3.60.1"));
+    put(tags::SERIES_INSTANCE_UID, VR::UI, PrimitiveValue::from("1.2.3.60"));
+    put(tags::SAMPLES_PER_PIXEL, VR::US, PrimitiveValue::from(1u16));
+    put(tags::PHOTOMETRIC_INTERPRETATION, VR::CS, PrimitiveValue::from("MONOCHROME2"));
+    put(tags::ROWS, VR::US, PrimitiveValue::from(rows));
+    put(tags::COLUMNS, VR::US, PrimitiveValue::from(columns));
+    for tag in [tags::BITS_ALLOCATED, tags::BITS_STORED] {
+        put(tag, VR::US, PrimitiveValue::from(8u16));
+    }
+    put(tags::HIGH_BIT, VR::US, PrimitiveValue::from(7u16));
+    put(tags::PIXEL_REPRESENTATION, VR::US, PrimitiveValue::from(0u16));
+    let fragments = dicom_core::value::PixelFragmentSequence::new(vec![], vec![jpeg]);
+    obj.put(DataElement::new(tags::PIXEL_DATA, VR::OB, dicom_core::value::Value::PixelSequence(fragments)));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sc");
+    dicom_writer::write_object(obj, &path, "1.2.840.10008.1.2.4.50");
+
+    let v = formats::read_volume(&path).unwrap();
+    assert_eq!((v.dims(), v.scalar_type(), v.affine()), ([24, 20, 1], ScalarType::U8, None));
+    let VoxelData::U8(samples) = v.data() else { panic!("not u8") };
+    // Lossy even at quality 100: a few levels off at most, in the right places.
+    let worst = samples.iter().zip(&grey).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
+    assert!(worst <= 4, "{worst}");
+}
+
+#[test]
 fn a_dicomdir_lists_the_files() {
     let dir = tempfile::tempdir().unwrap();
     let series = ct("1.2.3.88", 4);

@@ -19,7 +19,8 @@ use std::time::Instant;
 
 #[derive(Args)]
 pub struct ConvertArgs {
-    /// The volume file, brick store or Zarr v3 array to convert (omit with --generate).
+    /// The volume file, DICOM series (directory or DICOMDIR), brick store or Zarr v3 array to
+    /// convert (omit with --generate).
     #[arg(required_unless_present = "generate")]
     pub input: Option<PathBuf>,
     /// The store to write (a directory, e.g. head.zarr), or a volume file (.nii, .nii.gz,

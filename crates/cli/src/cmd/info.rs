@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 
 #[derive(Args)]
 pub struct InfoArgs {
-    /// A volume file, a brick store or a Zarr v3 array.
+    /// A volume file, a DICOM series (directory or DICOMDIR), a brick store or a Zarr v3 array.
     pub file: PathBuf,
     /// Transfer function (file or built-in name) for the non-empty brick count.
     #[arg(long)]

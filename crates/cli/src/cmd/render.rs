@@ -1,6 +1,7 @@
 //! `sortfirst render VOLUME --tf TF --camera CAMERA.json --size WxH -o OUT.png`: one image,
-//! with the load, bricking and render times and the sampling rate. VOLUME is a volume file or
-//! a brick store (`sortfirst convert`), which renders on units with a memory budget.
+//! with the load, bricking and render times and the sampling rate. VOLUME is a volume file, a
+//! DICOM series (a directory of slices or a DICOMDIR; `--series` picks one of several) or a
+//! brick store (`sortfirst convert`), which renders on units with a memory budget.
 
 use crate::cluster_run::{self, ClusterArgs};
 use crate::mode::{mode, Fallback};

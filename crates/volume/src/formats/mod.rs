@@ -59,7 +59,7 @@ pub trait SlabWriter {
     fn finish(self: Box<Self>) -> Result<(), VolumeError>;
 }
 
-/// The file formats the crate reads and writes.
+/// The file formats the crate reads, and writes (all but DICOM, which is read only).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Format {
     /// Headerless samples `X.raw` described by a JSON sidecar `X.raw.json` (or `X.json`).
