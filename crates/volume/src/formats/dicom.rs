@@ -22,6 +22,11 @@
 //! refused. MONOCHROME1 samples are kept as stored (a display inversion, not a change of the
 //! values' meaning). Transfer syntaxes read: implicit and explicit VR little endian, explicit VR
 //! big endian, RLE Lossless, baseline JPEG (8-bit); any other is refused naming it.
+//!
+//! Known limit: the crate's invariant (no input allocates beyond the memory limit) holds for the
+//! volume this reader allocates, but dicom-parser 0.10 allocates a text element's declared
+//! length before reading it, so a corrupt length costs up to 4 GiB of transient memory before
+//! the read fails (the DICOM fuzz target in `tests/fuzz_readers.rs` waits on that, ignored).
 
 use crate::affine::Affine;
 use crate::error::VolumeError;
