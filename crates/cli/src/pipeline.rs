@@ -77,6 +77,10 @@ pub struct LookArgs {
     /// axis-aligned grid (origin + index × spacing) whatever its orientation.
     #[arg(long, value_enum, default_value = "world")]
     pub space: Space,
+    /// Which series of a DICOM directory or DICOMDIR to render: its SeriesInstanceUID or
+    /// SeriesNumber (`sortfirst info` lists them).
+    #[arg(long, value_name = "UID|NUMBER")]
+    pub series: Option<String>,
 }
 
 impl LookArgs {
@@ -92,6 +96,7 @@ impl LookArgs {
             culling: self.culling.is_on(),
             time: self.time,
             space: self.space,
+            series: self.series.clone(),
         }
     }
 
