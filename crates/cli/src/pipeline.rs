@@ -8,7 +8,7 @@ use clap::{Args, ValueEnum};
 use sortfirst::prepare::default_camera;
 use sortfirst::volume::Space;
 use sortfirst::{PrepareOptions, DEFAULT_BRICK_SIZE};
-use sortfirst_render::{RenderParams, Shading};
+use sortfirst_render::{Clip, RenderParams, Shading};
 use sortfirst_scene::{Camera, TransferFunction};
 use std::path::Path;
 
@@ -77,6 +77,14 @@ pub struct LookArgs {
     /// axis-aligned grid (origin + index × spacing) whatever its orientation.
     #[arg(long, value_enum, default_value = "world")]
     pub space: Space,
+    /// Crop box X0,X1,Y0,Y1,Z0,Z1: fractions (0 to 1) of the volume's extent along each of
+    /// its index axes; only samples inside are shown (ray casting: not with --shadows).
+    #[arg(long, value_parser = parse_crop, value_name = "X0,X1,Y0,Y1,Z0,Z1")]
+    pub crop: Option<[[f32; 3]; 2]>,
+    /// Clip plane PX,PY,PZ,NX,NY,NZ: a point and a normal (in --space); the side the normal
+    /// points to is shown (ray casting: not with --shadows).
+    #[arg(long, value_parser = parse_plane, value_name = "PX,PY,PZ,NX,NY,NZ")]
+    pub clip_plane: Option<[[f32; 3]; 2]>,
     /// Which series of a DICOM directory or DICOMDIR to render: its SeriesInstanceUID or
     /// SeriesNumber (`sortfirst info` lists them).
     #[arg(long, value_name = "UID|NUMBER")]
@@ -105,6 +113,7 @@ impl LookArgs {
             ert_threshold: self.ert,
             shading: self.shade.then(Shading::default),
             background: self.background,
+            clip: Clip { crop: self.crop, plane: self.clip_plane },
             ..RenderParams::default()
         }
     }
@@ -129,6 +138,31 @@ pub fn parse_ert(s: &str) -> Result<f32, String> {
         Ok(v) if v > 0.0 && v <= 1.0 => Ok(v),
         _ => Err(format!("`{s}`: expected an opacity in (0, 1], e.g. 0.99 (1 disables early ray termination)")),
     }
+}
+
+/// Six comma-separated numbers.
+fn six(s: &str) -> Result<[f32; 6], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f32>().map_err(|_| format!("`{p}` is not a number")))
+        .collect::<Result<_, _>>()?;
+    v.try_into().map_err(|v: Vec<f32>| format!("`{s}`: expected six numbers, found {}", v.len()))
+}
+
+/// `--crop X0,X1,Y0,Y1,Z0,Z1`, checked as the renderer checks it.
+pub fn parse_crop(s: &str) -> Result<[[f32; 3]; 2], String> {
+    let [x0, x1, y0, y1, z0, z1] = six(s)?;
+    let crop = [[x0, y0, z0], [x1, y1, z1]];
+    Clip { crop: Some(crop), plane: None }.check()?;
+    Ok(crop)
+}
+
+/// `--clip-plane PX,PY,PZ,NX,NY,NZ`, checked as the renderer checks it.
+pub fn parse_plane(s: &str) -> Result<[[f32; 3]; 2], String> {
+    let [px, py, pz, nx, ny, nz] = six(s)?;
+    let plane = [[px, py, pz], [nx, ny, nz]];
+    Clip { crop: None, plane: Some(plane) }.check()?;
+    Ok(plane)
 }
 
 pub fn parse_rgb(s: &str) -> Result<[f32; 3], String> {

@@ -372,3 +372,43 @@ fn a_mirrored_nrrd_renders_the_world_by_default_and_its_grid_with_space_index() 
     let p = std::fs::read_to_string(path("p.json")).unwrap();
     assert!(p.contains("-11.5") || p.contains("-9.5"), "the focal point is the world box's centre: {p:.300}");
 }
+
+#[test]
+fn a_crop_box_and_a_clip_plane_render_the_same_on_units_and_are_refused_for_shadows() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    run_ok(&["generate", "shepp-logan", "--dims", "32,30,28", "-o", &path("v.nrrd")]);
+    let vol = path("v.nrrd");
+    let render = |extra: &[&str], out: &str| {
+        let mut args = vec!["render", vol.as_str(), "--tf", "ct-bone", "--size", "56x44", "-o", out];
+        args.extend_from_slice(extra);
+        run_ok(&args);
+        png_pixels(Path::new(out)).2
+    };
+    let clip = ["--crop", "0,0.6,0.1,1,0,1", "--clip-plane", "15,14,13,0.2,-1,0.3"];
+    let one = render(&clip, &path("one.png"));
+    assert_ne!(one, render(&[], &path("plain.png")), "the clip cuts the picture");
+    let units: Vec<&str> = clip.iter().copied().chain(["--units", "3"]).collect();
+    assert_eq!(render(&units, &path("three.png")), one, "3 sort-first units");
+    let out = sortfirst()
+        .args([
+            "render",
+            &path("v.nrrd"),
+            "--tf",
+            "ct-bone",
+            "--shadows",
+            "--crop",
+            "0,0.5,0,1,0,1",
+            "-o",
+            &path("s.png"),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("crop box or clip plane"), "{err}");
+    let out = sortfirst()
+        .args(["render", &path("v.nrrd"), "--tf", "ct-bone", "--crop", "0.5,0.4,0,1,0,1", "-o", &path("b.png")])
+        .output()
+        .unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("low < high"));
+}

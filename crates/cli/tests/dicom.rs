@@ -61,7 +61,19 @@ fn a_dicom_series_renders_as_its_samples_in_nrrd_and_info_lists_series() {
     };
     let want = render(&p("ct.nrrd"), &[], &p("nrrd.png"));
     assert!(want.iter().any(|&c| c > 0), "the image shows the volume");
-    assert_eq!(render(&p("ct"), &[], &p("dicom.png")), want);
+    // On its grid (index space) the series is its samples.
+    assert_eq!(render(&p("ct"), &["--space", "index"], &p("dicom.png")), want);
+    // In world space it lies where its positions and orientation put it: as the same samples
+    // in a NRRD given the series' affine.
+    let affine = formats::read_header(dir.path().join("ct").as_path()).unwrap().affine.expect("the series' affine");
+    let placed =
+        Volume::new(&VolumeHeader { affine: Some(affine), ..header.clone() }, VoxelData::I16(ct.samples.clone()))
+            .unwrap();
+    formats::write_volume(dir.path().join("placed.nrrd").as_path(), &placed).unwrap();
+    let world = render(&p("ct"), &[], &p("world.png"));
+    let placed = render(&p("placed.nrrd"), &[], &p("placed.png"));
+    let d = world.iter().zip(&placed).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
+    assert!(d <= 1, "world space: the series differs from its NRRD by {d}/255");
 
     let info = run_ok(&["info", &p("ct")]);
     assert!(info.contains("series 2 (1.2.3.501)") && info.contains("32 slices of 36×40"), "{info}");
@@ -73,7 +85,7 @@ fn a_dicom_series_renders_as_its_samples_in_nrrd_and_info_lists_series() {
     let out = sortfirst().args(["render", &p("ct"), "--tf", "cloud", "-o", &p("x.png")]).output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && stderr.contains("2 series") && stderr.contains("1.2.3.502"), "{stderr}");
-    assert_eq!(render(&p("ct"), &["--series", "2"], &p("picked.png")), want);
+    assert_eq!(render(&p("ct"), &["--series", "2", "--space", "index"], &p("picked.png")), want);
     let info = run_ok(&["info", &p("ct"), "--series", "1.2.3.501"]);
     assert!(info.contains("dims"), "{info}");
     run_ok(&["convert", &p("ct"), "--series", "9", "-o", &p("nine.nii")]);

@@ -45,6 +45,12 @@ pub struct RenderRequest {
     /// Colour behind the volume, r, g, b in [0, 1].
     #[serde(default)]
     pub background: [f32; 3],
+    /// Crop box `[lo, hi]` as fractions of the volume's extent along its index axes.
+    #[serde(default)]
+    pub crop: Option<[[f32; 3]; 2]>,
+    /// Clip plane `[point, normal]` in world space; the side the normal points to is shown.
+    #[serde(default)]
+    pub clip_plane: Option<[[f32; 3]; 2]>,
 }
 
 /// A transfer function: a built-in preset by name, or a ParaView preset (one object, or a
@@ -176,6 +182,7 @@ pub fn check_request(r: &RenderRequest) -> Result<(), String> {
     if r.background.iter().any(|c| !(0.0..=1.0).contains(c)) {
         return Err(format!("background {:?}: each channel in [0, 1]", r.background));
     }
+    sortfirst::render::Clip { crop: r.crop, plane: r.clip_plane }.check()?;
     if r.tf.preset.is_some() == r.tf.paraview.is_some() {
         return Err("tf: give one of `preset` (a built-in name) or `paraview` (a preset object)".into());
     }

@@ -4,6 +4,7 @@
 //! A view that closes leaves the hub; a frame finished for it afterwards goes nowhere.
 
 use crate::protocol::{encode_frame, FrameHeader, Quality, RenderRequest, UnitReport};
+use sortfirst::render::Clip;
 use sortfirst::{encode_png_rgb, rgb_of, Frame, RenderParams, Renderer, Report, Shading, TransferFunction};
 use std::collections::{BTreeMap, HashMap};
 use std::sync::{Condvar, Mutex};
@@ -144,6 +145,7 @@ impl Engine {
         let params = RenderParams {
             shading: r.shade.then(Shading::default),
             background: r.background,
+            clip: Clip { crop: r.crop, plane: r.clip_plane },
             ..self.renderer.options().params
         };
         self.renderer.set_params(params);

@@ -219,3 +219,26 @@ async fn a_paraview_preset_and_a_window_from_the_page_are_rendered() {
     let want = Renderer::from_volume(&volume(), tf, Options::default()).unwrap().render(&camera, 80, 64).unwrap();
     assert_eq!(windowed, encode_png_rgb(80, 64, &want.to_rgb8()).unwrap());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_crop_box_and_clip_plane_from_the_page_are_the_librarys() {
+    let v = viewer(2).await;
+    let (mut ws, _) = connect(&v).await;
+    let camera = default_camera();
+    let crop = [[0.0f32, 0.2, 0.0], [0.6, 1.0, 1.0]];
+    let plane = [[32.0f32, 30.0, 28.0], [0.3, 0.8, -0.5]];
+    let r = serde_json::json!({"type": "render", "seq": 1, "camera": camera, "width": 72, "height": 60,
+        "tf": {"preset": "ct-bone"}, "crop": crop, "clip_plane": plane});
+    ws.send(Message::Text(r.to_string().into())).await.unwrap();
+    let (_, png) = next_frame(&mut ws).await;
+    let mut o = Options::default();
+    o.params.clip = sortfirst::render::Clip { crop: Some(crop), plane: Some(plane) };
+    let want = Renderer::from_volume(&volume(), tf(), o).unwrap().render(&camera, 72, 60).unwrap();
+    assert_eq!(png, encode_png_rgb(72, 60, &want.to_rgb8()).unwrap());
+    let plain = Renderer::from_volume(&volume(), tf(), Options::default()).unwrap().render(&camera, 72, 60).unwrap();
+    assert_ne!(want, plain, "the clip cuts the picture");
+    let bad = serde_json::json!({"type": "render", "seq": 2, "camera": camera, "width": 72, "height": 60,
+        "tf": {"preset": "ct-bone"}, "crop": [[0.5, 0, 0], [0.4, 1, 1]]});
+    ws.send(Message::Text(bad.to_string().into())).await.unwrap();
+    assert!(next_text(&mut ws).await["message"].as_str().unwrap().contains("crop"));
+}

@@ -14,7 +14,7 @@
   const state = {
     camera: null, defaultCamera: null, presets: [], tf: { preset: "grey-ramp" }, presetObject: null,
     shade: false, partition: false, seq: 0, interacting: false, stillTimer: 0, inFlight: false,
-    queued: false, lastStill: null, lastUnits: [], lastSize: [1, 1], histogram: null, window: null,
+    queued: false, crop: [[0, 0, 0], [1, 1, 1]], clip: null, lastStill: null, lastUnits: [], lastSize: [1, 1], histogram: null, window: null,
   };
   // The page's state for tests: frames drawn, the last one, the camera, and whether the view
   // has settled (the still of the newest request drawn, nothing pending).
@@ -138,7 +138,7 @@
     writeHash();
     ws.send(JSON.stringify({
       type: "render", seq: state.seq, camera: state.camera, width: view.width, height: view.height,
-      interacting, tf: tfRequest(), shade: state.shade,
+      interacting, tf: tfRequest(), shade: state.shade, crop: cropRequest(), clip_plane: state.clip ? clipPlane() : null,
     }));
   }
   function input() {
@@ -195,6 +195,36 @@
     dolly(state.camera, Math.pow(1.1, -e.deltaY / 100));
     input();
   }, { passive: false });
+
+  // ---- crop box (fractions of the index extent, per axis) and a clip plane through the focal
+  // point (moved by `depth` along the view direction), facing away from the camera
+  const cropDiv = $("crop");
+  ["x", "y", "z"].forEach((axis, a) => {
+    const row = document.createElement("label");
+    row.textContent = axis;
+    for (const end of [0, 1]) {
+      const r = document.createElement("input");
+      Object.assign(r, { type: "range", min: 0, max: 1, step: 0.01, value: end, id: `crop${axis}${end}` });
+      r.oninput = () => {
+        const v = parseFloat(r.value);
+        state.crop[end][a] = end === 0 ? Math.min(v, state.crop[1][a] - 0.01) : Math.max(v, state.crop[0][a] + 0.01);
+        input();
+      };
+      row.appendChild(r);
+    }
+    cropDiv.appendChild(row);
+  });
+  function cropRequest() {
+    const [lo, hi] = state.crop;
+    return lo.every((v) => v <= 0) && hi.every((v) => v >= 1) ? null : state.crop;
+  }
+  function clipPlane() {
+    const b = basis(state.camera);
+    const depth = parseFloat($("clipDepth").value) * b.d * 0.5;
+    return [add(state.camera.focal_point, mul(b.f, depth)), b.f];
+  }
+  $("clip").onchange = (e) => { state.clip = e.target.checked; request(false); };
+  $("clipDepth").oninput = () => { if (state.clip) input(); };
 
   // ---- controls
   $("reset").onclick = () => { state.camera = structuredClone(state.defaultCamera); state.window = null; drawHistogram(); request(false); };

@@ -143,6 +143,16 @@ def test_the_page_shows_the_still_of_render_and_interacts(browser, phantom, tmp_
         settle(page)
         assert page.evaluate("document.getElementById('preset').value") == "__file"
         assert screenshot_bytes(page) != before
+
+        # The crop box and the clip plane cut the picture.
+        before = screenshot_bytes(page)
+        page.locator("#cropx1").fill("0.5")
+        settle(page)
+        cropped = screenshot_bytes(page)
+        assert cropped != before
+        page.check("#clip")
+        settle(page)
+        assert screenshot_bytes(page) != cropped
         assert page.evaluate("window.sortfirstViewer.errors") == []
     finally:
         v.close()
