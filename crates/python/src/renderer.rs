@@ -157,7 +157,15 @@ impl PyRenderer {
         };
         let params = render_params(shade, ert, background)?;
         let options = Options {
-            prepare: PrepareOptions { brick_size, sample_distance, unit_distance, culling, time: None, series: None, space },
+            prepare: PrepareOptions {
+                brick_size,
+                sample_distance,
+                unit_distance,
+                culling,
+                time: None,
+                series: None,
+                space,
+            },
             distribution,
             units: Units::new(backend, units),
             params,

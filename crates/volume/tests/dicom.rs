@@ -52,8 +52,8 @@ fn ct_series_reads_sorted_by_position_with_scale_and_affine() {
     let lps_origin = [40.0, 12.5, 90.0];
     for r in 0..3 {
         let flip = if r < 2 { -1.0 } else { 1.0 };
-        for c in 0..3 {
-            assert!((a.linear[r][c] - flip * lps_linear[r][c]).abs() < 1e-6, "{a:?}");
+        for (got, want) in a.linear[r].iter().zip(lps_linear[r]) {
+            assert!((got - flip * want).abs() < 1e-6, "{a:?}");
         }
         assert!((a.translation[r] - flip * lps_origin[r]).abs() < 1e-9, "{a:?}");
     }
