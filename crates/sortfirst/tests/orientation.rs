@@ -66,20 +66,25 @@ fn max_diff(a: &RgbaImage, b: &RgbaImage) -> u8 {
     a.pixels.iter().zip(&b.pixels).map(|(x, y)| x.abs_diff(*y)).max().unwrap()
 }
 
-fn camera() -> Camera {
-    Renderer::from_volume(&plain(), tf(), Options::default()).unwrap().default_camera()
-}
-
-#[test]
-fn a_volume_stored_mirrored_with_a_mirroring_affine_renders_the_same_world() {
+/// The plain volume stored mirrored along x, with the affine that puts it back: the same world.
+fn mirrored() -> Volume {
     let [nx, _, _] = DIMS;
     let sx = f64::from(SPACING[0]);
     let affine = Affine {
         linear: [[-sx, 0.0, 0.0], [0.0, f64::from(SPACING[1]), 0.0], [0.0, 0.0, f64::from(SPACING[2])]],
         translation: [(nx - 1) as f64 * sx, 0.0, 0.0],
     };
-    assert_eq!(affine.orientation().code, "LAS");
-    let flipped = volume(DIMS, SPACING, Some(affine), |i, j, k| field([(nx - 1 - i) as f64, j as f64, k as f64]));
+    volume(DIMS, SPACING, Some(affine), |i, j, k| field([(nx - 1 - i) as f64, j as f64, k as f64]))
+}
+
+fn camera() -> Camera {
+    Renderer::from_volume(&plain(), tf(), Options::default()).unwrap().default_camera()
+}
+
+#[test]
+fn a_volume_stored_mirrored_with_a_mirroring_affine_renders_the_same_world() {
+    let flipped = mirrored();
+    assert_eq!(flipped.affine().unwrap().orientation().code, "LAS");
     let cam = camera();
     let want = render(&plain(), &cam, Space::World);
     assert!(want.pixels.chunks(4).filter(|p| p[3] > 0).count() > 300, "the blobs are in view");
@@ -288,13 +293,7 @@ fn sort_last_and_shadows_see_the_world_too() {
     let got = Renderer::from_volume(&vol, tf(), sl).unwrap().render(&cam, 50, 40).unwrap();
     assert!(max_diff(&got, &want) <= 1, "sort-last differs by {}/255", max_diff(&got, &want));
     // A light given in world space lights the mirrored storage as it lights the plain one.
-    let [nx, _, _] = DIMS;
-    let sx = f64::from(SPACING[0]);
-    let mirror = Affine {
-        linear: [[-sx, 0.0, 0.0], [0.0, f64::from(SPACING[1]), 0.0], [0.0, 0.0, f64::from(SPACING[2])]],
-        translation: [(nx - 1) as f64 * sx, 0.0, 0.0],
-    };
-    let flipped = volume(DIMS, SPACING, Some(mirror), |i, j, k| field([(nx - 1 - i) as f64, j as f64, k as f64]));
+    let flipped = mirrored();
     let lit = |vol: &Volume| {
         let mut o = options(Space::World);
         let light = Some(LightKind::Directional { dir: [1.0, 0.3, -0.5] });
@@ -405,13 +404,7 @@ fn a_world_clip_plane_and_a_crop_box_keep_every_invariant() {
         o.params.clip = sortfirst::render::Clip { crop: None, ..clip };
         o
     };
-    let [nx, _, _] = DIMS;
-    let sx = f64::from(SPACING[0]);
-    let mirror = Affine {
-        linear: [[-sx, 0.0, 0.0], [0.0, f64::from(SPACING[1]), 0.0], [0.0, 0.0, f64::from(SPACING[2])]],
-        translation: [(nx - 1) as f64 * sx, 0.0, 0.0],
-    };
-    let flipped = volume(DIMS, SPACING, Some(mirror), |i, j, k| field([(nx - 1 - i) as f64, j as f64, k as f64]));
+    let flipped = mirrored();
     let plain_cut =
         Renderer::from_volume(&plain(), tf(), plane_only(options(Space::World))).unwrap().render(&cam, 64, 52).unwrap();
     let mirrored_cut =

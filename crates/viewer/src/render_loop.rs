@@ -5,6 +5,7 @@
 
 use crate::protocol::{encode_frame, FrameHeader, Quality, RenderRequest, UnitReport};
 use sortfirst::render::Clip;
+use sortfirst::volume::error::chain;
 use sortfirst::{encode_png_rgb, rgb_of, Frame, RenderParams, Renderer, Report, Shading, TransferFunction};
 use std::collections::{BTreeMap, HashMap};
 use std::sync::{Condvar, Mutex};
@@ -159,7 +160,7 @@ impl Engine {
                 rendered = Some(f);
                 Ok(())
             })
-            .map_err(|e| error_chain(&e))?;
+            .map_err(|e| chain(&e))?;
         let frame = rendered.ok_or("the units returned no frame")?;
         let render_ms = t.elapsed().as_secs_f64() * 1e3;
         let t = Instant::now();
@@ -211,14 +212,14 @@ impl Engine {
             }
             (None, Some(json)) => {
                 TransferFunction::from_json_str(&json.to_string(), None, std::path::Path::new("the page's preset"))
-                    .map_err(|e| error_chain(&e))?
+                    .map_err(|e| chain(&e))?
             }
             (None, None) => return Err("tf: no preset given".into()),
         };
         if let Some([lo, hi]) = r.tf.window {
             tf = tf.rescaled(tf.x_range(), (lo, hi));
         }
-        self.renderer.set_transfer_function(tf).map_err(|e| error_chain(&e))?;
+        self.renderer.set_transfer_function(tf).map_err(|e| chain(&e))?;
         self.tf_key = Some(key);
         Ok(())
     }
@@ -257,16 +258,4 @@ fn unit_reports(report: &Report, w: usize, h: usize) -> Vec<UnitReport> {
         }],
         _ => Vec::new(),
     }
-}
-
-/// An error and its causes, one line.
-pub fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut text = e.to_string();
-    let mut source = e.source();
-    while let Some(s) = source {
-        text.push_str(": ");
-        text.push_str(&s.to_string());
-        source = s.source();
-    }
-    text
 }

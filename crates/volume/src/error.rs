@@ -53,3 +53,16 @@ impl VolumeError {
         Self::BadField { path: path.into(), field: field.into(), message: message.into() }
     }
 }
+
+/// An error and its causes as one line, `outer: cause: cause`, for messages that carry a
+/// foreign error whole (a DICOM parser's, a renderer's to a web page).
+pub fn chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        source = s.source();
+    }
+    text
+}

@@ -146,13 +146,7 @@ fn directory_files(dir: &Path) -> Result<Vec<PathBuf>, VolumeError> {
 }
 
 fn open_error(path: &Path, e: impl std::error::Error) -> VolumeError {
-    let mut message = e.to_string();
-    let mut source = e.source();
-    while let Some(s) = source {
-        message.push_str(": ");
-        message.push_str(&s.to_string());
-        source = s.source();
-    }
+    let message = crate::error::chain(&e);
     VolumeError::Unsupported { path: path.to_path_buf(), message: format!("not a readable DICOM file: {message}") }
 }
 
