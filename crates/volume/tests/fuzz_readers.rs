@@ -402,9 +402,6 @@ fn fuzz_raw_json() {
 }
 
 #[test]
-#[ignore = "dicom-parser 0.10 (read_value_strs) allocates a string element's length as the header \
-            says before reading it: a corrupt length of ~1 GiB aborts under the capped allocator; \
-            run with --ignored once that is fixed upstream or the lengths are pre-checked here"]
 fn fuzz_dicom() {
     static SEEDS: OnceLock<Vec<Seed>> = OnceLock::new();
     target("dicom", &SEEDS, dicom_seeds, false);

@@ -23,10 +23,11 @@
 //! values' meaning). Transfer syntaxes read: implicit and explicit VR little endian, explicit VR
 //! big endian, RLE Lossless, baseline JPEG (8-bit); any other is refused naming it.
 //!
-//! Known limit: the crate's invariant (no input allocates beyond the memory limit) holds for the
-//! volume this reader allocates, but dicom-parser 0.10 allocates a text element's declared
-//! length before reading it, so a corrupt length costs up to 4 GiB of transient memory before
-//! the read fails (the DICOM fuzz target in `tests/fuzz_readers.rs` waits on that, ignored).
+//! Corrupt files: dicom-rs reserves the lengths a file declares before reading them, so every
+//! element's declared length is first checked against the bytes the file has left
+//! (`dicom_lengths`), and RLE pixel data is decoded here with every length checked (its
+//! adapter in dicom-rs trusts the header). The DICOM fuzz target in `tests/fuzz_readers.rs`
+//! mutates series in every syntax read here but JPEG.
 
 use crate::affine::Affine;
 use crate::error::VolumeError;
@@ -150,7 +151,18 @@ fn open_error(path: &Path, e: impl std::error::Error) -> VolumeError {
     VolumeError::Unsupported { path: path.to_path_buf(), message: format!("not a readable DICOM file: {message}") }
 }
 
+/// Checks the declared lengths of every element of the file at `path` against its size
+/// ([`super::dicom_lengths`]) before dicom-rs, which reserves them, parses it.
+fn check_lengths(path: &Path) -> Result<(), VolumeError> {
+    let bytes = std::fs::read(path).map_err(|e| VolumeError::io(path, e))?;
+    super::dicom_lengths::check(&bytes).map_err(|m| VolumeError::Unsupported {
+        path: path.to_path_buf(),
+        message: format!("not a readable DICOM file: {m}"),
+    })
+}
+
 fn open_header(path: &Path) -> Result<DefaultDicomObject, VolumeError> {
+    check_lengths(path)?;
     OpenFileOptions::new().read_until(tags::PIXEL_DATA).open_file(path).map_err(|e| open_error(path, e))
 }
 
@@ -643,10 +655,79 @@ pub(crate) fn read_volume(path: &Path, choice: Option<&str>) -> Result<Volume, V
     Volume::new(&header, data)
 }
 
+/// The RLE Lossless transfer syntax.
+const RLE_LOSSLESS: &str = "1.2.840.10008.1.2.5";
+
+/// One frame of RLE Lossless pixel data (PS3.5 Annex G) as little-endian samples of `width`
+/// bytes each, `pixels` of them: the first fragment's 64-byte header (1 to 15 segments,
+/// increasing offsets within the fragment), one PackBits segment per byte of a sample, most
+/// significant first. Decoded here, every length checked, rather than by dicom-rs's adapter,
+/// which reserves what the header says and indexes past a short segment.
+fn decode_rle<I, P: AsRef<[u8]>>(value: &Value<I, P>, pixels: usize, width: usize) -> Result<Vec<u8>, String> {
+    let Value::PixelSequence(seq) = value else { return Err("RLE pixel data that is not encapsulated".into()) };
+    let fragment: &[u8] = seq.fragments().first().ok_or("RLE pixel data without a fragment")?.as_ref();
+    let word = |i: usize| fragment.get(4 * i..4 * i + 4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+    let short = || format!("an RLE fragment of {} bytes, shorter than its 64-byte header", fragment.len());
+    let segments = word(0).ok_or_else(short)? as usize;
+    if segments != width {
+        return Err(format!("the RLE header declares {segments} segments; {width}-byte samples need {width}"));
+    }
+    let mut offsets =
+        (1..=segments).map(|i| word(i).map(|o| o as usize).ok_or_else(short)).collect::<Result<Vec<_>, _>>()?;
+    offsets.push(fragment.len());
+    let mut out = vec![0u8; pixels * width];
+    for s in 0..segments {
+        let (start, end) = (offsets[s], offsets[s + 1]);
+        if start < 64 || start > end || end > fragment.len() {
+            return Err(format!(
+                "RLE segment {} spans bytes {start}..{end} of a {}-byte fragment",
+                s + 1,
+                fragment.len()
+            ));
+        }
+        let plane = packbits(&fragment[start..end], pixels).map_err(|m| format!("RLE segment {}: {m}", s + 1))?;
+        // Segment 0 holds the most significant byte; the output is little endian.
+        let byte = width - 1 - s;
+        for (i, v) in plane.into_iter().enumerate() {
+            out[i * width + byte] = v;
+        }
+    }
+    Ok(out)
+}
+
+/// PackBits-decodes `data` into exactly `n` bytes (what follows is padding).
+fn packbits(data: &[u8], n: usize) -> Result<Vec<u8>, String> {
+    let mut out = Vec::with_capacity(n);
+    let mut i = 0;
+    while out.len() < n {
+        let &h = data.get(i).ok_or_else(|| format!("ends after {} of {n} bytes", out.len()))?;
+        i += 1;
+        match h as i8 {
+            0..=127 => {
+                let count = h as usize + 1;
+                let run = data.get(i..i + count).ok_or_else(|| format!("a literal run of {count} past its end"))?;
+                out.extend_from_slice(run);
+                i += count;
+            }
+            -127..=-1 => {
+                let &v = data.get(i).ok_or("a repeat run past its end")?;
+                out.extend(std::iter::repeat_n(v, (1 - isize::from(h as i8)) as usize));
+                i += 1;
+            }
+            -128 => {}
+        }
+    }
+    if out.len() > n {
+        return Err(format!("decodes to more than the {n} bytes of the frame"));
+    }
+    Ok(out)
+}
+
 /// The samples of one slice file as little-endian bytes (`bytes` of them), sign-extended from
 /// `BitsStored` for signed samples.
 fn decode(slice: &Slice, bytes: usize) -> Result<Vec<u8>, VolumeError> {
     let path = &slice.path;
+    check_lengths(path)?;
     let obj = OpenFileOptions::new().open_file(path).map_err(|e| open_error(path, e))?;
     let field = tag_name("PixelData", tags::PIXEL_DATA);
     let syntax = obj.meta().transfer_syntax().trim_end_matches(['\0', ' ']).to_string();
@@ -667,6 +748,10 @@ fn decode(slice: &Slice, bytes: usize) -> Result<Vec<u8>, VolumeError> {
                 ))
             }
         },
+        _ if syntax == RLE_LOSSLESS => {
+            let width = slice.scalar_type.size_bytes();
+            decode_rle(element.value(), bytes / width, width).map_err(|m| VolumeError::field(path, &field, m))?
+        }
         _ => {
             let reader = TransferSyntaxRegistry.get(&syntax).and_then(|ts| match ts.codec() {
                 Codec::EncapsulatedPixelData(Some(reader), _) => Some(reader),
@@ -706,4 +791,25 @@ fn decode(slice: &Slice, bytes: usize) -> Result<Vec<u8>, VolumeError> {
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod rle_tests {
+    use super::packbits;
+
+    #[test]
+    fn packbits_decodes_literal_and_repeat_runs_and_refuses_short_data() {
+        // Apple's PackBits example (Technical Note TN1023).
+        let packed = [0xFE, 0xAA, 0x02, 0x80, 0x00, 0x2A, 0xFD, 0xAA, 0x03, 0x80, 0x00, 0x2A, 0x22, 0xF7, 0xAA];
+        let mut want = vec![0xAA; 3];
+        want.extend_from_slice(&[0x80, 0x00, 0x2A]);
+        want.extend_from_slice(&[0xAA; 4]);
+        want.extend_from_slice(&[0x80, 0x00, 0x2A, 0x22]);
+        want.extend_from_slice(&[0xAA; 10]);
+        assert_eq!(packbits(&packed, want.len()).unwrap(), want);
+        assert!(packbits(&packed, want.len() + 1).unwrap_err().contains("ends after"));
+        assert!(packbits(&packed[..4], 6).is_err());
+        // A repeat run that overshoots the frame is refused.
+        assert!(packbits(&[0x81, 7], 10).unwrap_err().contains("more than"));
+    }
 }

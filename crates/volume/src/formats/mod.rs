@@ -38,6 +38,7 @@
 //! is written only when it does not exist or belongs to the volume being replaced.
 
 mod dicom;
+mod dicom_lengths;
 mod metaimage;
 mod nifti;
 mod nrrd;
