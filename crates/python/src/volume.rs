@@ -128,11 +128,8 @@ impl PyVolume {
     /// volume's affine puts its corners (RAS), else its grid from the first to the last sample.
     #[getter]
     fn bounds(&self) -> ((f32, f32, f32), (f32, f32, f32)) {
-        let corners = self.header.world_corners();
-        let fold = |pick: fn(f64, f64) -> f64, start: f64| {
-            crate::triple(std::array::from_fn(|a| corners.iter().map(|c| c[a]).fold(start, pick) as f32))
-        };
-        (fold(f64::min, f64::INFINITY), fold(f64::max, f64::NEG_INFINITY))
+        let (lo, hi) = self.header.world_box();
+        (crate::triple(lo.map(|v| v as f32)), crate::triple(hi.map(|v| v as f32)))
     }
 
     /// The samples as a new numpy array of shape `(z, y, x)` (not for a brick store).

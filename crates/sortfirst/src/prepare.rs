@@ -167,18 +167,11 @@ pub fn world_bounds(h: &VolumeHeader, space: Space) -> Result<([f32; 3], [f32; 3
 }
 
 fn bounds_in(h: &VolumeHeader, world: Option<&GridToWorld>) -> ([f32; 3], [f32; 3]) {
-    let grid = (h.origin, std::array::from_fn(|a| h.origin[a] + (h.dims[a] as f32 - 1.0) * h.spacing[a]));
-    let Some(m) = world else { return grid };
-    let corners: Vec<[f64; 3]> = (0..8)
-        .map(|n| {
-            let g: [f64; 3] = std::array::from_fn(|a| f64::from(if n >> a & 1 == 1 { grid.1[a] } else { grid.0[a] }));
-            m.point_to_world(g)
-        })
-        .collect();
-    let fold = |pick: fn(f64, f64) -> f64, start: f64| {
-        std::array::from_fn(|a| corners.iter().map(|c| c[a]).fold(start, pick) as f32)
-    };
-    (fold(f64::min, f64::INFINITY), fold(f64::max, f64::NEG_INFINITY))
+    if world.is_none() {
+        return (h.origin, std::array::from_fn(|a| h.origin[a] + (h.dims[a] as f32 - 1.0) * h.spacing[a]));
+    }
+    let (lo, hi) = h.world_box();
+    (lo.map(|v| v as f32), hi.map(|v| v as f32))
 }
 
 /// The map from the grid space of a volume with header `h` to `space`, when they differ: `None`

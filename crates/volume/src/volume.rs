@@ -74,12 +74,17 @@ impl VolumeHeader {
         self.affine.unwrap_or_else(|| Affine::axis_aligned(self.spacing, self.origin))
     }
 
-    /// The world positions of the eight corner samples.
-    pub fn world_corners(&self) -> [[f64; 3]; 8] {
+    /// The axis-aligned world box that holds every sample: the bounding box of the eight
+    /// corner samples where the affine puts them.
+    pub fn world_box(&self) -> ([f64; 3], [f64; 3]) {
         let a = self.world_affine();
-        std::array::from_fn(|n| {
+        let corners: [[f64; 3]; 8] = std::array::from_fn(|n| {
             a.apply(std::array::from_fn(|axis| if n >> axis & 1 == 1 { self.dims[axis] as f64 - 1.0 } else { 0.0 }))
-        })
+        });
+        let fold = |pick: fn(f64, f64) -> f64, start: f64| {
+            std::array::from_fn(|c| corners.iter().map(|p| p[c]).fold(start, pick))
+        };
+        (fold(f64::min, f64::INFINITY), fold(f64::max, f64::NEG_INFINITY))
     }
 
     /// Bytes the samples take in memory.
@@ -149,7 +154,8 @@ impl VolumeHeader {
         }
         if let Some(a) = &self.affine {
             a.check().map_err(|m| VolumeError::field(path, "orientation", m))?;
-            let reach = self.world_corners().iter().flatten().fold(0f64, |m, v| m.max(v.abs()));
+            let (lo, hi) = self.world_box();
+            let reach = lo.iter().chain(&hi).fold(0f64, |m, v| m.max(v.abs()));
             if reach > f64::from(MAX_COORDINATE) {
                 return Err(VolumeError::field(
                     path,

@@ -37,6 +37,7 @@ use dicom_core::value::{PrimitiveValue, Value};
 use dicom_core::Tag;
 use dicom_dictionary_std::tags;
 use dicom_encoding::transfer_syntax::{Codec, TransferSyntaxIndex};
+use dicom_object::file::ReadPreamble;
 use dicom_object::{DefaultDicomObject, OpenFileOptions};
 use dicom_transfer_syntax_registry::TransferSyntaxRegistry;
 use rayon::prelude::*;
@@ -151,19 +152,22 @@ fn open_error(path: &Path, e: impl std::error::Error) -> VolumeError {
     VolumeError::Unsupported { path: path.to_path_buf(), message: format!("not a readable DICOM file: {message}") }
 }
 
-/// Checks the declared lengths of every element of the file at `path` against its size
-/// ([`super::dicom_lengths`]) before dicom-rs, which reserves them, parses it.
-fn check_lengths(path: &Path) -> Result<(), VolumeError> {
+/// The DICOM object in the file at `path`, up to its pixel data when `header_only`: the file
+/// read once, every element's declared length checked against its size
+/// ([`super::dicom_lengths`]) before dicom-rs, which reserves those lengths, parses the bytes.
+fn open_object(path: &Path, header_only: bool) -> Result<DefaultDicomObject, VolumeError> {
     let bytes = std::fs::read(path).map_err(|e| VolumeError::io(path, e))?;
     super::dicom_lengths::check(&bytes).map_err(|m| VolumeError::Unsupported {
         path: path.to_path_buf(),
         message: format!("not a readable DICOM file: {m}"),
-    })
+    })?;
+    let options = OpenFileOptions::new().read_preamble(ReadPreamble::Always);
+    let options = if header_only { options.read_until(tags::PIXEL_DATA) } else { options };
+    options.from_reader(bytes.as_slice()).map_err(|e| open_error(path, e))
 }
 
 fn open_header(path: &Path) -> Result<DefaultDicomObject, VolumeError> {
-    check_lengths(path)?;
-    OpenFileOptions::new().read_until(tags::PIXEL_DATA).open_file(path).map_err(|e| open_error(path, e))
+    open_object(path, true)
 }
 
 fn is_dicomdir(obj: &DefaultDicomObject) -> bool {
@@ -727,8 +731,7 @@ fn packbits(data: &[u8], n: usize) -> Result<Vec<u8>, String> {
 /// `BitsStored` for signed samples.
 fn decode(slice: &Slice, bytes: usize) -> Result<Vec<u8>, VolumeError> {
     let path = &slice.path;
-    check_lengths(path)?;
-    let obj = OpenFileOptions::new().open_file(path).map_err(|e| open_error(path, e))?;
+    let obj = open_object(path, false)?;
     let field = tag_name("PixelData", tags::PIXEL_DATA);
     let syntax = obj.meta().transfer_syntax().trim_end_matches(['\0', ' ']).to_string();
     let element = obj.get(tags::PIXEL_DATA).ok_or_else(|| VolumeError::field(path, &field, "missing"))?;
