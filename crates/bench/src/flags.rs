@@ -21,6 +21,22 @@ pub fn parse_size(s: &str) -> Result<(usize, usize)> {
 }
 
 /// A `--unit-memory` value: a positive size such as 850MiB or 2GiB.
+/// Three positive dimensions `X,Y,Z`.
+pub fn parse_dims(s: &str) -> Result<[usize; 3], String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    if parts.len() != 3 {
+        return Err(format!("`{s}`: expected three numbers X,Y,Z"));
+    }
+    let mut dims = [0usize; 3];
+    for (d, p) in dims.iter_mut().zip(parts) {
+        *d = p.trim().parse().map_err(|_| format!("`{p}` is not a positive whole number"))?;
+        if *d == 0 {
+            return Err("every dimension must be at least 1".into());
+        }
+    }
+    Ok(dims)
+}
+
 pub fn parse_memory(s: &str) -> Result<u64, String> {
     match sortfirst_volume::memory::parse_bytes(s) {
         Some(b) if b > 0 => Ok(b),

@@ -42,6 +42,7 @@ pub mod render;
 pub mod runs;
 pub mod scaling;
 pub mod shadows;
+pub mod store;
 mod subjects;
 
 pub use subjects::{exploration, exploration_path, BenchTf, UpsampledHead};
@@ -71,6 +72,9 @@ pub enum BenchCommand {
     /// Shadowed rendering on the hybrid partition (Fig. 12), with and without the per-piece
     /// cost term.
     Shadows(shadows::Config),
+    /// The brick store's data path: convert speed, and brick loads from chunk and shell
+    /// against loads assembled from neighbouring chunks, warm and cold page cache.
+    Store(store::Config),
 }
 
 /// Runs one benchmark.
@@ -82,6 +86,7 @@ pub fn run(cmd: &BenchCommand) -> Result<()> {
         BenchCommand::Scaling(c) => scaling::run(c),
         BenchCommand::Culling(c) => culling::run(c),
         BenchCommand::Shadows(c) => shadows::run(c),
+        BenchCommand::Store(c) => store::run(c),
     }
 }
 

@@ -100,12 +100,17 @@ pub struct Config {
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Method {
     SortFirst,
+    /// Sort-first on the whole volume bricked in memory (the `--big` store read as sort-last
+    /// reads it, the units borrowing its bricks): what sort-first from the store is measured
+    /// against.
+    InMemory,
     SortLast(CompositeMethod),
 }
 
 impl Method {
-    const ALL: [Method; 3] = [
+    const ALL: [Method; 4] = [
         Method::SortFirst,
+        Method::InMemory,
         Method::SortLast(CompositeMethod::DirectSend),
         Method::SortLast(CompositeMethod::BinarySwap),
     ];
@@ -113,6 +118,7 @@ impl Method {
     fn name(self) -> String {
         match self {
             Method::SortFirst => "sort-first".into(),
+            Method::InMemory => "sort-first, in memory".into(),
             Method::SortLast(m) => format!("sort-last {m}"),
         }
     }
@@ -383,6 +389,20 @@ pub fn run(args: &Config) -> Result<()> {
                                     .iter()
                                     .map(|r| sort_first_record(r, &nets))
                                     .collect()
+                            }
+                            Method::InMemory => {
+                                // Only where the store's bricks were read into memory.
+                                let SortLastPrep::Own(prep) = sl_prep else { continue };
+                                sort_first_reports(
+                                    prep,
+                                    &view,
+                                    &s.cameras,
+                                    sort_first(args.chunks, None),
+                                    sequential(n),
+                                )?
+                                .iter()
+                                .map(|r| sort_first_record(r, &nets))
+                                .collect()
                             }
                             Method::SortLast(m) => {
                                 let prep = match sl_prep {
@@ -714,7 +734,7 @@ fn plots(md: &Path, rows: &[Row], nets: &[NetworkModel]) -> Result<()> {
     ];
     for m in Method::ALL {
         for (name, pick, sf_only) in stages {
-            let is_sf = m == Method::SortFirst;
+            let is_sf = matches!(m, Method::SortFirst | Method::InMemory);
             if (sf_only && !is_sf) || (name == "composite" && is_sf) {
                 continue;
             }

@@ -222,7 +222,8 @@ fn info_path_and_convert_accept_a_store() {
     run_ok(&["convert", &vol, "-o", &p("s.zarr"), "--brick-size", "8"]);
 
     let info = run_ok(&["info", &p("s.zarr"), "--tf", "cloud"]);
-    assert!(info.contains("40 x 36 x 32") && info.contains("brick store, format 3"), "{info}");
+    assert!(info.contains("40 x 36 x 32") && info.contains("brick store, format 4"), "{info}");
+    assert!(info.contains("levels:      4 (OME-Zarr v0.5 multiscale; coarser: 20x18x16, 10x9x8, 5x5x4)"), "{info}");
     assert!(info.contains("(5 x 5 x 4) of 8 cells"), "{info}");
     let of_file = run_ok(&["info", &vol, "--tf", "cloud", "--brick-size", "8"]);
     assert_eq!(nonempty_counts(&info), nonempty_counts(&of_file), "the masks cull as the bricked file does");
@@ -250,7 +251,7 @@ fn info_path_and_convert_accept_a_store() {
     assert!(!out.status.success() && err.contains("--brick-size applies to a store output"), "{err}");
 }
 
-/// Zeroed masks in zarr.json rendered a black image with exit 0; now the store is refused
+/// Zeroed masks in level 0's zarr.json rendered a black image with exit 0; now the store is refused
 /// with the field and the fix.
 #[test]
 fn a_store_with_zeroed_masks_is_refused() {
@@ -258,7 +259,7 @@ fn a_store_with_zeroed_masks_is_refused() {
     let vol = small_volume(dir.path());
     let store = dir.path().join("z.zarr");
     run_ok(&["convert", &vol, "-o", store.to_str().unwrap(), "--brick-size", "8"]);
-    let file = store.join("zarr.json");
+    let file = store.join("0/zarr.json");
     let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
     for m in v["attributes"]["sortfirst"]["bricks"]["bins"].as_array_mut().unwrap() {
         *m = serde_json::json!("0".repeat(64));

@@ -182,12 +182,16 @@ fn a_brick_store_renders_as_the_volume_in_memory_within_a_small_budget() {
     // Without a budget a store cannot be rendered: the error says what to give.
     let err = run(&source, &s, &cams[..1], 1, Backend::Sequential, None, &FrameOptions::default()).unwrap_err();
     assert!(err.to_string().contains("--unit-memory"), "{err}");
-    // A missing chunk (of the centre brick, which every view needs) fails the frame with an
-    // error naming the brick.
+    // A missing shard (of the centre brick, which every view needs) fails the frame with an
+    // error naming the brick (a store opened after the damage: an open store keeps the shard
+    // files it has read open).
     let c = source.grid().counts().map(|n| n / 2);
-    std::fs::remove_file(path.join(format!("c/{}/{}/{}", c[2], c[1], c[0]))).unwrap();
+    std::fs::remove_file(path.join(format!("0/c/{}/{}/{}", c[2], c[1] / 8, c[0] / 8))).unwrap();
+    let source = VolumeSource::store(Arc::new(BrickStore::open_with_cache(&path, 0).unwrap()));
     let config = CacheConfig::new(Budget::bytes(budget), Policy::Lru);
     let err = run(&source, &s, &cams[..1], 2, Backend::Threads, Some(config), &FrameOptions::default()).unwrap_err();
     let msg = format!("{err:#}");
-    assert!(msg.contains(&format!("brick {}", source.grid().index(c))) || msg.contains(&format!("{c:?}")), "{msg}");
+    // The shard holds a layer of bricks: the first of them loaded is named, with the shard.
+    let key = format!("(key `0/c/{}/{}/{}`), which is missing", c[2], c[1] / 8, c[0] / 8);
+    assert!(msg.contains("needs chunk") && msg.contains(&key), "{msg}");
 }

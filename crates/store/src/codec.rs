@@ -125,3 +125,26 @@ pub(crate) fn zero_fill(t: ScalarType) -> FillValue {
         ScalarType::F32 => FillValue::from(0.0f32),
     }
 }
+
+/// The codec of a sharded array's inner chunks, from its `zarr.json` (`codecs[0]` the sharding
+/// codec, whose `configuration.codecs` are `bytes` then the chain [`Codec::bytes_to_bytes`]
+/// makes); `None` when the chain is not one this crate writes.
+pub(crate) fn inner_codec(array_json: &serde_json::Value) -> Option<Codec> {
+    let sharding = array_json.get("codecs")?.get(0)?;
+    if sharding.get("name")?.as_str()? != "sharding_indexed" {
+        return None;
+    }
+    let names: Vec<&str> = sharding
+        .get("configuration")?
+        .get("codecs")?
+        .as_array()?
+        .iter()
+        .map(|c| c.get("name").and_then(|n| n.as_str()).unwrap_or(""))
+        .collect();
+    match names.as_slice() {
+        ["bytes", "crc32c"] => Some(Codec::None),
+        ["bytes", "zstd", "crc32c"] => Some(Codec::Zstd),
+        ["bytes", "blosc", "crc32c"] => Some(Codec::BloscLz4),
+        _ => None,
+    }
+}

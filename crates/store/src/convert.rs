@@ -1,24 +1,28 @@
-//! Writing a store: a volume (from a file, from memory or from a generator) streamed into a Zarr
-//! v3 array one layer of chunks at a time.
+//! Writing a store: a volume (from a file, from memory or from a generator) streamed into a
+//! multiscale store (format 4), one layer of chunks at a time.
 //!
-//! Layout: shape `[nz, ny, nx]` (Zarr's C order, so `zarr.open(path)[:][k, j, i]` is sample
-//! `(i, j, k)`), the volume's stored type, a regular grid of `brick_size`³ chunks (edge chunks
-//! partial: the samples past the volume are zero), chunk keys `c/z/y/x`, and the codec chain
-//! of [`Codec`]. Chunk `c` holds samples `[c·B, (c+1)·B)`, which brick `c` owns (its owned range
-//! `[c·B, min((c+1)·B, dims−1)]` adds one shared boundary position); a brick's stored region,
-//! one ghost layer wider, reaches into the neighbouring chunks, which [`crate::BrickStore`]
-//! reads too.
+//! Layout (an OME-Zarr v0.5 image, [`crate::ome`]): a root group whose attributes hold `ome`
+//! (the multiscales) and `sortfirst` (format version, level count); level `n` in the array `n`
+//! (shape `[nz, ny, nx]` of that level, Zarr's C order, so `zarr.open_group(path)["0"][k, j, i]`
+//! is sample `(i, j, k)`; its sortfirst attributes hold the level's header, value range and
+//! per-brick masks and ranges, [`crate::metadata`]), sharded with `brick_size`³ inner chunks;
+//! beside them `ghosts/n`, each brick's shell ([`crate::layout`]). Inner chunk `c` holds samples
+//! `[c·B, (c+1)·B)` (edge chunks zero past the volume), which brick `c` owns (its owned range
+//! `[c·B, min((c+1)·B, dims−1)]` adds one shared boundary position); the brick's stored region
+//! is its chunk plus its shell. Level `n + 1` is level `n` halved by the mean of 2×2×2 blocks
+//! ([`crate::pyramid`]), down to about one brick.
 //!
-//! Streaming: the writer takes slabs of `brick_size` whole z-planes (one chunk layer), writes
-//! their chunks and folds every plane into the min/max of each brick whose stored region holds
-//! it. No slab overlap is needed: a plane is seen once and counted towards every brick that
-//! stores it (ghost planes included). The bin masks follow at the end from each brick's min and
-//! max and the volume's range (see [`crate::metadata`] for why that equals the per-cell union),
-//! so memory stays at one slab whatever the volume's size.
+//! Streaming: the writer takes slabs of `brick_size` whole z-planes (one chunk layer) into level
+//! 0's [`LevelWriter`], which keeps the few planes a layer's shells reach past it, folds every
+//! plane into the min/max of each brick whose stored region holds it, writes each finished
+//! layer's shards (its inner chunks encoded in parallel), and feeds the averaged planes to the
+//! next level. The bin masks follow at the end from each brick's min and max and the level's
+//! range (see [`crate::metadata`] for why that equals the per-cell union), so memory stays at a
+//! few planes per level whatever the volume's size.
 //!
-//! Atomicity: the array is written into a temporary directory next to the destination, its
-//! `zarr.json` (the one file that makes it an array, and the one holding the sortfirst
-//! attributes) last, and the directory is renamed into place only then. An error or a panic
+//! Atomicity: the store is written into a temporary directory next to the destination, the
+//! root's `zarr.json` (the one file that makes it a store) last, and the directory is renamed
+//! into place only then. An error or a panic
 //! removes the temporary directory; a killed process leaves it behind under its temporary name
 //! (`.NAME.partial-HOST-PID-N`), without `zarr.json`, so it never looks like a store. The next
 //! convert to the same destination removes such leftovers whose process is gone: written on
@@ -26,17 +30,20 @@
 //! convert of another node is never touched) by a process that no longer exists
 //! (`kill(pid, 0)` fails with `ESRCH`); it reports each one it removes or leaves
 //! ([`StoreSummary::stale_partials`]). Leftovers of other hosts, of older versions (named
-//! `.NAME.partial-PID-N`, no host) and of live processes are left, and reported. zarrs syncs
-//! every file it writes (`fsync`) before returning, and the parent directory is synced after
-//! the rename, so a finished convert survives a power failure too; the per-chunk syncs are
-//! also what bounds the write speed of small chunks.
+//! `.NAME.partial-PID-N`, no host) and of live processes are left, and reported. Every file is
+//! written through zarrs' file system store, which syncs it (`fsync`) before returning, and the
+//! parent directory is synced after the rename, so a finished convert survives a power failure
+//! too; with shards that is a few files per chunk layer, not one per brick.
 
-use crate::codec::{zarr_data_type, zero_fill, Codec, StoreScalar};
+use crate::codec::{Codec, StoreScalar};
 use crate::error::StoreError;
-use crate::metadata::{StoreMetadata, ATTRIBUTE, FORMAT_VERSION};
+use crate::layout::SHARD_BRICKS;
+use crate::level_writer::LevelWriter;
+use crate::metadata::{ATTRIBUTE, FORMAT_VERSION};
 use crate::zarr_input::ZarrInput;
+use crate::{ome, pyramid};
 use rayon::prelude::*;
-use sortfirst_volume::bricks::{BinMapping, ValueRange, DEFAULT_GHOST};
+use sortfirst_volume::bricks::DEFAULT_GHOST;
 use sortfirst_volume::generate::{self, GeneratorKind};
 use sortfirst_volume::output::{temporary_sibling, Temporary};
 use sortfirst_volume::volume::MAX_DIM;
@@ -45,8 +52,8 @@ use std::borrow::Cow;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use zarrs::array::{Array, ArrayBuilder, CodecOptions};
 use zarrs::filesystem::FilesystemStore;
+use zarrs::group::GroupBuilder;
 
 /// What a convert wrote.
 #[derive(Clone, Debug, PartialEq)]
@@ -59,8 +66,8 @@ pub struct StoreSummary {
     /// Bricks per axis and in all.
     pub brick_counts: [usize; 3],
     pub n_bricks: usize,
-    /// Chunks written (one per `brick_size`³ block of samples, edge chunks included).
-    pub n_chunks: usize,
+    /// The dims of every level written, finest first (level 0 is `header.dims`).
+    pub levels: Vec<[usize; 3]>,
     /// The volume's stored minimum and maximum.
     pub value_range: [f32; 2],
     /// Bytes of the samples in memory.
@@ -140,7 +147,7 @@ pub fn convert_volume(
     }))
 }
 
-/// Generates a volume with [`generate::fill_slab`] straight into a store at `out`, one chunk
+/// Generates a volume with [`generate::fill_slab_samples`] straight into a store at `out`, one chunk
 /// layer (`brick_size` z-planes) at a time, so a volume far larger than memory (2048×1024×1878)
 /// never exists whole: memory use is about one slab of f32 values plus one of samples. The
 /// samples equal those of [`generate::generate`] (header: unit spacing, origin 0).
@@ -224,39 +231,39 @@ struct MirroredSource {
 }
 
 impl MirroredSource {
-    /// The generator values of the stored z-planes `z` into `values` (resized), `x` fastest;
-    /// `scratch` holds the generated planes a mirrored slab is copied from.
-    fn fill(&self, z: Range<usize>, values: &mut Vec<f32>, scratch: &mut Vec<f32>) {
+    /// The samples of the stored z-planes `z` into `samples` (resized), `x` fastest; `scratch`
+    /// holds the generated planes a mirrored slab is copied from.
+    fn fill<T: Scalar>(&self, z: Range<usize>, samples: &mut Vec<T>, scratch: &mut Vec<T>) {
         let [nx, ny, nz] = self.dims;
         let plane = nx * ny;
         let Some(axis) = self.mirror else {
-            values.resize(z.len() * plane, 0.0);
-            return generate::fill_slab(self.kind, self.dims, z, values);
+            samples.resize(z.len() * plane, T::default());
+            return generate::fill_slab_samples(self.kind, self.dims, z, samples);
         };
         if axis == MirrorAxis::Z {
-            values.resize(z.len() * plane, 0.0);
+            samples.resize(z.len() * plane, T::default());
             let front = z.start.min(nz)..z.end.min(nz);
-            let (head, tail) = values.split_at_mut(front.len() * plane);
+            let (head, tail) = samples.split_at_mut(front.len() * plane);
             if !front.is_empty() {
-                generate::fill_slab(self.kind, self.dims, front, head);
+                generate::fill_slab_samples(self.kind, self.dims, front, head);
             }
             let back = z.start.max(nz)..z.end.max(nz);
             if !back.is_empty() {
                 // Stored plane back.start + k is generated plane 2nz − 1 − back.start − k.
                 let src = 2 * nz - back.end..2 * nz - back.start;
-                scratch.resize(src.len() * plane, 0.0);
-                generate::fill_slab(self.kind, self.dims, src, scratch);
+                scratch.resize(src.len() * plane, T::default());
+                generate::fill_slab_samples(self.kind, self.dims, src, scratch);
                 for (out, from) in tail.chunks_exact_mut(plane).zip(scratch.chunks_exact(plane).rev()) {
                     out.copy_from_slice(from);
                 }
             }
             return;
         }
-        scratch.resize(z.len() * plane, 0.0);
-        generate::fill_slab(self.kind, self.dims, z.clone(), scratch);
+        scratch.resize(z.len() * plane, T::default());
+        generate::fill_slab_samples(self.kind, self.dims, z.clone(), scratch);
         let [sx, sy, _] = axis.doubled(self.dims);
-        values.resize(z.len() * sx * sy, 0.0);
-        values.par_chunks_exact_mut(sx * sy).zip(scratch.par_chunks_exact(plane)).for_each(|(out, from)| {
+        samples.resize(z.len() * sx * sy, T::default());
+        samples.par_chunks_exact_mut(sx * sy).zip(scratch.par_chunks_exact(plane)).for_each(|(out, from)| {
             for (j, row) in out.chunks_exact_mut(sx).enumerate() {
                 let from_row = &from[j.min(2 * ny - 1 - j) * nx..][..nx];
                 row[..nx].copy_from_slice(from_row);
@@ -278,16 +285,10 @@ fn generated<T: StoreScalar>(
     codec: Codec,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<StoreSummary, StoreError> {
-    let (mut values, mut scratch) = (Vec::new(), Vec::new());
+    let (mut samples, mut scratch) = (Vec::new(), Vec::new());
     write_store::<T>(header, out, brick_size, codec, progress, |z| {
-        source.fill(z, &mut values, &mut scratch);
-        // As generate::generate quantises (its quantize_into is private to the volume crate).
-        let samples = values
-            .par_iter()
-            .with_min_len(4096)
-            .map(|&v| T::from_f32(generate::quantize(v, T::TYPE)))
-            .collect::<Vec<T>>();
-        Ok(Cow::Owned(samples))
+        source.fill(z, &mut samples, &mut scratch);
+        Ok(Cow::Owned(std::mem::take(&mut samples)))
     })
 }
 
@@ -474,7 +475,8 @@ fn temp_dir_for(out: &Path) -> Result<Temporary, StoreError> {
 }
 
 /// The writer behind every convert: slabs of whole z-planes from `slab(z_range)` (exactly the
-/// planes asked for, `x` fastest), one chunk layer each.
+/// planes asked for, `x` fastest), one chunk layer each, pushed into level 0's writer, which
+/// feeds the coarser levels ([`LevelWriter`]).
 fn write_store<'s, T: StoreScalar>(
     header: &VolumeHeader,
     out: &Path,
@@ -493,72 +495,47 @@ fn write_store<'s, T: StoreScalar>(
         message: e.to_string(),
     })?;
     let b = brick_size;
-    let chunk_counts = dims.map(|d| d.div_ceil(b));
     let type_size = T::TYPE.size_bytes();
     let plane = dims[0] * dims[1];
-    // One slab, plus one chunk buffer per thread.
-    let need = (b.min(dims[2]) * plane + b * b * b * rayon::current_num_threads()) * type_size;
+    // The slab, each level's window (B + 3 planes; the levels below take an eighth each), and
+    // one shard buffer per thread.
+    let shard = b * (SHARD_BRICKS * b).pow(2);
+    let need = (b.min(dims[2]) * plane + (b + 3) * plane * 8 / 7 + shard * rayon::current_num_threads()) * type_size;
     memory::check_fits(&format!("a slab of {b} planes of {dims:?} {}", T::TYPE), need as u64)
         .map_err(|e| StoreError::volume(out, "writing slab by slab", e))?;
 
     let stale_partials = remove_stale_partials(out);
     let tmp = temp_dir_for(out)?;
-    let store = FilesystemStore::new(tmp.path()).map_err(|e| StoreError::zarr(tmp.path(), "create the store", e))?;
-    let chain = codec.bytes_to_bytes(type_size).map_err(|m| StoreError::InvalidArgument {
-        path: out.to_path_buf(),
-        argument: "codec",
-        message: m,
-    })?;
-    let shape: Vec<u64> = [dims[2], dims[1], dims[0]].iter().map(|&d| d as u64).collect();
-    let mut array = ArrayBuilder::new(shape, vec![b as u64; 3], zarr_data_type(T::TYPE), zero_fill(T::TYPE))
-        .bytes_to_bytes_codecs(chain)
-        .dimension_names(Some(["z", "y", "x"]))
-        .build(Arc::new(store), "/")
-        .map_err(|e| StoreError::zarr(tmp.path(), "create the array", e))?;
-
-    let [cx, cy, _] = grid.counts();
-    let mut ranges: Vec<ValueRange> = vec![[f32::INFINITY, f32::NEG_INFINITY]; grid.n_bricks()];
-    for cz in 0..chunk_counts[2] {
-        let z = cz * b..((cz + 1) * b).min(dims[2]);
+    let store =
+        Arc::new(FilesystemStore::new(tmp.path()).map_err(|e| StoreError::zarr(tmp.path(), "create the store", e))?);
+    let levels = pyramid::level_count(dims, b);
+    let mut writer = LevelWriter::<T>::new(&store, tmp.path(), header.clone(), b, codec, 0, levels)?;
+    for z0 in (0..dims[2]).step_by(b) {
+        let z = z0..(z0 + b).min(dims[2]);
         let data = slab(z.clone())?;
         assert_eq!(data.len(), z.len() * plane, "slab of planes {z:?}");
-        // Per plane, per brick column: the min/max over the brick's stored x and y ranges.
-        let per_plane: Vec<Vec<ValueRange>> = data.par_chunks(plane).map(|p| column_ranges(p, &grid)).collect();
-        for (dz, cols) in per_plane.iter().enumerate() {
-            let zabs = z.start + dz;
-            for bz in (zabs / b).saturating_sub(1)..=(zabs / b + 1).min(grid.counts()[2] - 1) {
-                let (first, ext) = grid.stored([0, 0, bz]);
-                if zabs < first[2] || zabs >= first[2] + ext[2] {
-                    continue;
-                }
-                let layer = &mut ranges[bz * cx * cy..(bz + 1) * cx * cy];
-                for (r, c) in layer.iter_mut().zip(cols) {
-                    *r = [r[0].min(c[0]), r[1].max(c[1])];
-                }
-            }
-        }
-        write_chunk_layer(&array, tmp.path(), &data, dims, b, cz, &chunk_counts)?;
+        writer.push(&data)?;
         drop(data);
         progress(z.end, dims[2]);
     }
-
-    // Every sample lies in some brick's stored region, so the bricks' ranges give the volume's.
-    let value_range = ranges.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |a, r| [a[0].min(r[0]), a[1].max(r[1])]);
-    let mapping = BinMapping { min: value_range[0], max: value_range[1] };
-    let bins = ranges.iter().map(|r| mapping.bins_spanning(*r)).collect();
-    let meta = StoreMetadata {
-        format_version: FORMAT_VERSION,
-        checksummed: true,
-        header: header.clone(),
-        value_range,
-        brick_size: b,
-        ghost: DEFAULT_GHOST,
-        bins,
-        ranges,
+    let metas = writer.finish()?;
+    let group = |path: &str, attributes: serde_json::Map<String, serde_json::Value>| {
+        GroupBuilder::new()
+            .attributes(attributes)
+            .build(store.clone(), path)
+            .and_then(|g| g.store_metadata().map_err(Into::into))
+            .map_err(|e| StoreError::zarr(tmp.path(), format!("write {path} zarr.json"), e))
     };
-    array.attributes_mut().insert(ATTRIBUTE.to_string(), meta.to_json());
-    array.store_metadata().map_err(|e| StoreError::zarr(tmp.path(), "write zarr.json", e))?;
-    drop(array);
+    group("/ghosts", serde_json::Map::new())?;
+    // The root's zarr.json last: the one file that makes the directory a store.
+    let name = out.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let headers: Vec<VolumeHeader> = metas.iter().map(|m| m.header.clone()).collect();
+    let root = serde_json::Map::from_iter([
+        ("ome".to_string(), ome::multiscales(&name, &headers)),
+        (ATTRIBUTE.to_string(), serde_json::json!({"format_version": FORMAT_VERSION, "levels": levels})),
+    ]);
+    group("/", root)?;
+    drop(store);
     let stored_bytes = dir_bytes(tmp.path())?;
     if out.symlink_metadata().is_ok() {
         return Err(StoreError::Exists { path: out.to_path_buf() });
@@ -576,89 +553,11 @@ fn write_store<'s, T: StoreScalar>(
         codec,
         brick_counts: grid.counts(),
         n_bricks: grid.n_bricks(),
-        n_chunks: chunk_counts.iter().product(),
-        value_range,
+        levels: headers.iter().map(|h| h.dims).collect(),
+        value_range: metas[0].value_range,
         sample_bytes: header.data_bytes(),
         stored_bytes,
         stale_partials,
-    })
-}
-
-/// For one z-plane: per brick column `(bx, by)` (x fastest), the min and max of the plane's
-/// samples inside the brick's stored x and y ranges.
-fn column_ranges<T: Scalar>(p: &[T], grid: &BrickGrid) -> Vec<ValueRange> {
-    let [nx, ny, _] = grid.dims();
-    let [cx, cy, _] = grid.counts();
-    let xs: Vec<Range<usize>> = (0..cx)
-        .map(|bx| {
-            let (f, e) = grid.stored([bx, 0, 0]);
-            f[0]..f[0] + e[0]
-        })
-        .collect();
-    // Per row, per x brick.
-    let mut rows = Vec::with_capacity(ny * cx);
-    for row in p.chunks_exact(nx) {
-        for x in &xs {
-            let s = &row[x.clone()];
-            let (mut lo, mut hi) = (s[0], s[0]);
-            for &v in &s[1..] {
-                if v < lo {
-                    lo = v;
-                }
-                if v > hi {
-                    hi = v;
-                }
-            }
-            rows.push([lo.to_f32(), hi.to_f32()]);
-        }
-    }
-    let mut out = vec![[f32::INFINITY, f32::NEG_INFINITY]; cx * cy];
-    for by in 0..cy {
-        let (f, e) = grid.stored([0, by, 0]);
-        for j in f[1]..f[1] + e[1] {
-            for bx in 0..cx {
-                let (r, c) = (&mut out[bx + cx * by], rows[bx + cx * j]);
-                *r = [r[0].min(c[0]), r[1].max(c[1])];
-            }
-        }
-    }
-    out
-}
-
-/// Encodes and writes the chunks of chunk layer `cz` from `data` (its planes), in parallel.
-/// Edge chunks are padded with zeros past the volume; every chunk is written, even one that is
-/// all fill value, so that a missing chunk always means damage.
-fn write_chunk_layer<T: StoreScalar>(
-    array: &Array<FilesystemStore>,
-    tmp: &Path,
-    data: &[T],
-    dims: [usize; 3],
-    b: usize,
-    cz: usize,
-    chunk_counts: &[usize; 3],
-) -> Result<(), StoreError> {
-    let [nx, ny, _] = dims;
-    let planes = data.len() / (nx * ny);
-    let options = CodecOptions::default().with_store_empty_chunks(true);
-    (0..chunk_counts[0] * chunk_counts[1]).into_par_iter().try_for_each(|i| {
-        let (ccx, ccy) = (i % chunk_counts[0], i / chunk_counts[0]);
-        let mut buf = vec![T::default(); b * b * b];
-        let (x0, y0) = (ccx * b, ccy * b);
-        let w = b.min(nx - x0);
-        for z in 0..planes {
-            for y in 0..b.min(ny - y0) {
-                let s = x0 + nx * ((y0 + y) + ny * z);
-                let d = b * (y + b * z);
-                buf[d..d + w].copy_from_slice(&data[s..s + w]);
-            }
-        }
-        let indices = [cz as u64, ccy as u64, ccx as u64];
-        array.store_chunk_opt(&indices, &buf[..], &options).map_err(|e| StoreError::WriteChunk {
-            path: tmp.to_path_buf(),
-            chunk: [ccx, ccy, cz],
-            key: array.chunk_key(&indices).to_string(),
-            source: Box::new(e),
-        })
     })
 }
 

@@ -1,4 +1,6 @@
-//! The sortfirst metadata of a store: the `"sortfirst"` object in the Zarr array's attributes.
+//! The sortfirst metadata of a store: the `"sortfirst"` object in the attributes of each level's
+//! Zarr array (from version 4, the arrays `0`, `1`, … of a multiscale store, each level with
+//! its own header and masks; before, the store's one array).
 //!
 //! ```json
 //! "sortfirst": {
@@ -9,7 +11,7 @@
 //!   "origin": [ox, oy, oz],
 //!   "value_scale": {"slope": 1.0, "intercept": 0.0},   // data = slope * stored + intercept
 //!   "affine": [[..4], [..4], [..4], [0, 0, 0, 1]],   // version 3, optional: index to world (RAS)
-//!   "value_range": [min, max],       // stored minimum and maximum of the whole volume
+//!   "value_range": [min, max],       // stored minimum and maximum of the whole level
 //!   "brick_size": 32,                // cells per brick and samples per chunk along each axis
 //!   "ghost": 1,                      // ghost layers stored around each brick's owned range
 //!   "n_bins": 256,                   // bins over value_range of the bin masks
@@ -53,6 +55,12 @@
 //! grid (`spacing`, `origin`) is unchanged by it. Versions 1 and 2 (written before it) open
 //! with no affine.
 //!
+//! **Levels.** Version 4 is the multiscale store: the same fields per level array (a coarser
+//! level's header has its own dims, spacing, origin and affine, and `value_range` is its own),
+//! the root group holding `{"format_version": 4, "levels": n}` beside the OME-Zarr metadata.
+//! The fields and the checksum's bytes are those of version 3. A version-4 level is only read
+//! in a multiscale store, an older version only as a store's one array.
+//!
 //! Version 1 stores (written before the checksum) still open: their fields are checked as above
 //! but nothing proves a consistent edit absent, so for them the check that every brick read
 //! ([`crate::BrickStore::read_brick`]) takes only bins its mask holds is what catches a wrong
@@ -70,11 +78,11 @@ use std::path::Path;
 /// The key of the sortfirst object in the array's attributes.
 pub const ATTRIBUTE: &str = "sortfirst";
 
-/// The version of the layout this crate writes: 3, with the volume's affine (when it has one)
-/// and a checksum of the attributes. It reads this version, version 2 (no affine) and version 1
-/// (no affine, no checksum); a store of another version is refused, so a future layout is never
-/// misread.
-pub const FORMAT_VERSION: u64 = 3;
+/// The version of the layout this crate writes: 4, the multiscale store whose levels carry
+/// version 3's fields (the affine when there is one, a checksum of the attributes). It reads
+/// this version and the single-array versions 3, 2 (no affine) and 1 (no affine, no checksum);
+/// a store of another version is refused, so a future layout is never misread.
+pub const FORMAT_VERSION: u64 = 4;
 
 /// The first version with the `affine` field.
 const AFFINE_VERSION: u64 = 3;
@@ -650,7 +658,7 @@ mod tests {
             ("sortfirst.spacing", |v| {
                 v.as_object_mut().unwrap().remove("spacing");
             }),
-            ("sortfirst.format_version", |v| v["format_version"] = json!(4)),
+            ("sortfirst.format_version", |v| v["format_version"] = json!(5)),
             ("sortfirst.format_version", |v| v["format_version"] = json!(0)),
             // Consistent with each other but not with the checksum.
             ("sortfirst.checksum", |v| v["spacing"][1] = json!(0.25)),

@@ -13,6 +13,7 @@
 use crate::codec::{zarr_data_type, zarr_type_name};
 use crate::error::StoreError;
 use crate::metadata::ATTRIBUTE;
+use crate::ome;
 use crate::store::BrickStore;
 use serde_json::Value;
 use sortfirst_volume::volume::MAX_DIM;
@@ -44,10 +45,26 @@ impl ZarrInput {
     /// Opens the array at `path`: as a [`BrickStore`] when its attributes hold the sortfirst
     /// object (whose errors are the store's: a damaged store is never read as a plain array),
     /// else as a [`PlainArray`].
+    ///
+    /// A group is a multiscale store (format 4, with the sortfirst attributes; its level 0 is
+    /// read) or an OME-Zarr image another tool wrote (its finest level, with the spacing and
+    /// origin of its `scale` and `translation`).
     pub fn open(path: &Path) -> Result<Self, StoreError> {
         let meta = read_zarr_json(path)?;
-        if meta.get("attributes").and_then(|a| a.get(ATTRIBUTE)).is_some() {
+        let attrs = meta.get("attributes").and_then(Value::as_object);
+        if attrs.is_some_and(|a| a.contains_key(ATTRIBUTE)) {
             return BrickStore::open(path).map(ZarrInput::Store);
+        }
+        if meta.get("node_type").and_then(Value::as_str) == Some("group") {
+            let Some(attrs) = attrs.filter(|a| a.contains_key("ome")) else {
+                return Err(group_error(path));
+            };
+            let level0 = ome::datasets(path, attrs)?.swap_remove(0);
+            let array_path = path.join(&level0.path);
+            let mut plain = PlainArray::open(&array_path, &read_zarr_json(&array_path)?)?;
+            plain.header.spacing = level0.spacing;
+            plain.header.origin = level0.origin;
+            return Ok(ZarrInput::Plain(plain));
         }
         PlainArray::open(path, &meta).map(ZarrInput::Plain)
     }
@@ -162,8 +179,8 @@ impl PlainArray {
     }
 }
 
-/// The `zarr.json` of the array at `path` as JSON, or an error saying what `path` is instead:
-/// missing, a directory without it (an interrupted convert), a Zarr v2 array, a group.
+/// The `zarr.json` of the array or group at `path` as JSON, or an error saying what `path` is
+/// instead: missing, a directory without it (an interrupted convert), a Zarr v2 array.
 fn read_zarr_json(path: &Path) -> Result<Value, StoreError> {
     let file = path.join("zarr.json");
     if !file.is_file() {
@@ -181,21 +198,19 @@ fn read_zarr_json(path: &Path) -> Result<Value, StoreError> {
         return Err(StoreError::metadata(path, "zarr.json", why));
     }
     let text = std::fs::read_to_string(&file).map_err(|e| StoreError::io(&file, "read", e))?;
-    let meta: Value = serde_json::from_str(&text).map_err(|e| StoreError::zarr(path, "read zarr.json", Box::new(e)))?;
-    if meta.get("node_type").and_then(Value::as_str) == Some("group") {
-        let arrays = child_arrays(path);
-        let hint = if arrays.is_empty() {
-            "it holds no array".to_string()
-        } else {
-            format!("its arrays: {}", arrays.join(", "))
-        };
-        return Err(StoreError::metadata(
-            path,
-            "node_type",
-            format!("a Zarr group, not an array: give the path of one array inside it ({hint})"),
-        ));
-    }
-    Ok(meta)
+    serde_json::from_str(&text).map_err(|e| StoreError::zarr(path, "read zarr.json", Box::new(e)))
+}
+
+/// A group that is neither a store nor an OME-Zarr image: the arrays inside it to choose from.
+fn group_error(path: &Path) -> StoreError {
+    let arrays = child_arrays(path);
+    let hint =
+        if arrays.is_empty() { "it holds no array".to_string() } else { format!("its arrays: {}", arrays.join(", ")) };
+    StoreError::metadata(
+        path,
+        "node_type",
+        format!("a Zarr group, not an array nor an OME-Zarr image: give the path of one array inside it ({hint})"),
+    )
 }
 
 /// The names of the arrays directly inside the group at `path`.

@@ -103,7 +103,7 @@ fn a_killed_convert_leaves_no_valid_store() {
     assert_eq!(left.len(), 1, "{left:?}");
     let name = left[0].file_name().unwrap().to_string_lossy().into_owned();
     assert!(name.starts_with(".vol.zarr.partial-"), "{name}");
-    assert!(left[0].join("c/0/0/0").is_file(), "the first chunk layer was written");
+    assert!(left[0].join("0/c/0/0/0").is_file(), "the first chunk layer was written");
     assert!(!left[0].join("zarr.json").exists());
     assert!(BrickStore::open(&left[0]).is_err());
 

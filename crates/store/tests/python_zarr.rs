@@ -1,7 +1,10 @@
-//! The store is plain Zarr v3: zarr-python reads the samples back (array[k, j, i] == sample
-//! (i, j, k)) and the sortfirst attributes, for every codec.
+//! The store is plain Zarr v3 and an OME-Zarr v0.5 image: ome-zarr-models validates it,
+//! zarr-python reads every level back (level 0's array[k, j, i] == sample (i, j, k); level 1
+//! the rounded mean of 2×2×2 blocks) and the sortfirst attributes, for every codec; an OME-Zarr
+//! image zarr-python writes converts to a store with its spacing and origin.
 //!
-//! Needs python3 with zarr >= 3 and numpy (`pip install "zarr>=3"`), so the tests are
+//! Needs python3 with zarr >= 3, numpy and ome-zarr-models (`pip install "zarr>=3"
+//! ome-zarr-models`), so the tests are
 //! `#[ignore]`d for `cargo test` on a machine with Rust alone and selected by name in CI
 //! (`.ci/run`: `-- --ignored python_zarr`), where they fail, not skip, without zarr: CI cannot
 //! pass while the store is unreadable by other tools.
@@ -14,7 +17,7 @@ use sortfirst_volume::{formats, ScalarType, Volume, VolumeHeader, VoxelData};
 use std::path::Path;
 use std::process::Command;
 
-const INSTALL: &str = r#"pip install "zarr>=3""#;
+const INSTALL: &str = r#"pip install "zarr>=3" ome-zarr-models"#;
 
 const SCRIPT: &str = r#"
 import json, sys
@@ -25,14 +28,32 @@ except ImportError as e:
     sys.exit(f"cannot import zarr ({e}): run: pip install \"zarr>=3\"")
 if int(zarr.__version__.split(".")[0]) < 3:
     sys.exit(f"zarr {zarr.__version__} reads no Zarr v3: run: pip install \"zarr>=3\"")
+try:
+    from ome_zarr_models.v05.image import Image
+except ImportError as e:
+    sys.exit(f"cannot import ome_zarr_models ({e}): run: pip install ome-zarr-models")
 store, raw, nx, ny, nz = sys.argv[1], sys.argv[2], *map(int, sys.argv[3:6])
-a = zarr.open(store, mode="r")
+g = zarr.open_group(store, mode="r")
+# A valid OME-Zarr v0.5 image: levels 0, 1, ... finest first, scale and translation each.
+ome = Image.from_zarr(g).attributes.ome.multiscales[0]
+paths = [d.path for d in ome.datasets]
+assert paths == [str(n) for n in range(g.attrs["sortfirst"]["levels"])] and len(paths) >= 2, paths
+assert [a.name for a in ome.axes] == ["z", "y", "x"]
+a = g["0"]
+assert a.metadata.dimension_names == ("z", "y", "x"), a.metadata.dimension_names
 assert a.shape == (nz, ny, nx), a.shape
 assert a.dtype == np.uint16, a.dtype
 want = np.fromfile(raw, dtype="<u2").reshape(nz, ny, nx)
 got = a[:]
 assert (got == want).all(), "samples differ"
 assert got[2, 1, 3] == want.ravel()[3 + nx * (1 + ny * 2)]
+# Level 1: each sample the mean of its 2x2x2 block (fewer at odd faces), half away from zero.
+pad = [(0, -s % 2) for s in want.shape]
+total = np.pad(want.astype(np.float64), pad).reshape(-1, 2, (ny + 1) // 2, 2, (nx + 1) // 2, 2).sum(axis=(1, 3, 5))
+count = np.pad(np.ones(want.shape), pad).reshape(total.shape[0], 2, total.shape[1], 2, total.shape[2], 2).sum(axis=(1, 3, 5))
+assert (g["1"][:] == np.floor(total / count + 0.5)).all(), "level 1 is not the mean of level 0"
+scale0, scale1 = (d.coordinateTransformations[0].scale for d in ome.datasets[:2])
+assert list(scale1) == [2 * s for s in scale0], (scale0, scale1)
 meta = a.attrs["sortfirst"]
 assert meta["dims"] == [nx, ny, nz], meta["dims"]
 assert meta["scalar_type"] == "u16"
@@ -97,6 +118,17 @@ zarr.create_array(f"{d}/flat.zarr", shape=(4, 5), dtype="uint8")[:] = 1
 zarr.create_array(f"{d}/i32.zarr", shape=(3, 3, 3), dtype="int32")[:] = 1
 g = zarr.open_group(f"{d}/group.zarr", mode="w")
 g.create_array("head", shape=(3, 3, 3), dtype="uint8")[:] = 1
+# An OME-Zarr v0.5 image as another tool writes one: two levels, anisotropic spacing, an origin.
+img = zarr.open_group(f"{d}/image.ome.zarr", mode="w", zarr_format=3)
+for level, step in enumerate((1, 2)):
+    a = img.create_array(str(level), shape=(nz, (ny + step - 1) // step, (nx + step - 1) // step), chunks=(3, 3, 3),
+                         dtype="uint16", dimension_names=("z", "y", "x"))
+    a[:] = (base * 200 + 3).astype("uint16")[:, ::step, ::step]
+def dataset(level, step):
+    return {"path": str(level), "coordinateTransformations": [
+        {"type": "scale", "scale": [2.0, 1.0 * step, 0.5 * step]}, {"type": "translation", "translation": [10.0, -4.0, 1.5]}]}
+img.attrs["ome"] = {"version": "0.5", "multiscales": [{"name": "image", "datasets": [dataset(0, 1), dataset(1, 2)],
+    "axes": [{"name": n, "type": "space", "unit": "millimeter"} for n in "zyx"]}]}
 nan = np.zeros((3, 3, 3), "float32")
 nan[2, 1, 0] = np.nan
 zarr.create_array(f"{d}/nan.zarr", shape=(3, 3, 3), dtype="float32")[:] = nan
@@ -161,13 +193,38 @@ fn python_zarr_array_converts_to_a_store() {
     for (name, needle) in [
         ("flat.zarr", "a 2-D array"),
         ("i32.zarr", "sortfirst reads uint8, uint16, int16, float32"),
-        ("group.zarr", "a Zarr group, not an array: give the path of one array inside it (its arrays: head)"),
+        (
+            "group.zarr",
+            "a Zarr group, not an array nor an OME-Zarr image: give the path of one array inside it (its arrays: head)",
+        ),
         ("nan.zarr", "sample (0, 1, 2) is NaN"),
     ] {
         let err = refused(name);
         assert!(err.contains(name) && err.contains(needle), "{name}: `{needle}` not in: {err}");
     }
     assert!(!dir.path().join("refused.zarr").exists());
+
+    // The OME-Zarr image: refused as a store (no masks), converted from its finest level with
+    // its scale and translation as spacing and origin (x first).
+    let image = dir.path().join("image.ome.zarr");
+    let err = BrickStore::open(&image).unwrap_err().to_string();
+    assert!(err.contains("OME-Zarr image without sortfirst brick masks") && err.contains("sortfirst convert"), "{err}");
+    let out = dir.path().join("image-bricks.zarr");
+    let summary = convert(&image, &out, 4, Codec::Zstd, &mut |_, _| {}).unwrap();
+    let vol = raw_volume(&dir.path().join("u16.bin"), dims, ScalarType::U16);
+    let want = VolumeHeader { spacing: [0.5, 1.0, 2.0], origin: [1.5, -4.0, 10.0], ..vol.header() };
+    assert_eq!(summary.header, want);
+    let store = BrickStore::open(&out).unwrap();
+    assert_eq!(store.header(), want);
+    for b in 0..store.grid().n_bricks() {
+        let (first, ext) = store.grid().stored(store.grid().coords(b));
+        let got = store.read_brick(b).unwrap();
+        let k = |x: usize, y: usize, z: usize| (first[0] + x) + dims[0] * ((first[1] + y) + dims[1] * (first[2] + z));
+        let want: Vec<f32> = (0..ext.iter().product::<usize>())
+            .map(|n| vol.data().get_f32(k(n % ext[0], n / ext[0] % ext[1], n / (ext[0] * ext[1]))))
+            .collect();
+        assert!((0..want.len()).all(|n| got.get_f32(n) == want[n]), "brick {b}");
+    }
 }
 
 #[test]

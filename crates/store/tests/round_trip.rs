@@ -30,7 +30,8 @@ fn every_codec_type_and_shape_round_trips() {
                     assert_eq!(calls.last(), Some(&(dims[2], dims[2])), "{what}: progress");
                     assert!(calls.windows(2).all(|w| w[0].0 < w[1].0), "{what}: progress increases");
                     assert_eq!(summary.value_range, vol.value_range(), "{what}");
-                    assert_eq!(summary.n_chunks, dims.iter().map(|d| d.div_ceil(bs)).product::<usize>());
+                    assert_eq!(summary.levels.len(), sortfirst_store::pyramid::level_count(dims, bs), "{what}");
+                    assert_eq!(summary.levels[0], dims, "{what}");
                     assert!(summary.stored_bytes > 0);
                     let store = BrickStore::open(&out).unwrap();
                     assert_store_matches(&store, &vol, bs, &what);
@@ -38,6 +39,12 @@ fn every_codec_type_and_shape_round_trips() {
                     let uncached = BrickStore::open_with_cache(&out, 0).unwrap();
                     for i in 0..store.grid().n_bricks() {
                         assert_eq!(uncached.read_brick(i).unwrap(), store.read_brick(i).unwrap(), "{what}: {i}");
+                        // The shell gives the samples the neighbouring chunks give.
+                        assert_eq!(
+                            store.read_brick_from_chunks(i).unwrap(),
+                            store.read_brick(i).unwrap(),
+                            "{what}: {i}"
+                        );
                     }
                 }
             }
@@ -64,9 +71,12 @@ fn generated_streaming_equals_converting_the_generated_volume() {
         let (sa_store, sb_store) = (BrickStore::open(&a).unwrap(), BrickStore::open(&b).unwrap());
         assert_store_matches(&sa_store, &vol, bs, &what);
         assert_store_matches(&sb_store, &vol, bs, &what);
-        // The same metadata, byte for byte.
-        let meta = |p: &std::path::Path| std::fs::read_to_string(p.join("zarr.json")).unwrap();
-        assert_eq!(meta(&a), meta(&b), "{what}: zarr.json");
+        // The same metadata, byte for byte, at every level.
+        let meta = |p: &std::path::Path, f: &str| std::fs::read_to_string(p.join(f)).unwrap();
+        for level in 0..sa.levels.len() {
+            let f = format!("{level}/zarr.json");
+            assert_eq!(meta(&a, &f), meta(&b, &f), "{what}: {f}");
+        }
     }
 }
 
@@ -201,6 +211,16 @@ fn bricks_read_from_many_threads_equal_bricks_read_in_order() {
         for (i, data) in got {
             assert!(data == want[i], "brick {i} read in parallel differs");
         }
+    }
+    // Bricks read from their shells pass the decoded-chunk cache by; assembled from chunks,
+    // they race on it.
+    assert_eq!(shared.cache_stats().misses, 0);
+    let n = want.len();
+    let got: Vec<_> = pool.install(|| {
+        (0..n).into_par_iter().map(|i| (n - 1 - i, shared.read_brick_from_chunks(n - 1 - i).unwrap())).collect()
+    });
+    for (i, data) in got {
+        assert!(data == want[i], "brick {i} assembled in parallel differs");
     }
     let stats = shared.cache_stats();
     assert!(stats.hits > 0 && stats.bytes <= 5 * 8 * 8 * 8 * 4, "{stats:?}");

@@ -98,8 +98,8 @@ fn convert_generated_throughput() {
         convert_volume(&vol, &dir.path().join(format!("v{bs}.zarr")), bs, Codec::Zstd, &mut |_, _| {}).unwrap();
         let write_s = t.elapsed().as_secs_f64();
         println!(
-            "{dims:?} brick {bs}: generate {gen_s:.2}s; convert_generated {conv_s:.2}s; convert_volume (write only) {write_s:.2}s; {} chunks, {:.1} MiB, zarr.json {} KiB",
-            s.n_chunks,
+            "{dims:?} brick {bs}: generate {gen_s:.2}s; convert_generated {conv_s:.2}s; convert_volume (write only) {write_s:.2}s; {} levels, {:.1} MiB, zarr.json {} KiB",
+            s.levels.len(),
             s.stored_bytes as f64 / (1 << 20) as f64,
             std::fs::metadata(dir.path().join(format!("g{bs}.zarr/zarr.json"))).unwrap().len() / 1024
         );

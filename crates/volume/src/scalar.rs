@@ -139,10 +139,25 @@ macro_rules! impl_scalar {
     };
 }
 
-impl_scalar!(u8, U8, 1, |v| v.round().clamp(0.0, 255.0) as u8);
-impl_scalar!(u16, U16, 2, |v| v.round().clamp(0.0, 65535.0) as u16);
-impl_scalar!(i16, I16, 2, |v| v.round().clamp(-32768.0, 32767.0) as i16);
+// `round` (half away from zero) then clamp, as integers; NaN gives 0.
+// SAFETY (each): `round_clamp` gives an integer inside the type's range.
+impl_scalar!(u8, U8, 1, |v| unsafe { round_clamp(v, 0.0, 255.0).to_int_unchecked::<u8>() });
+impl_scalar!(u16, U16, 2, |v| unsafe { round_clamp(v, 0.0, 65535.0).to_int_unchecked::<u16>() });
+impl_scalar!(i16, I16, 2, |v| unsafe { round_clamp(v, -32768.0, 32767.0).to_int_unchecked::<i16>() });
 impl_scalar!(f32, F32, 4, |v| v);
+
+/// `v.round().clamp(lo, hi)` (NaN: 0) for integer bounds of magnitude below 2³¹, without the
+/// library call `f32::round` is on CPUs without SSE4.1 (the baseline build) and branch-free,
+/// so loops over samples vectorise. Clamping first gives the same result (the bounds are
+/// integers, rounding is monotone), and bounds the truncation below.
+#[inline]
+fn round_clamp(v: f32, lo: f32, hi: f32) -> f32 {
+    let v = if v.is_nan() { 0.0 } else { v.clamp(lo, hi) };
+    // SAFETY: |v| <= max(|lo|, |hi|) < 2³¹.
+    let r = unsafe { v.to_int_unchecked::<i32>() } as f32;
+    let rest = v - r;
+    r + f32::from(u8::from(rest >= 0.5)) - f32::from(u8::from(rest <= -0.5))
+}
 
 /// The samples of a volume (or a brick), in their stored type, `i` fastest, then `j`, then `k`.
 #[derive(Clone, Debug, PartialEq)]
@@ -276,5 +291,33 @@ impl VoxelData {
     /// Bytes held in memory.
     pub fn size_bytes(&self) -> usize {
         self.len() * self.scalar_type().size_bytes()
+    }
+}
+
+#[cfg(test)]
+mod round_tests {
+    use super::*;
+
+    /// The conversions round as `round` does, on halves, near-halves, negatives and the
+    /// type bounds; NaN gives 0 as before.
+    #[test]
+    fn rounding_equals_the_library() {
+        let mut values =
+            vec![0.5f32, 1.5, 2.5, -0.5, -1.5, -2.5, 0.49999997, -0.49999997, 254.5, 255.49998, 65534.5, -32768.5];
+        let mut x: u32 = 12345;
+        for _ in 0..200_000 {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            values.push(f32::from_bits(x) % 70000.0);
+            values.push((x % 1_000_000) as f32 / 1000.0 - 500.0);
+        }
+        for &v in values.iter().filter(|v| v.is_finite()) {
+            assert_eq!(u8::from_f32(v), v.round().clamp(0.0, 255.0) as u8, "{v}");
+            assert_eq!(u16::from_f32(v), v.round().clamp(0.0, 65535.0) as u16, "{v}");
+            assert_eq!(i16::from_f32(v), v.round().clamp(-32768.0, 32767.0) as i16, "{v}");
+        }
+        assert_eq!((u8::from_f32(f32::NAN), i16::from_f32(f32::NAN)), (0, 0));
+        assert_eq!((u8::from_f32(1e30), i16::from_f32(-1e30), u16::from_f32(f32::INFINITY)), (255, -32768, 65535));
     }
 }

@@ -409,17 +409,13 @@ impl<'a> VolumeView<'a> {
 }
 
 fn min_max<T: Scalar>(v: &[T]) -> [f32; 2] {
-    let mut lo = f32::INFINITY;
-    let mut hi = f32::NEG_INFINITY;
-    for &x in v {
-        let x = x.to_f32();
-        lo = lo.min(x);
-        hi = hi.max(x);
-    }
-    if lo > hi {
-        [0.0, 0.0]
-    } else {
-        [lo, hi]
+    use rayon::prelude::*;
+    // On the stored type, in parallel pieces (`min_sample` vectorises where a float compare
+    // and branch would not).
+    let piece = |c: &[T]| c.iter().fold((c[0], c[0]), |(lo, hi), &x| (lo.min_sample(x), hi.max_sample(x)));
+    match v.par_chunks(1 << 16).map(piece).reduce_with(|a, b| (a.0.min_sample(b.0), a.1.max_sample(b.1))) {
+        Some((lo, hi)) => [lo.to_f32(), hi.to_f32()],
+        None => [0.0, 0.0],
     }
 }
 

@@ -100,8 +100,9 @@ pub fn run(args: ConvertArgs) -> Result<()> {
         let what = if p.removed { "removed stale partial store" } else { "left partial store" };
         println!("{what} {} ({})", p.path.display(), p.why);
     }
+    let levels: Vec<String> = summary.levels.iter().map(|d| format!("{}x{}x{}", d[0], d[1], d[2])).collect();
     println!(
-        "wrote {}: {:?} {}, {} bricks of {} ({} x {} x {}), {} of samples in {} on disk ({}), {:.1} s",
+        "wrote {}: {:?} {}, {} bricks of {} ({} x {} x {}), {} levels ({}), {} of samples in {} on disk ({}), {:.1} s",
         args.output.display(),
         summary.header.dims,
         summary.header.scalar_type,
@@ -110,6 +111,8 @@ pub fn run(args: ConvertArgs) -> Result<()> {
         summary.brick_counts[0],
         summary.brick_counts[1],
         summary.brick_counts[2],
+        levels.len(),
+        levels.join(", "),
         human_bytes(summary.sample_bytes),
         human_bytes(summary.stored_bytes),
         summary.codec,

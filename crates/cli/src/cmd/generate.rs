@@ -26,20 +26,7 @@ pub struct GenerateArgs {
     pub output: PathBuf,
 }
 
-pub fn parse_dims(s: &str) -> Result<[usize; 3], String> {
-    let parts: Vec<&str> = s.split(',').collect();
-    if parts.len() != 3 {
-        return Err(format!("`{s}`: expected three numbers X,Y,Z"));
-    }
-    let mut dims = [0usize; 3];
-    for (d, p) in dims.iter_mut().zip(parts) {
-        *d = p.trim().parse().map_err(|_| format!("`{p}` is not a positive whole number"))?;
-        if *d == 0 {
-            return Err("every dimension must be at least 1".into());
-        }
-    }
-    Ok(dims)
-}
+pub use sortfirst_bench::flags::parse_dims;
 
 pub fn run(args: GenerateArgs) -> Result<()> {
     let t = Instant::now();

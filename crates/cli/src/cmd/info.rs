@@ -200,6 +200,18 @@ fn run_zarr(args: &InfoArgs) -> Result<()> {
         "no checksum: masks are checked as bricks are read; re-run `sortfirst convert` for one".to_string()
     };
     println!("store:       {} (brick store, format {}, {checked})", path.display(), store.format_version());
+    if store.levels() > 1 {
+        let dims: Vec<String> = (1..store.levels())
+            .map(|l| {
+                BrickStore::open_level(path, l, 0).map(|s| {
+                    let d = s.header().dims;
+                    format!("{}x{}x{}", d[0], d[1], d[2])
+                })
+            })
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("reading the levels of {}", path.display()))?;
+        println!("levels:      {} (OME-Zarr v0.5 multiscale; coarser: {})", store.levels(), dims.join(", "));
+    }
     print_header(&h, store.value_range());
     println!("memory:      {} of samples (chunks not read)", human_bytes(h.data_bytes()));
     let counts = grid.counts();

@@ -201,6 +201,22 @@ fn decode<T: Scalar>(r: &mut impl Read, n: usize, big_endian: bool) -> Result<Ve
     let size = T::TYPE.size_bytes();
     let mut out: Vec<T> = Vec::new();
     out.try_reserve_exact(n).map_err(|_| Short::Alloc(n as u64 * size as u64))?;
+    if !big_endian && cfg!(target_endian = "little") {
+        // The file's bytes are the samples' memory: read straight into them.
+        out.resize(n, T::default());
+        // SAFETY: `T` is u8, u16, i16 or f32 (the `Scalar` types): plain numbers without
+        // padding, valid for any bytes; the slice covers exactly `out`'s samples.
+        let bytes = unsafe { std::slice::from_raw_parts_mut(out.as_mut_ptr().cast::<u8>(), n * size) };
+        let mut done = 0;
+        for piece in bytes.chunks_mut(CHUNK_BYTES) {
+            let got = fill(r, piece).map_err(|e| Short::Io(e, done as u64))?;
+            done += got;
+            if got < piece.len() {
+                return Err(Short::Eof(done as u64));
+            }
+        }
+        return Ok(out);
+    }
     let mut buf = vec![0u8; CHUNK_BYTES.min(n * size).max(size)];
     while out.len() < n {
         let want = ((n - out.len()) * size).min(buf.len());

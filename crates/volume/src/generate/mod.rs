@@ -25,7 +25,7 @@ pub use quantize::{data_range, quantize, quantize_slab};
 use crate::error::VolumeError;
 use crate::formats;
 use crate::memory;
-use crate::scalar::{ScalarType, VoxelData};
+use crate::scalar::{Scalar, ScalarType, VoxelData};
 use crate::volume::{ValueScale, Volume, VolumeHeader, MAX_DIM};
 use crate::with_voxels;
 use rayon::prelude::*;
@@ -127,16 +127,51 @@ pub fn normalized_coord(i: usize, n: usize) -> f64 {
 /// When `z_range` is not inside `0..dims[2]` or `out.len()` is not
 /// `dims[0] * dims[1] * z_range.len()`.
 pub fn fill_slab(kind: GeneratorKind, dims: [usize; 3], z_range: Range<usize>, out: &mut [f32]) {
-    // One monomorphised loop per generator: no dispatch per voxel.
+    fill_rows(kind, dims, z_range, out, |d| d.clamp(0.0, 1.0) as f32);
+}
+
+/// [`fill_slab`] quantised to samples of `T` ([`quantize`]) as each row is computed: the
+/// samples [`generate`] gives, without a slab of values in between.
+///
+/// # Panics
+/// As [`fill_slab`].
+pub fn fill_slab_samples<T: Scalar>(kind: GeneratorKind, dims: [usize; 3], z_range: Range<usize>, out: &mut [T]) {
+    fill_rows(kind, dims, z_range, out, |d| T::from_f32(quantize(d.clamp(0.0, 1.0) as f32, T::TYPE)));
+}
+
+/// The rows of planes `z_range` into `out`, each sample `put(density)`: one monomorphised loop
+/// per generator, no dispatch per voxel; the Shepp–Logan phantom a row at a time
+/// ([`shepp_logan::fill_row`]: the same values as its voxel by voxel [`shepp_logan::density`],
+/// bit for bit).
+fn fill_rows<O: Send>(
+    kind: GeneratorKind,
+    dims: [usize; 3],
+    z_range: Range<usize>,
+    out: &mut [O],
+    put: impl Fn(f64) -> O + Sync,
+) {
+    fn per_voxel(density: impl Fn([f64; 3]) -> f64 + Sync) -> impl Fn(&[f64], f64, f64, &mut [f64]) + Sync {
+        move |xs, y, z, row| {
+            for (v, &x) in row.iter_mut().zip(xs) {
+                *v = density([x, y, z]);
+            }
+        }
+    }
     match kind {
-        GeneratorKind::SheppLogan => fill_with(shepp_logan::density, dims, z_range, out),
-        GeneratorKind::MarschnerLobb => fill_with(marschner_lobb::density, dims, z_range, out),
-        GeneratorKind::Cloud => fill_with(cloud::density, dims, z_range, out),
-        GeneratorKind::Shells => fill_with(shells::density, dims, z_range, out),
+        GeneratorKind::SheppLogan => rows(shepp_logan::fill_row, dims, z_range, out, put),
+        GeneratorKind::MarschnerLobb => rows(per_voxel(marschner_lobb::density), dims, z_range, out, put),
+        GeneratorKind::Cloud => rows(per_voxel(cloud::density), dims, z_range, out, put),
+        GeneratorKind::Shells => rows(per_voxel(shells::density), dims, z_range, out, put),
     }
 }
 
-fn fill_with(density: impl Fn([f64; 3]) -> f64 + Sync, dims: [usize; 3], z_range: Range<usize>, out: &mut [f32]) {
+fn rows<O: Send>(
+    row_density: impl Fn(&[f64], f64, f64, &mut [f64]) + Sync,
+    dims: [usize; 3],
+    z_range: Range<usize>,
+    out: &mut [O],
+    put: impl Fn(f64) -> O + Sync,
+) {
     let [nx, ny, nz] = dims;
     assert!(z_range.start <= z_range.end && z_range.end <= nz, "fill_slab: planes {z_range:?} outside 0..{nz}");
     assert_eq!(out.len(), nx * ny * z_range.len(), "fill_slab: output length for dims {dims:?}, planes {z_range:?}");
@@ -144,13 +179,17 @@ fn fill_with(density: impl Fn([f64; 3]) -> f64 + Sync, dims: [usize; 3], z_range
         return;
     }
     let xs: Vec<f64> = (0..nx).map(|i| normalized_coord(i, nx)).collect();
-    out.par_chunks_mut(nx).enumerate().with_min_len((4096 / nx).max(1)).for_each(|(row, values)| {
-        let y = normalized_coord(row % ny, ny);
-        let z = normalized_coord(z_range.start + row / ny, nz);
-        for (v, &x) in values.iter_mut().zip(&xs) {
-            *v = density([x, y, z]).clamp(0.0, 1.0) as f32;
-        }
-    });
+    out.par_chunks_mut(nx).enumerate().with_min_len((4096 / nx).max(1)).for_each_init(
+        || vec![0.0; nx],
+        |row_values, (row, values)| {
+            let y = normalized_coord(row % ny, ny);
+            let z = normalized_coord(z_range.start + row / ny, nz);
+            row_density(&xs, y, z, row_values);
+            for (v, &d) in values.iter_mut().zip(row_values.iter()) {
+                *v = put(d);
+            }
+        },
+    );
 }
 
 /// The header of a generated volume: unit spacing, origin 0, no value scale.
@@ -172,14 +211,8 @@ pub fn generate(kind: GeneratorKind, dims: [usize; 3], scalar_type: ScalarType) 
     let header = header(dims, scalar_type);
     check_dims(kind, dims)?;
     memory::check_fits(&format!("generated {kind} volume {dims:?} {scalar_type}"), header.data_bytes())?;
-    let plane = dims[0] * dims[1];
-    let mut data = VoxelData::zeros(scalar_type, plane * dims[2]);
-    with_voxels!(&mut data, |out| {
-        for_each_slab(kind, dims, SLAB_BYTES, |z, values| {
-            quantize::quantize_into(values, &mut out[z.start * plane..z.end * plane]);
-            Ok(())
-        })
-    })?;
+    let mut data = VoxelData::zeros(scalar_type, dims.iter().product());
+    with_voxels!(&mut data, |out| fill_slab_samples(kind, dims, 0..dims[2], out));
     Volume::new(&header, data)
 }
 
@@ -207,33 +240,21 @@ fn stream(
     mut writer: Box<dyn formats::SlabWriter + '_>,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(), VolumeError> {
-    for_each_slab(kind, dims, slab_bytes, |z, values| {
-        writer.write_slab(&quantize_slab(values, scalar_type))?;
-        progress(z.end, dims[2]);
-        Ok(())
-    })?;
-    writer.finish()
-}
-
-/// Calls `f` with the z-range and values of each slab of whole planes, in order; a slab holds as
-/// many planes as fit `slab_bytes` of f32 values, at least one.
-fn for_each_slab(
-    kind: GeneratorKind,
-    dims: [usize; 3],
-    slab_bytes: usize,
-    mut f: impl FnMut(Range<usize>, &[f32]) -> Result<(), VolumeError>,
-) -> Result<(), VolumeError> {
     let plane = dims[0] * dims[1];
     let planes = (slab_bytes / (plane * 4)).clamp(1, dims[2]);
     memory::check_fits(&format!("a slab of {planes} planes of {dims:?}"), (planes * plane * 4) as u64)?;
-    let mut buf = vec![0.0f32; planes * plane];
+    let mut slab = VoxelData::zeros(scalar_type, planes * plane);
     for start in (0..dims[2]).step_by(planes) {
         let z = start..(start + planes).min(dims[2]);
-        let values = &mut buf[..z.len() * plane];
-        fill_slab(kind, dims, z.clone(), values);
-        f(z, values)?;
+        let n = z.len() * plane;
+        if n < slab.len() {
+            slab = VoxelData::zeros(scalar_type, n);
+        }
+        with_voxels!(&mut slab, |out| fill_slab_samples(kind, dims, z.clone(), &mut out[..n]));
+        writer.write_slab(&slab)?;
+        progress(z.end, dims[2]);
     }
-    Ok(())
+    writer.finish()
 }
 
 /// Every dimension in `1..=MAX_DIM`, as readers require.

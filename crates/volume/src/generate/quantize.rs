@@ -26,12 +26,18 @@ pub fn data_range(t: ScalarType) -> (f64, f64) {
 
 /// The stored value (as a float, exactly representable in `t`) of generator value `v`, which
 /// is clamped to `[0, 1]` first.
+#[inline]
 pub fn quantize(v: f32, t: ScalarType) -> f32 {
     if t == ScalarType::F32 {
         return v.clamp(0.0, 1.0);
     }
     let (lo, hi) = data_range(t);
-    (lo + (f64::from(v.clamp(0.0, 1.0)) * (hi - lo)).round()) as f32
+    // `x` is a 24-bit mantissa times at most 12 bits (4095): exact in f64, and so is `x + 0.5`,
+    // whose truncation is then `x.round()` (x ≥ 0) without a library call (and `x < 2³¹`).
+    let x = f64::from(v.clamp(0.0, 1.0)) * (hi - lo);
+    // SAFETY: 0.5 <= x + 0.5 <= 4095.5, inside i32.
+    let r = unsafe { (x + 0.5).to_int_unchecked::<i32>() };
+    (lo + f64::from(r)) as f32
 }
 
 /// Quantises generator values to a [`VoxelData`] of type `t`, element by element.
@@ -48,4 +54,30 @@ pub(super) fn quantize_into<T: Scalar>(values: &[f32], out: &mut [T]) {
         .with_min_len(4096)
         .zip(values.par_iter())
         .for_each(|(o, &v)| *o = T::from_f32(quantize(v, T::TYPE)));
+}
+
+#[cfg(test)]
+mod exact_tests {
+    use super::*;
+
+    /// The rounding by truncation equals `round` for every type, on a dense sweep of [0, 1]
+    /// and the values just below each half step.
+    #[test]
+    fn quantize_rounds_as_round_does() {
+        for t in [ScalarType::U8, ScalarType::U16, ScalarType::I16] {
+            let (lo, hi) = data_range(t);
+            let reference = |v: f32| (lo + (f64::from(v.clamp(0.0, 1.0)) * (hi - lo)).round()) as f32;
+            let mut v = 0.0f32;
+            while v <= 1.0 {
+                assert_eq!(quantize(v, t), reference(v), "{t} {v}");
+                v = f32::from_bits(v.to_bits() + 97);
+            }
+            for k in 0..(hi - lo) as u32 {
+                let half = ((f64::from(k) + 0.5) / (hi - lo)) as f32;
+                for u in [f32::from_bits(half.to_bits() - 1), half, f32::from_bits(half.to_bits() + 1)] {
+                    assert_eq!(quantize(u, t), reference(u), "{t} {u}");
+                }
+            }
+        }
+    }
 }
