@@ -204,8 +204,11 @@ pub fn run(c: &Config) -> Result<()> {
 /// Loads `bricks` as a render unit's loader does: the stored region, then the brick.
 fn load_all(s: &BrickStore, bricks: &[usize], from_chunks: bool, mapping: &BinMapping) -> Result<()> {
     for &b in bricks {
-        let data = if from_chunks { s.read_brick_from_chunks(b)? } else { s.read_brick(b)? };
-        let brick = Brick::from_stored(data, &s.grid(), mapping, s.grid().coords(b))?;
+        let brick = if from_chunks {
+            Brick::from_stored(s.read_brick_from_chunks(b)?, &s.grid(), mapping, s.grid().coords(b))?
+        } else {
+            s.load_brick(b)?
+        };
         std::hint::black_box(brick);
     }
     Ok(())

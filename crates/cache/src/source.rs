@@ -152,13 +152,7 @@ impl Loader<Brick> for SourceLoader {
         let src = &self.0;
         match &src.bricks {
             Bricks::Memory(v) => Ok(Arc::new(v.bricks()[brick].clone())),
-            Bricks::Store(s) => {
-                let data = s.read_brick(brick)?;
-                let c = src.grid.coords(brick);
-                Brick::from_stored(data, &src.grid, &s.bin_mapping(), c)
-                    .map(Arc::new)
-                    .map_err(|e| StoreError::volume(s.path(), &format!("brick {brick} {c:?}"), e))
-            }
+            Bricks::Store(s) => s.load_brick(brick).map(Arc::new),
         }
     }
 }

@@ -39,7 +39,8 @@ pub fn ghost_path(level: usize) -> String {
 pub struct LevelWriter<T: StoreScalar> {
     tmp: PathBuf,
     store: Arc<FilesystemStore>,
-    /// The inner chunks' bytes-to-bytes codecs.
+    /// The inner chunks' codec and its bytes-to-bytes chain.
+    codec: Codec,
     chain: Vec<Arc<dyn BytesToBytesCodecTraits>>,
     header: VolumeHeader,
     grid: BrickGrid,
@@ -108,6 +109,7 @@ impl<T: StoreScalar> LevelWriter<T> {
         Ok(Self {
             tmp: tmp.to_path_buf(),
             store: store.clone(),
+            codec,
             chain,
             header,
             grid,
@@ -220,7 +222,7 @@ impl<T: StoreScalar> LevelWriter<T> {
                         buf[b * (dy + b * dz)..][..w].copy_from_slice(&self.window[from..from + w]);
                     }
                 }
-                encode_inner(&self.chain, &buf)
+                encode_inner(self.codec, &self.chain, &buf)
             })
             .collect::<Result<_, String>>()
             .map_err(|e| self.write_error(&self.array, [0, 0, cz], &[cz as u64, 0, 0], e))?;
@@ -238,7 +240,7 @@ impl<T: StoreScalar> LevelWriter<T> {
                     let k = at(p[0], p[1], p[2]);
                     &self.window[k..k + n]
                 });
-                encode_inner(&self.chain, &buf)
+                encode_inner(self.codec, &self.chain, &buf)
             })
             .collect::<Result<_, String>>()
             .map_err(|e| self.write_error(&self.ghosts, [0, 0, cz], &[cz as u64, 0, 0, 0], e))?;

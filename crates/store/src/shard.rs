@@ -9,20 +9,52 @@
 //! a whole-shard buffer; here each inner chunk is cut from the planes once, the inner chunks of
 //! a whole chunk layer are encoded in parallel, and every read checks both checksums.
 
-use crate::codec::StoreScalar;
+use crate::codec::{Codec, StoreScalar};
 use std::os::unix::fs::FileExt;
 use std::sync::Arc;
 use zarrs::array::{BytesRepresentation, BytesToBytesCodecTraits, CodecOptions};
 
-/// An inner chunk's samples encoded: little-endian bytes through the bytes-to-bytes `chain`;
-/// `None` when every sample is zero (the fill value), as Zarr leaves such a chunk out.
+thread_local! {
+    /// Each thread's zstd contexts, made once: a context per call costs more than decoding a
+    /// brick's chunk.
+    static ZSTD: std::cell::RefCell<Option<(zstd::bulk::Compressor<'static>, zstd::bulk::Decompressor<'static>)>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// Runs `f` with this thread's zstd compressor and decompressor.
+fn with_zstd<R>(
+    f: impl FnOnce(&mut zstd::bulk::Compressor<'static>, &mut zstd::bulk::Decompressor<'static>) -> R,
+) -> Result<R, String> {
+    ZSTD.with(|cell| {
+        let mut slot = cell.borrow_mut();
+        if slot.is_none() {
+            let c = zstd::bulk::Compressor::new(Codec::ZSTD_LEVEL).map_err(|e| e.to_string())?;
+            let d = zstd::bulk::Decompressor::new().map_err(|e| e.to_string())?;
+            *slot = Some((c, d));
+        }
+        let (c, d) = slot.as_mut().expect("made above");
+        Ok(f(c, d))
+    })
+}
+
+/// An inner chunk's samples encoded with `codec` (its bytes-to-bytes `chain`): little-endian
+/// bytes, compressed, then their crc32c; `None` when every sample is zero (the fill value), as
+/// Zarr leaves such a chunk out. Zstd runs on this thread's context, the same frame zarrs'
+/// codec writes (level [`Codec::ZSTD_LEVEL`], no frame checksum).
 pub fn encode_inner<T: StoreScalar>(
+    codec: Codec,
     chain: &[Arc<dyn BytesToBytesCodecTraits>],
     samples: &[T],
 ) -> Result<Option<Vec<u8>>, String> {
     let raw = le_bytes(samples);
     if raw.iter().all(|&b| b == 0) {
         return Ok(None);
+    }
+    if codec == Codec::Zstd {
+        let mut out = with_zstd(|c, _| c.compress(&raw))?.map_err(|e| e.to_string())?;
+        let crc = crc32c::crc32c(&out);
+        out.extend_from_slice(&crc.to_le_bytes());
+        return Ok(Some(out));
     }
     let options = CodecOptions::default();
     let mut bytes = raw;
@@ -32,25 +64,51 @@ pub fn encode_inner<T: StoreScalar>(
     Ok(Some(bytes.into_owned()))
 }
 
-/// One inner chunk's encoded bytes decoded into `n` samples: the `chain` undone last to first
-/// (its crc32c checked), then the little-endian samples.
+/// One inner chunk's encoded bytes decoded into `n` samples: the crc32c checked (zarrs' partial
+/// decoding of a shard strips it without checking), then decompressed (zstd on this thread's
+/// context, straight into the samples' memory; blosc through its codec), then the
+/// little-endian samples.
 pub fn decode_inner<T: StoreScalar>(
+    codec: Codec,
     chain: &[Arc<dyn BytesToBytesCodecTraits>],
     encoded: Vec<u8>,
     n: usize,
 ) -> Result<Vec<T>, String> {
     let size = n * T::TYPE.size_bytes();
-    let options = CodecOptions::default();
-    let mut bytes: std::borrow::Cow<[u8]> = encoded.into();
-    for (i, codec) in chain.iter().enumerate().rev() {
-        let repr =
-            if i == 0 { BytesRepresentation::FixedSize(size as u64) } else { BytesRepresentation::UnboundedSize };
-        bytes = codec.decode(bytes, &repr, &options).map_err(|e| e.to_string())?.into_owned().into();
+    if encoded.len() < 4 {
+        return Err(format!("{} bytes: shorter than its checksum", encoded.len()));
     }
-    if bytes.len() != size {
-        return Err(format!("decoded to {} bytes, expected {size}", bytes.len()));
+    let (body, crc) = encoded.split_at(encoded.len() - 4);
+    if crc32c::crc32c(body).to_le_bytes() != crc {
+        return Err("the inner chunk fails its crc32c checksum".into());
     }
-    Ok(from_le_bytes(&bytes))
+    let mismatch = |got: usize| format!("decoded to {got} bytes, expected {size}");
+    match codec {
+        Codec::Zstd if cfg!(target_endian = "little") => {
+            let mut out = vec![T::default(); n];
+            // SAFETY: as in `le_bytes`: every bit pattern is a valid `T`, and the slice covers
+            // exactly `out`'s samples.
+            let bytes = unsafe { std::slice::from_raw_parts_mut(out.as_mut_ptr().cast::<u8>(), size) };
+            let got = with_zstd(|_, d| d.decompress_to_buffer(body, bytes))?.map_err(|e| format!("zstd: {e}"))?;
+            if got != size {
+                return Err(mismatch(got));
+            }
+            Ok(out)
+        }
+        _ => {
+            let options = CodecOptions::default();
+            let mut bytes: std::borrow::Cow<[u8]> = body.into();
+            // The compressor (the chain's first codec when there is one besides crc32c).
+            if chain.len() > 1 {
+                let repr = BytesRepresentation::FixedSize(size as u64);
+                bytes = chain[0].decode(bytes, &repr, &options).map_err(|e| e.to_string())?.into_owned().into();
+            }
+            if bytes.len() != size {
+                return Err(mismatch(bytes.len()));
+            }
+            Ok(from_le_bytes(&bytes))
+        }
+    }
 }
 
 /// The samples' little-endian bytes (borrowed where that is their memory).
@@ -153,7 +211,15 @@ mod tests {
         for codec in Codec::ALL {
             let chain = codec.bytes_to_bytes(2).unwrap();
             let a: Vec<u16> = (0..64).map(|v| v * 1000).collect();
-            let inner = vec![encode_inner(&chain, &a).unwrap(), encode_inner(&chain, &[0u16; 64]).unwrap()];
+            let inner =
+                vec![encode_inner(codec, &chain, &a).unwrap(), encode_inner(codec, &chain, &[0u16; 64]).unwrap()];
+            // What zarrs' own codecs decode (zarr-python reads the same bytes).
+            let options = CodecOptions::default();
+            let mut theirs: std::borrow::Cow<[u8]> = inner[0].clone().unwrap().into();
+            for c in chain.iter().rev() {
+                theirs = c.decode(theirs, &BytesRepresentation::FixedSize(128), &options).unwrap().into_owned().into();
+            }
+            assert_eq!(theirs.as_ref(), le_bytes(&a).as_ref(), "{codec}");
             assert!(inner[1].is_none(), "an all-zero chunk is absent");
             let path = dir.path().join(codec.name());
             let bytes = assemble(&inner);
@@ -161,12 +227,12 @@ mod tests {
             let f = std::fs::File::open(&path).unwrap();
             let index = read_index(&f, 2).unwrap();
             let got = read_inner(&f, &index, 0).unwrap().unwrap();
-            assert_eq!(decode_inner::<u16>(&chain, got.clone(), 64).unwrap(), a);
+            assert_eq!(decode_inner::<u16>(codec, &chain, got.clone(), 64).unwrap(), a);
             assert_eq!(read_inner(&f, &index, 1).unwrap(), None);
             // A flipped byte of the chunk fails its crc32c; of the index, the index's.
             let mut bad = got;
             bad[0] ^= 1;
-            assert!(decode_inner::<u16>(&chain, bad, 64).is_err(), "{codec}");
+            assert!(decode_inner::<u16>(codec, &chain, bad, 64).is_err(), "{codec}");
             let mut b = bytes.clone();
             let n = b.len();
             b[n - 10] ^= 1;

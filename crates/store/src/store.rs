@@ -3,7 +3,7 @@
 //! holds) assembled from the brick's chunk and its neighbours.
 
 use crate::cache::{CacheStats, ChunkCache};
-use crate::codec::{inner_codec, zarr_data_type, zarr_type_name, StoreScalar};
+use crate::codec::{inner_codec, zarr_data_type, zarr_type_name, Codec, StoreScalar};
 use crate::error::StoreError;
 use crate::layout::{self, shell_len};
 use crate::level_writer::{ghost_path, level_path};
@@ -46,7 +46,8 @@ pub struct BrickStore {
 /// (their layout is checked against the arrays' metadata at open).
 struct Shells {
     ghosts: Array<FilesystemStore>,
-    /// The inner chunks' bytes-to-bytes codecs (both arrays use the same).
+    /// The inner chunks' codec and its bytes-to-bytes chain (both arrays use the same).
+    codec: Codec,
     chain: Vec<Arc<dyn BytesToBytesCodecTraits>>,
     /// Shards opened (index read, file kept open), by (ghost array?, shard indices).
     index: Mutex<HashMap<ShardId, Arc<OpenShard>>>,
@@ -233,7 +234,7 @@ impl BrickStore {
                         ));
                     }
                 }
-                Some(Shells { chain, ghosts, index: Mutex::new(HashMap::new()) })
+                Some(Shells { codec, chain, ghosts, index: Mutex::new(HashMap::new()) })
             }
         };
         Ok(Self {
@@ -343,8 +344,9 @@ impl BrickStore {
     /// range spans exactly the bins their cells do
     /// ([`sortfirst_volume::bricks::BinMapping::bins_spanning`]), so the check is
     /// the one [`Brick::from_stored`]'s recomputed mask would give, at the cost of one min/max
-    /// pass. Every path from a store to a renderer reads bricks through here (render units'
-    /// loaders, [`BrickStore::read_bricked`]).
+    /// pass. Every path from a store to a renderer reads bricks through here or through
+    /// [`BrickStore::load_brick`], which checks the same (render units' loaders,
+    /// [`BrickStore::read_bricked`]).
     pub fn read_brick(&self, brick_idx: usize) -> Result<VoxelData, StoreError> {
         let n = self.grid.n_bricks();
         if brick_idx >= n {
@@ -377,6 +379,36 @@ impl BrickStore {
         })
     }
 
+    /// Brick `brick_idx` as a render unit's cache holds it: the samples of
+    /// [`BrickStore::read_brick`] with their bins and macrocell ranges
+    /// ([`Brick::from_stored`]), checked against the brick's metadata as `read_brick` checks
+    /// them, from the range the brick's own min/max pass found (one pass over the samples,
+    /// not two; floats are checked finite first).
+    pub fn load_brick(&self, brick_idx: usize) -> Result<Brick, StoreError> {
+        let n = self.grid.n_bricks();
+        if brick_idx >= n {
+            return Err(StoreError::NoSuchBrick { path: self.path.clone(), brick: brick_idx, n_bricks: n });
+        }
+        let shells = self.shells.is_some();
+        let data = match self.meta.header.scalar_type {
+            ScalarType::U8 => VoxelData::U8(self.brick_samples(brick_idx, shells)?),
+            ScalarType::U16 => VoxelData::U16(self.brick_samples(brick_idx, shells)?),
+            ScalarType::I16 => VoxelData::I16(self.brick_samples(brick_idx, shells)?),
+            ScalarType::F32 => {
+                let v: Vec<f32> = self.brick_samples(brick_idx, shells)?;
+                if v.iter().any(|x| !x.is_finite()) {
+                    return Err(self.not_finite(brick_idx));
+                }
+                VoxelData::F32(v)
+            }
+        };
+        let c = self.grid.coords(brick_idx);
+        let brick = Brick::from_stored(data, &self.grid, &self.meta.mapping(), c)
+            .map_err(|e| StoreError::volume(&self.path, &format!("brick {brick_idx} {c:?}"), e))?;
+        self.check_range(brick_idx, brick.range)?;
+        Ok(brick)
+    }
+
     /// Brick `brick_idx`'s stored region: from its chunk and its shell (`shells`), else from
     /// every chunk the region meets.
     fn brick_samples<T: StoreScalar>(&self, brick_idx: usize, shells: bool) -> Result<Vec<T>, StoreError> {
@@ -400,16 +432,31 @@ impl BrickStore {
     /// The check of [`BrickStore::read_brick`]: brick `brick_idx`'s samples `data` against its
     /// stored range and mask.
     fn check_brick(&self, brick_idx: usize, data: &VoxelData) -> Result<(), StoreError> {
+        match with_voxels!(data, |v| finite_min_max(v)) {
+            Some(range) => self.check_range(brick_idx, range),
+            None => Err(self.not_finite(brick_idx)),
+        }
+    }
+
+    fn not_finite(&self, brick_idx: usize) -> StoreError {
+        StoreError::BrickMetadata {
+            path: self.path.clone(),
+            brick: brick_idx,
+            coords: self.grid.coords(brick_idx),
+            field: format!("sortfirst.bricks.ranges[{brick_idx}]"),
+            message: "a sample is NaN or infinite".into(),
+        }
+    }
+
+    /// Brick `brick_idx`'s samples, of minimum and maximum `[lo, hi]`, against its stored
+    /// range and mask.
+    fn check_range(&self, brick_idx: usize, [lo, hi]: [f32; 2]) -> Result<(), StoreError> {
         let err = |field: String, message: String| StoreError::BrickMetadata {
             path: self.path.clone(),
             brick: brick_idx,
             coords: self.grid.coords(brick_idx),
             field,
             message,
-        };
-        let Some([lo, hi]) = with_voxels!(data, |v| finite_min_max(v)) else {
-            let field = format!("sortfirst.bricks.ranges[{brick_idx}]");
-            return Err(err(field, "a sample is NaN or infinite".into()));
         };
         let range = self.meta.ranges[brick_idx];
         let mapping = self.meta.mapping();
@@ -483,14 +530,8 @@ impl BrickStore {
         )
         .map_err(|e| StoreError::volume(&self.path, "the bricks do not fit in memory", e))?;
         let mapping = self.bin_mapping();
-        let bricks = (0..self.grid.n_bricks())
-            .into_par_iter()
-            .map(|b| {
-                let data = self.read_brick(b)?;
-                Brick::from_stored(data, &self.grid, &mapping, self.grid.coords(b))
-                    .map_err(|e| StoreError::volume(&self.path, &format!("brick {b}"), e))
-            })
-            .collect::<Result<Vec<_>, _>>()?;
+        let bricks =
+            (0..self.grid.n_bricks()).into_par_iter().map(|b| self.load_brick(b)).collect::<Result<Vec<_>, _>>()?;
         BrickedVolume::from_bricks(self.grid, mapping, header.spacing, header.origin, bricks)
             .map_err(|e| StoreError::volume(&self.path, "the bricks read", e))
     }
@@ -658,7 +699,7 @@ impl BrickStore {
             return Ok(vec![T::default(); want]);
         }
         match shard::read_inner(f, index, k).map_err(|e| corrupt(Box::new(e)))? {
-            Some(bytes) => shard::decode_inner(&sh.chain, bytes, want).map_err(|e| corrupt(e.into())),
+            Some(bytes) => shard::decode_inner(sh.codec, &sh.chain, bytes, want).map_err(|e| corrupt(e.into())),
             None => Ok(vec![T::default(); want]),
         }
     }

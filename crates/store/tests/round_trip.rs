@@ -216,11 +216,13 @@ fn bricks_read_from_many_threads_equal_bricks_read_in_order() {
     // they race on it.
     assert_eq!(shared.cache_stats().misses, 0);
     let n = want.len();
-    let got: Vec<_> = pool.install(|| {
-        (0..n).into_par_iter().map(|i| (n - 1 - i, shared.read_brick_from_chunks(n - 1 - i).unwrap())).collect()
-    });
-    for (i, data) in got {
-        assert!(data == want[i], "brick {i} assembled in parallel differs");
+    for _ in 0..3 {
+        let got: Vec<_> = pool.install(|| {
+            (0..n).into_par_iter().map(|i| (n - 1 - i, shared.read_brick_from_chunks(n - 1 - i).unwrap())).collect()
+        });
+        for (i, data) in got {
+            assert!(data == want[i], "brick {i} assembled in parallel differs");
+        }
     }
     let stats = shared.cache_stats();
     assert!(stats.hits > 0 && stats.bytes <= 5 * 8 * 8 * 8 * 4, "{stats:?}");
