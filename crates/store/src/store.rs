@@ -348,16 +348,7 @@ impl BrickStore {
     /// [`BrickStore::load_brick`], which checks the same (render units' loaders,
     /// [`BrickStore::read_bricked`]).
     pub fn read_brick(&self, brick_idx: usize) -> Result<VoxelData, StoreError> {
-        let n = self.grid.n_bricks();
-        if brick_idx >= n {
-            return Err(StoreError::NoSuchBrick { path: self.path.clone(), brick: brick_idx, n_bricks: n });
-        }
-        let data = match self.meta.header.scalar_type {
-            ScalarType::U8 => VoxelData::U8(self.brick_samples(brick_idx, self.shells.is_some())?),
-            ScalarType::U16 => VoxelData::U16(self.brick_samples(brick_idx, self.shells.is_some())?),
-            ScalarType::I16 => VoxelData::I16(self.brick_samples(brick_idx, self.shells.is_some())?),
-            ScalarType::F32 => VoxelData::F32(self.brick_samples(brick_idx, self.shells.is_some())?),
-        };
+        let data = self.stored_samples(brick_idx, self.shells.is_some())?;
         self.check_brick(brick_idx, &data)?;
         Ok(data)
     }
@@ -367,16 +358,7 @@ impl BrickStore {
     /// same samples as [`BrickStore::read_brick`], for comparing the two ways (benchmarks,
     /// tests).
     pub fn read_brick_from_chunks(&self, brick_idx: usize) -> Result<VoxelData, StoreError> {
-        let n = self.grid.n_bricks();
-        if brick_idx >= n {
-            return Err(StoreError::NoSuchBrick { path: self.path.clone(), brick: brick_idx, n_bricks: n });
-        }
-        Ok(match self.meta.header.scalar_type {
-            ScalarType::U8 => VoxelData::U8(self.brick_samples(brick_idx, false)?),
-            ScalarType::U16 => VoxelData::U16(self.brick_samples(brick_idx, false)?),
-            ScalarType::I16 => VoxelData::I16(self.brick_samples(brick_idx, false)?),
-            ScalarType::F32 => VoxelData::F32(self.brick_samples(brick_idx, false)?),
-        })
+        self.stored_samples(brick_idx, false)
     }
 
     /// Brick `brick_idx` as a render unit's cache holds it: the samples of
@@ -385,28 +367,30 @@ impl BrickStore {
     /// them, from the range the brick's own min/max pass found (one pass over the samples,
     /// not two; floats are checked finite first).
     pub fn load_brick(&self, brick_idx: usize) -> Result<Brick, StoreError> {
-        let n = self.grid.n_bricks();
-        if brick_idx >= n {
-            return Err(StoreError::NoSuchBrick { path: self.path.clone(), brick: brick_idx, n_bricks: n });
+        let data = self.stored_samples(brick_idx, self.shells.is_some())?;
+        if matches!(&data, VoxelData::F32(v) if v.iter().any(|x| !x.is_finite())) {
+            return Err(self.not_finite(brick_idx));
         }
-        let shells = self.shells.is_some();
-        let data = match self.meta.header.scalar_type {
-            ScalarType::U8 => VoxelData::U8(self.brick_samples(brick_idx, shells)?),
-            ScalarType::U16 => VoxelData::U16(self.brick_samples(brick_idx, shells)?),
-            ScalarType::I16 => VoxelData::I16(self.brick_samples(brick_idx, shells)?),
-            ScalarType::F32 => {
-                let v: Vec<f32> = self.brick_samples(brick_idx, shells)?;
-                if v.iter().any(|x| !x.is_finite()) {
-                    return Err(self.not_finite(brick_idx));
-                }
-                VoxelData::F32(v)
-            }
-        };
         let c = self.grid.coords(brick_idx);
         let brick = Brick::from_stored(data, &self.grid, &self.meta.mapping(), c)
             .map_err(|e| StoreError::volume(&self.path, &format!("brick {brick_idx} {c:?}"), e))?;
         self.check_range(brick_idx, brick.range)?;
         Ok(brick)
+    }
+
+    /// Brick `brick_idx`'s stored region in the store's type ([`BrickStore::brick_samples`]),
+    /// after checking the index.
+    fn stored_samples(&self, brick_idx: usize, shells: bool) -> Result<VoxelData, StoreError> {
+        let n = self.grid.n_bricks();
+        if brick_idx >= n {
+            return Err(StoreError::NoSuchBrick { path: self.path.clone(), brick: brick_idx, n_bricks: n });
+        }
+        Ok(match self.meta.header.scalar_type {
+            ScalarType::U8 => VoxelData::U8(self.brick_samples(brick_idx, shells)?),
+            ScalarType::U16 => VoxelData::U16(self.brick_samples(brick_idx, shells)?),
+            ScalarType::I16 => VoxelData::I16(self.brick_samples(brick_idx, shells)?),
+            ScalarType::F32 => VoxelData::F32(self.brick_samples(brick_idx, shells)?),
+        })
     }
 
     /// Brick `brick_idx`'s stored region: from its chunk and its shell (`shells`), else from

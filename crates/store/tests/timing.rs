@@ -105,29 +105,3 @@ fn convert_generated_throughput() {
         );
     }
 }
-
-#[test]
-#[ignore = "timing report, run by hand"]
-fn shell_load_breakdown() {
-    use sortfirst_volume::generate::{generate, GeneratorKind};
-    let dir = tempfile::tempdir().unwrap();
-    let vol = generate(GeneratorKind::SheppLogan, [256, 256, 256], ScalarType::U8).unwrap();
-    let out = dir.path().join("b.zarr");
-    convert_volume(&vol, &out, 32, Codec::Zstd, &mut |_, _| {}).unwrap();
-    let s = BrickStore::open_with_cache(&out, 0).unwrap();
-    let bricks: Vec<usize> = (0..s.grid().n_bricks()).filter(|&b| s.brick_range(b)[1] > 0.0).collect();
-    let mapping = s.bin_mapping();
-    for _ in 0..3 {
-        let t = Instant::now();
-        let data: Vec<_> = bricks.iter().map(|&b| s.read_brick(b).unwrap()).collect();
-        let read = t.elapsed().as_secs_f64() * 1e3 / bricks.len() as f64;
-        let t = Instant::now();
-        for (d, &b) in data.into_iter().zip(&bricks) {
-            std::hint::black_box(
-                sortfirst_volume::Brick::from_stored(d, &s.grid(), &mapping, s.grid().coords(b)).unwrap(),
-            );
-        }
-        let build = t.elapsed().as_secs_f64() * 1e3 / bricks.len() as f64;
-        println!("{} bricks: read {read:.4} ms, from_stored {build:.4} ms", bricks.len());
-    }
-}
