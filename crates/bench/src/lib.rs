@@ -34,6 +34,7 @@
 pub mod balance;
 pub mod caching;
 pub mod culling;
+pub mod fit;
 pub mod flags;
 mod machine;
 pub mod output;

@@ -26,6 +26,7 @@
 //! (`render_ms = s · samples + b' · pieces + c'`) separates the per-piece cost from the error
 //! of the ray-length estimate.
 
+use crate::fit::{least_squares, Fit};
 use crate::flags::{light_name, parse_light, parse_size, transfer_function, SliceArgs};
 use crate::output::{write_png, write_text};
 use crate::plot::{line_plot, Series};
@@ -117,14 +118,6 @@ struct Run {
     piece_weight: f32,
     timing: ShadowTiming,
     points: Vec<UnitPoint>,
-}
-
-/// A least-squares fit `y = Σ coef_j x_j`, with standard errors and R².
-struct Fit {
-    coef: Vec<f64>,
-    se: Vec<f64>,
-    r2: f64,
-    n: usize,
 }
 
 /// The runs of one piece weight, summarised per unit count (medians over the frames).
@@ -406,61 +399,6 @@ fn piece_weight(units: &Fit, check: Option<&Fit>, given: Option<f32>) -> Result<
         );
     }
     Ok(((cost / a) as f32, choice))
-}
-
-/// Weighted least squares `y ≈ X β` (row `i` weighted by `w[i]`; all 1 without `w`) by the
-/// normal equations on columns scaled to unit maximum (the cost column is ~10⁶ times the
-/// intercept's), with the standard errors of `β` from `σ² (XᵀWX)⁻¹`, `σ²` the weighted
-/// residual variance, and R² on the unweighted residuals; `None` if there are no more rows
-/// than columns or `XᵀWX` is singular.
-fn least_squares(x: &[Vec<f64>], y: &[f64], w: Option<&[f64]>) -> Option<Fit> {
-    let (n, k) = (y.len(), x.first()?.len());
-    if n <= k {
-        return None;
-    }
-    let weight = |i: usize| w.map_or(1.0, |w| w[i]);
-    let scale: Vec<f64> = (0..k)
-        .map(|j| x.iter().map(|r| r[j].abs()).fold(0.0, f64::max))
-        .map(|m| if m > 0.0 { m } else { 1.0 })
-        .collect();
-    let xs = |i: usize, j: usize| x[i][j] / scale[j];
-    // [XᵀWX | I], reduced to [I | (XᵀWX)⁻¹] by Gauss–Jordan with partial pivoting.
-    let mut a = vec![vec![0.0; 2 * k]; k];
-    for (r, row) in a.iter_mut().enumerate() {
-        for (c, v) in row.iter_mut().take(k).enumerate() {
-            *v = (0..n).map(|i| weight(i) * xs(i, r) * xs(i, c)).sum();
-        }
-        row[k + r] = 1.0;
-    }
-    for c in 0..k {
-        let p = (c..k).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
-        if a[p][c].abs() < 1e-12 {
-            return None;
-        }
-        a.swap(c, p);
-        let pivot = a[c][c];
-        a[c].iter_mut().for_each(|v| *v /= pivot);
-        let pivot_row = a[c].clone();
-        for i in (0..k).filter(|&i| i != c) {
-            let f = a[i][c];
-            a[i].iter_mut().zip(&pivot_row).for_each(|(v, p)| *v -= f * p);
-        }
-    }
-    let inv = |i: usize, j: usize| a[i][k + j];
-    let xty: Vec<f64> = (0..k).map(|j| (0..n).map(|i| weight(i) * xs(i, j) * y[i]).sum()).collect();
-    let beta: Vec<f64> = (0..k).map(|i| (0..k).map(|j| inv(i, j) * xty[j]).sum()).collect();
-    let residual = |i: usize| y[i] - (0..k).map(|j| xs(i, j) * beta[j]).sum::<f64>();
-    let rss: f64 = (0..n).map(|i| residual(i).powi(2)).sum();
-    let weighted_rss: f64 = (0..n).map(|i| weight(i) * residual(i).powi(2)).sum();
-    let mean = y.iter().sum::<f64>() / n as f64;
-    let tss: f64 = y.iter().map(|y| (y - mean).powi(2)).sum();
-    let sigma2 = weighted_rss / (n - k) as f64;
-    Some(Fit {
-        coef: (0..k).map(|j| beta[j] / scale[j]).collect(),
-        se: (0..k).map(|j| (sigma2 * inv(j, j)).sqrt() / scale[j]).collect(),
-        r2: if tss > 0.0 { 1.0 - rss / tss } else { 1.0 },
-        n,
-    })
 }
 
 /// Per piece weight and unit count, the medians over the frames.
@@ -952,25 +890,4 @@ fn plots(md: &Path, (w, h): (usize, usize), rows: &[Row], weight: f32) -> Result
 /// The name the plots of report `md` start with.
 fn plot_stem(md: &Path) -> String {
     md.file_stem().and_then(|s| s.to_str()).unwrap_or("bench-shadows").to_string()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::least_squares;
-
-    #[test]
-    fn least_squares_recovers_an_exact_plane() {
-        let x: Vec<Vec<f64>> = (0..20).map(|i| vec![1e5 * (i as f64 + 1.0), ((i * 7) % 5) as f64, 1.0]).collect();
-        let y: Vec<f64> = x.iter().map(|r| 2e-5 * r[0] + 0.5 * r[1] + 3.0).collect();
-        let f = least_squares(&x, &y, None).unwrap();
-        for (c, want) in f.coef.iter().zip([2e-5, 0.5, 3.0]) {
-            assert!((c - want).abs() <= 1e-9 * want.abs().max(1.0), "{c} vs {want}");
-        }
-        assert!(f.r2 > 0.999_999);
-        // Exact data fit exactly under any weights.
-        let w: Vec<f64> = y.iter().map(|y| 1.0 / (y * y)).collect();
-        let g = least_squares(&x, &y, Some(&w)).unwrap();
-        assert!((g.coef[1] - 0.5).abs() < 1e-9 && (g.coef[2] - 3.0).abs() < 1e-9, "{:?}", g.coef);
-        assert!(least_squares(&x[..3], &y[..3], None).is_none());
-    }
 }

@@ -297,6 +297,14 @@ impl<V: Send + Sync + 'static, L: Loader<V>> BrickCache<V, L> {
         matches!(self.entries[brick].state, State::Loading { .. })
     }
 
+    /// The value of `brick` if it is resident (a look, not a use: the policy does not see it).
+    pub fn resident(&self, brick: usize) -> Option<&V> {
+        match &self.entries[brick].state {
+            State::Resident(v) => Some(v),
+            _ => None,
+        }
+    }
+
     /// The resident bricks, ascending.
     pub fn resident_bricks(&self) -> Vec<usize> {
         (0..self.len()).filter(|&b| self.is_resident(b)).collect()

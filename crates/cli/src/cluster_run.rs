@@ -25,8 +25,10 @@ pub struct ClusterArgs {
     /// virtual cluster), or mpi (one unit per rank under mpirun; needs the `mpi` build).
     #[arg(long, value_enum, default_value = "threads")]
     pub cluster: Backend,
-    /// cost (per-pixel ray length in non-empty bricks, staged SAT), performance (previous
-    /// frame's unit times), or static (uniform mesh).
+    /// cost (each pixel's predicted render work: samples to early termination, brick and
+    /// macrocell segments, from a coarse march; staged SAT), ray-length (the paper's cost: the
+    /// ray's length in non-empty bricks), performance (previous frame's unit times), or static
+    /// (uniform mesh).
     #[arg(long, value_enum, default_value = "cost")]
     pub balance: Balancer,
     /// Pixels per cost cell along each axis (at least 1).

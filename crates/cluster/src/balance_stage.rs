@@ -1,8 +1,9 @@
 //! Stage 1 of a frame: the new screen partition, computed by all units together.
 //!
 //! Cost-based (§4.3, Fig. 5): each unit estimates the per-pixel cost of its *current* region
-//! only (the ray length inside non-empty bricks, on a grid reduced by `cost_factor`) and builds
-//! its summed-area table; an all-gather of each unit's last SAT column places the horizontal
+//! only, on a grid reduced by `cost_factor` (`cost`: the predicted work of each cell's ray,
+//! marched coarsely through the bricks the unit holds; `ray-length`: the paper's ray length
+//! inside non-empty bricks), and builds its summed-area table; an all-gather of each unit's last SAT column places the horizontal
 //! split lines, a second all-gather of the SAT rows at the new bands' edges places each band's
 //! vertical split lines. The arithmetic is exact (integer SATs), so every unit computes the
 //! same partition and no broadcast is needed. Performance-based: an all-gather of the previous
@@ -16,8 +17,9 @@ use sortfirst_balance::{
     stage2_payload, Balancer, GridDims, Partition, Sat, Stage1, Stage2, DEFAULT_DAMPING,
 };
 use sortfirst_comm::Communicator;
-use sortfirst_render::cost::cell_costs;
+use sortfirst_render::cost::{cell_costs, CostView};
 use sortfirst_scene::camera::CameraFrame;
+use sortfirst_volume::BrickSource;
 
 /// What the balancing stage moved and computed, for one unit.
 #[derive(Clone, Copy, Debug, Default)]
@@ -29,10 +31,13 @@ pub struct BalanceTraffic {
     pub full_sat_bytes: usize,
 }
 
-/// Computes the partition for this frame from the previous one.
+/// Computes the partition for this frame from the previous one; `held` is what the unit holds
+/// now (the predicted cost marches through it).
+#[allow(clippy::too_many_arguments)]
 pub fn balance(
     comm: &dyn Communicator,
     scene: &Scene,
+    held: &dyn BrickSource,
     frame: &CameraFrame,
     balancer: Balancer,
     cost_factor: usize,
@@ -53,10 +58,17 @@ pub fn balance(
             let p = performance_partition(prev, &times, w, h, &shape, DEFAULT_DAMPING);
             Ok((p, BalanceTraffic { stage1_bytes: 8, ..Default::default() }))
         }
-        Balancer::Cost => {
+        Balancer::Cost | Balancer::RayLength => {
             let dims = GridDims::new(w, h, cost_factor)?;
             let cells = dims.cells_of(prev.region(comm.rank()));
-            let costs = cell_costs(scene.volume, scene.visibility, frame, cost_factor, cells);
+            let (vis, cls) = (scene.visibility, scene.classifier);
+            let costs = match balancer {
+                Balancer::Cost => {
+                    let params = &scene.params;
+                    CostView { source: held, vis, cls, params, frame, factor: cost_factor }.predicted(cells)
+                }
+                _ => cell_costs(scene.volume, vis, frame, cost_factor, cells),
+            };
             let sat = Sat::new(&costs, cells.width, cells.height);
             let p1 = stage1_payload(&sat, cells).to_bytes();
             let s1: Vec<Stage1> =

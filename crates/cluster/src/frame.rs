@@ -4,6 +4,7 @@
 use crate::balance_stage::balance;
 use crate::error::ClusterError;
 use crate::image_gather::{encode, paste};
+use crate::resident::Resident;
 use crate::source::{SourceLoader, VolumeSource};
 use crate::stats::{CacheRecord, FrameReport, UnitFrameStats};
 use crate::unit_render::render_unit;
@@ -14,7 +15,7 @@ use sortfirst_composite::{gather_records, GatherError};
 use sortfirst_render::frustum::{frustum_bricks, sort_front_to_back};
 use sortfirst_render::{Classifier, RenderParams, Visibility};
 use sortfirst_scene::Camera;
-use sortfirst_volume::Brick;
+use sortfirst_volume::{Brick, BrickSource};
 use std::time::Instant;
 
 /// A unit's brick cache: bricks loaded from the scene's volume source into a budget.
@@ -114,8 +115,18 @@ pub fn render_frame(
 
     // Stage 1: the partition for this frame.
     let t = Instant::now();
-    let (partition, traffic) =
-        balance(comm, scene, &frame, opts.balancer, opts.cost_factor, &state.partition, state.last_render_s)?;
+    let (partition, traffic) = {
+        let cached = state.cache.as_ref().map(|c| {
+            let n = scene.volume.grid().n_bricks();
+            Resident::new(scene.volume, (0..n).filter_map(|b| c.resident(b).map(|brick| (b, brick))))
+        });
+        let held: &dyn BrickSource = match &cached {
+            Some(r) => r,
+            None => scene.volume,
+        };
+        let (b, factor) = (opts.balancer, opts.cost_factor);
+        balance(comm, scene, held, &frame, b, factor, &state.partition, state.last_render_s)?
+    };
     let balance_wall = t.elapsed().as_secs_f64();
     let balance_comm = comm.take_stats();
 
@@ -163,6 +174,10 @@ pub fn render_frame(
         load_ms: unit.load_s * 1e3,
         render_ms: render_s * 1e3,
         samples: rstats.samples,
+        rays: rstats.rays,
+        rays_in_volume: rstats.rays_in_volume,
+        brick_segments: rstats.brick_segments,
+        macro_segments: rstats.macro_segments,
         bricks_culled: unit.culled,
         loads_skipped: unit.skipped_loads,
         chunks: unit.chunks,

@@ -27,7 +27,14 @@ pub struct UnitFrameStats {
     /// Stage 2: time to find and take the bricks, and to ray-cast the rectangle.
     pub load_ms: f64,
     pub render_ms: f64,
+    /// Stage 2, the ray caster's work: samples, rays cast and those crossing the volume, ray
+    /// segments through non-empty bricks and through macrocells inside them (what the cost
+    /// estimate predicts, and its weights are fitted to).
     pub samples: u64,
+    pub rays: u64,
+    pub rays_in_volume: u64,
+    pub brick_segments: u64,
+    pub macro_segments: u64,
     /// Stage 2, occlusion culling: bricks of the sub-frustum dropped because every ray of their
     /// footprint had finished, and of those the ones not resident (loads skipped); the chunks
     /// tested and the ray caster's passes.
@@ -58,6 +65,16 @@ impl FrameReport {
     pub fn render_spread(&self) -> (f64, f64) {
         let t = self.units.iter().map(|u| u.render_ms);
         (t.clone().fold(0.0, f64::max), t.fold(f64::INFINITY, f64::min))
+    }
+
+    /// The slowest unit's render time over the mean unit's: 1 is perfect balance.
+    pub fn render_imbalance(&self) -> f64 {
+        let mean = self.units.iter().map(|u| u.render_ms).sum::<f64>() / self.units.len().max(1) as f64;
+        if mean > 0.0 {
+            self.render_spread().0 / mean
+        } else {
+            1.0
+        }
     }
 
     /// The frame's stages: balancing (the slowest unit's costs, SAT and partition, then the

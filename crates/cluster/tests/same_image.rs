@@ -1,9 +1,10 @@
 //! The final image of N units equals the single-process image bit for bit, for every unit
 //! count, balancer, projection and in-process backend, frame after frame.
 
-use sortfirst_balance::Balancer;
+use sortfirst_balance::{cost_partition_full, mesh_shape, Balancer, CostGrid, GridDims};
 use sortfirst_cluster::{render_frame, run_units, Backend, FrameOptions, Scene, UnitState, VolumeSource};
-use sortfirst_render::{render, Classifier, RenderParams, Shading, Visibility};
+use sortfirst_render::cost::{cell_costs, CostView};
+use sortfirst_render::{render, Classifier, Rect, RenderParams, Shading, Visibility};
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_volume::generate::{self, GeneratorKind};
 use sortfirst_volume::{BrickedVolume, ScalarType, Volume};
@@ -52,7 +53,7 @@ fn n_units_equal_one_unit_bit_for_bit() {
             cams.iter().map(|c| render(&bv, &vis, &cls, &c.frame(w, h), &params).0.to_rgba8()).collect();
         assert!(want[0].chunks(4).filter(|p| p[3] > 0).count() > w * h / 10, "the test image must show the volume");
         for backend in [Backend::Threads, Backend::Sequential] {
-            for balancer in [Balancer::Cost, Balancer::Performance, Balancer::Static] {
+            for balancer in Balancer::ALL {
                 for n in [1, 2, 3, 5, 8, 16] {
                     let opts = FrameOptions { balancer, cost_factor: 4, ..FrameOptions::default() };
                     let got = run_units(backend, n, |comm| {
@@ -128,4 +129,53 @@ fn cost_balancing_moves_work_and_reports_it() {
     let loaded0: usize = reports[0].units.iter().map(|u| u.bricks_loaded).sum();
     let loaded1: usize = r.units.iter().map(|u| u.bricks_loaded).sum();
     assert!(loaded1 < loaded0, "second frame loaded {loaded1}, first {loaded0}");
+}
+
+/// Each unit estimates only the cost cells of its own previous region, and the staged exchange
+/// places the split lines from the SAT rows and columns it sends: the partition must be the one
+/// the whole screen's costs give at once, for the predicted cost and the paper's.
+#[test]
+fn the_staged_partition_is_the_whole_screens_partition_for_both_costs() {
+    let vol = generate::generate(GeneratorKind::Shells, [48, 48, 48], ScalarType::U8).unwrap();
+    let bv = BrickedVolume::from_volume(&vol, 8).unwrap();
+    let cls = Classifier::new(&tf(), vol.value_range(), vol.value_scale(), bv.mapping(), 0.5, 1.0);
+    let vis = Visibility::classify(&bv, &cls);
+    let (w, h, n) = (128, 96, 5);
+    let params = RenderParams::default();
+    let source = VolumeSource::memory(Arc::new(bv.clone()));
+    let scene = Scene { volume: &source, visibility: &vis, classifier: &cls, params, width: w, height: h };
+    let cams = cameras(&vol, false);
+    let dims = GridDims::new(w, h, 4).unwrap();
+    let all = Rect::full(dims.gw(), dims.gh());
+    for balancer in [Balancer::Cost, Balancer::RayLength] {
+        let opts = FrameOptions { balancer, cost_factor: 4, ..FrameOptions::default() };
+        let got = run_units(Backend::Sequential, n, |comm| {
+            let mut state = UnitState::new(comm.size(), w, h);
+            let mut parts = Vec::new();
+            for c in &cams {
+                if let Some(out) = render_frame(comm, &scene, c, &mut state, &opts)? {
+                    parts.push(out.partition);
+                }
+            }
+            Ok(parts)
+        })
+        .unwrap();
+        for (f, (cam, part)) in cams.iter().zip(&got).enumerate() {
+            let frame = cam.frame(w, h);
+            let costs = match balancer {
+                Balancer::Cost => {
+                    CostView { source: &bv, vis: &vis, cls: &cls, params: &params, frame: &frame, factor: 4 }
+                        .predicted(all)
+                }
+                _ => cell_costs(&bv, &vis, &frame, 4, all),
+            };
+            let want = cost_partition_full(&CostGrid::new(dims, costs).unwrap(), &mesh_shape(n, w, h));
+            assert_eq!(part, &want, "{balancer} frame {f}");
+            assert_ne!(
+                part,
+                &sortfirst_balance::Partition::uniform(w, h, &mesh_shape(n, w, h)),
+                "{balancer} frame {f}: balanced"
+            );
+        }
+    }
 }

@@ -34,7 +34,7 @@ const DISTRIBUTIONS: &[&str] = &["single", "sort-first", "sort-last", "shadows"]
 /// - `distribution`: "single" (one process; the default for one unit and a volume in
 ///   memory), "sort-first" (the default otherwise), "sort-last" or "shadows" (half-angle
 ///   slicing with a light).
-/// - `balance` (sort-first): "cost" (the default), "performance" or "static".
+/// - `balance` (sort-first): "cost" (the default), "ray-length", "performance" or "static".
 /// - `shade`: Blinn-Phong shading with a headlight; `ert`: early ray termination threshold
 ///   in (0, 1] (1: off); `background`: r, g, b in [0, 1].
 /// - `brick_size`, `sample_distance`, `unit_distance` (default: half the smallest spacing
@@ -126,7 +126,7 @@ impl PyRenderer {
                     sf.frame.balancer = Balancer::ALL
                         .into_iter()
                         .find(|x| x.name() == b)
-                        .ok_or_else(|| value_error(format!("balance {b:?}: use one of cost, performance, static")))?;
+                        .ok_or_else(|| value_error(format!("balance {b:?}: use one of cost, ray-length, performance, static")))?;
                 }
                 sf.cache = CacheChoice { unit_memory, ..CacheChoice::default() };
                 Distribution::SortFirst(sf)

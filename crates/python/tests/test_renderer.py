@@ -146,7 +146,7 @@ def test_bad_input_raises_with_a_clear_message(tmp_path):
     raises(ValueError, r"size \(0, 10\)", lambda: r.render(size=(0, 10)))
     raises(ValueError, r'tf "bone": no such file, and not a built-in preset \(built-ins: ct-bone', lambda: sf.Renderer(vol, tf="bone"))
     raises(ValueError, r"built-in", lambda: sf.TransferFunction.from_preset("bone"))
-    raises(ValueError, r'balance "fast": use one of cost, performance, static', lambda: sf.Renderer(vol, units=2, balance="fast"))
+    raises(ValueError, r'balance "fast": use one of cost, ray-length, performance, static', lambda: sf.Renderer(vol, units=2, balance="fast"))
     raises(ValueError, r"balance is for sort-first units", lambda: sf.Renderer(vol, units=2, distribution="sort-last", balance="cost"))
     raises(ValueError, r"shade is for ray casting", lambda: sf.Renderer(vol, distribution="shadows", shade=True))
     raises(ValueError, r"cluster \"mpi\"", lambda: sf.Renderer(vol, units=2, cluster="mpi"))

@@ -81,6 +81,23 @@ impl Classifier {
         cls
     }
 
+    /// The same classification for samples `stride` times as far apart: each entry's opacity
+    /// corrected to `1 - (1 - a)^stride`, its colour scaled with it; the same entries (and so
+    /// the same bins and ranges) are visible. What the cost estimate marches with.
+    pub fn coarser(&self, stride: u32) -> Self {
+        let mut coarse = self.clone();
+        for e in coarse.lut.iter_mut() {
+            let a = e[3];
+            if a > 0.0 && a < 1.0 {
+                let corrected = (1.0 - (1.0 - a as f64).powi(stride as i32)) as f32;
+                let scale = corrected / a;
+                *e = [e[0] * scale, e[1] * scale, e[2] * scale, corrected];
+            }
+        }
+        coarse.sample_distance *= stride as f32;
+        coarse
+    }
+
     /// The table entry of stored value `v`.
     #[inline(always)]
     pub fn index(&self, v: f32) -> usize {
@@ -163,5 +180,36 @@ impl Classifier {
 
     pub fn sample_distance(&self) -> f32 {
         self.sample_distance
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sortfirst_volume::bricks::BinMapping;
+
+    /// A coarser classifier is the one built for the longer sample distance (up to rounding),
+    /// with the same entries visible.
+    #[test]
+    fn coarser_is_the_classifier_of_the_longer_distance() {
+        let tf = TransferFunction::from_json_str(
+            r#"{"RGBPoints":[0,0,0,1, 255,1,1,1],"Points":[0,0,0.5,0, 30,0,0.5,0, 120,0.3,0.5,0, 200,1,0.5,0, 255,0.7,0.5,0]}"#,
+            None,
+            std::path::Path::new("t"),
+        )
+        .unwrap();
+        let mapping = BinMapping { min: 0.0, max: 255.0 };
+        let fine = Classifier::new(&tf, [0.0, 255.0], ValueScale::default(), &mapping, 0.5, 1.0);
+        let want = Classifier::new(&tf, [0.0, 255.0], ValueScale::default(), &mapping, 2.0, 1.0);
+        let got = fine.coarser(4);
+        assert_eq!(got.sample_distance(), 2.0);
+        assert_eq!(got.bins(), want.bins());
+        assert_eq!(got.visible_prefix, want.visible_prefix);
+        for e in 0..LUT_SIZE {
+            for c in 0..4 {
+                assert!((got.lut[e][c] - want.lut[e][c]).abs() < 1e-5, "entry {e} channel {c}");
+            }
+        }
+        assert!(got.lut.iter().zip(fine.lut.iter()).any(|(g, f)| g[3] > f[3]), "opacity grows");
     }
 }

@@ -76,6 +76,9 @@ pub struct MacroCells {
     /// least 1) on the Chebyshev distance, in macrocells, to the nearest one of the brick that
     /// may: every macrocell less than that far away is empty.
     distance: Vec<u8>,
+    /// The lowest and highest macrocell index per axis of the non-empty macrocells, if any:
+    /// the box outside which the brick is transparent.
+    nonempty_box: Option<([usize; 3], [usize; 3])>,
 }
 
 impl MacroCells {
@@ -86,13 +89,20 @@ impl MacroCells {
     pub fn new(counts: [usize; 3], nonempty: impl Fn(usize) -> bool) -> Self {
         let n: usize = counts.iter().product();
         let mut distance: Vec<u8> = (0..n).map(|i| if nonempty(i) { 0 } else { Self::MAX_DISTANCE }).collect();
-        if distance.iter().all(|&d| d == Self::MAX_DISTANCE) {
-            return Self { distance };
+        let [nx, ny, nz] = counts;
+        let mut nonempty_box: Option<([usize; 3], [usize; 3])> = None;
+        for (i, _) in distance.iter().enumerate().filter(|(_, &d)| d == 0) {
+            let c = [i % nx, (i / nx) % ny, i / (nx * ny)];
+            let (lo, hi) = nonempty_box.get_or_insert((c, c));
+            *lo = std::array::from_fn(|a| lo[a].min(c[a]));
+            *hi = std::array::from_fn(|a| hi[a].max(c[a]));
+        }
+        if nonempty_box.is_none() {
+            return Self { distance, nonempty_box };
         }
         // The Chebyshev distance is separable: along x, then y, then z, each cell takes the
         // smallest `max(|i - j|, d[j])` over its line, which composes to
         // `min over non-empty cells of max(|dx|, |dy|, |dz|)`.
-        let [nx, ny, nz] = counts;
         let mut line = Vec::new();
         let mut pass = |starts: &mut dyn Iterator<Item = usize>, stride: usize, len: usize| {
             for start in starts {
@@ -107,7 +117,7 @@ impl MacroCells {
         pass(&mut (0..ny * nz).map(|yz| yz * nx), 1, nx);
         pass(&mut (0..nz).flat_map(|z| (0..nx).map(move |x| z * nx * ny + x)), nx, ny);
         pass(&mut (0..nx * ny), nx * ny, nz);
-        Self { distance }
+        Self { distance, nonempty_box }
     }
 
     /// Number of macrocells.
@@ -128,6 +138,12 @@ impl MacroCells {
     /// closer than this (in the Chebyshev metric, in macrocells) is empty.
     pub fn empty_distance(&self, i: usize) -> u8 {
         self.distance[i]
+    }
+
+    /// The lowest and highest macrocell index along each axis of the macrocells that may hold
+    /// a visible sample (`None` if none may).
+    pub fn nonempty_box(&self) -> Option<([usize; 3], [usize; 3])> {
+        self.nonempty_box
     }
 
     /// [`MacroCells::empty_distance`] of every macrocell, x fastest.
@@ -162,6 +178,13 @@ mod tests {
                 assert_eq!(cells.empty_distance(i), want, "counts {counts:?} cell {i}");
                 assert_eq!(cells.is_nonempty(i), nonempty[i]);
             }
+            let coords_of_nonempty = || (0..n).filter(|&j| nonempty[j]).map(coords);
+            let want_box = coords_of_nonempty().next().map(|first| {
+                coords_of_nonempty().fold((first, first), |(lo, hi), c| {
+                    (std::array::from_fn(|a| lo[a].min(c[a])), std::array::from_fn(|a| hi[a].max(c[a])))
+                })
+            });
+            assert_eq!(cells.nonempty_box(), want_box, "counts {counts:?}");
         }
     }
 }

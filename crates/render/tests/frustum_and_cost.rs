@@ -1,8 +1,8 @@
-//! The bricks of a sub-frustum suffice to render its region; the pixel cost is the ray length
-//! inside non-empty bricks; rendering in passes over groups of bricks, and culling bricks whose
+//! The bricks of a sub-frustum suffice to render its region; the paper's pixel cost is the ray
+//! length inside non-empty bricks, the predicted cost counts the work the ray caster does; rendering in passes over groups of bricks, and culling bricks whose
 //! screen footprint holds no open ray, give the one-pass image bit for bit.
 
-use sortfirst_render::cost::{cell_costs, ray_cost};
+use sortfirst_render::cost::{cell_costs, ray_cost, CostView, Estimate};
 use sortfirst_render::frustum::{brick_footprint, depth_chunks, frustum_bricks, sort_front_to_back};
 use sortfirst_render::{render_pass, render_region, Classifier, Rect, RegionRays, RenderParams, Shading, Visibility};
 use sortfirst_scene::{Camera, Ray, TransferFunction};
@@ -328,5 +328,152 @@ fn culling_bricks_behind_finished_rays_never_changes_the_image() {
                 assert!(culled > 0, "the opaque ball hides bricks behind its front");
             }
         }
+    }
+}
+
+/// The cost view of `frame` over `source`'s bricks, `factor` pixels per cost cell.
+fn view<'a, S: BrickSource + ?Sized>(
+    source: &'a S,
+    vis: &'a Visibility,
+    cls: &'a Classifier,
+    params: &'a RenderParams,
+    frame: &'a sortfirst_scene::camera::CameraFrame,
+    factor: usize,
+) -> CostView<'a, S> {
+    CostView { source, vis, cls, params, frame, factor }
+}
+
+/// The estimate with one ray per cost cell, through the cell's centre.
+const PER_CELL: Estimate = Estimate { stride: 4, spacing: 1 };
+
+/// A transfer function that makes the ball's core nearly opaque, so rays stop early (after a
+/// dozen samples or so).
+fn opaque_tf() -> TransferFunction {
+    TransferFunction::from_json_str(
+        r#"{"RGBPoints":[0,1,1,1, 255,1,0,0],"Points":[0,0,0.5,0, 20,0,0.5,0, 60,0.5,0.5,0, 255,0.5,0.5,0]}"#,
+        None,
+        Path::new("opaque"),
+    )
+    .unwrap()
+}
+
+#[test]
+fn predicted_work_counts_what_the_ray_caster_does() {
+    let vol = ball([40, 36, 30]);
+    let bv = BrickedVolume::from_volume(&vol, 6).unwrap();
+    let (w, h) = (24, 20);
+    for (name, tf) in [("translucent", tf()), ("opaque", opaque_tf())] {
+        let cls = Classifier::new(&tf, vol.value_range(), vol.value_scale(), bv.mapping(), 0.5, 1.0);
+        let vis = Visibility::classify(&bv, &cls);
+        let params = RenderParams::default();
+        for cam in cameras(&vol) {
+            let frame = cam.frame(w, h);
+            // Factor 1: one estimate per pixel, through the pixel's own ray.
+            let work = view(&bv, &vis, &cls, &params, &frame, 1).work(Rect::full(w, h), PER_CELL);
+            let (mut est, mut real) = ([0.0f64; 3], [0.0f64; 3]);
+            for y in 0..h {
+                for x in 0..w {
+                    let (_, st) = render_region(&bv, &vis, &cls, &frame, Rect::new(x, y, 1, 1), &params);
+                    let c = &work[y * w + x];
+                    assert_eq!(c.pixels, 1.0);
+                    est[0] += c.samples as f64;
+                    est[1] += c.brick_segments as f64;
+                    est[2] += c.macro_segments as f64;
+                    real[0] += st.samples as f64;
+                    real[1] += st.brick_segments as f64;
+                    real[2] += st.macro_segments as f64;
+                }
+            }
+            assert!(real[0] > 200.0, "{name}: the view must sample the ball ({} samples)", real[0]);
+            for (i, what) in ["samples", "brick segments", "macrocell segments"].iter().enumerate() {
+                let err = (est[i] - real[i]).abs() / real[i];
+                assert!(
+                    err < 0.1,
+                    "{name}: {what} estimated {} vs {} taken ({:.1}% off)",
+                    est[i],
+                    real[i],
+                    err * 100.0
+                );
+            }
+            // The paper's cost sees neither empty macrocells nor early termination: where rays
+            // stop at an opaque core it predicts far more samples than are taken.
+            let lengths: f64 = cell_costs(&bv, &vis, &frame, 1, Rect::full(w, h)).iter().map(|&c| c as f64).sum();
+            if name == "opaque" {
+                assert!(lengths / 0.5 > 1.5 * real[0], "ray length {lengths} vs {} samples", real[0]);
+            }
+        }
+    }
+}
+
+#[test]
+fn predicted_work_beyond_the_bricks_held_is_the_ray_length() {
+    let vol = ball([40, 36, 30]);
+    let bv = BrickedVolume::from_volume(&vol, 6).unwrap();
+    let cls = Classifier::new(&opaque_tf(), vol.value_range(), vol.value_scale(), bv.mapping(), 0.5, 1.0);
+    let vis = Visibility::classify(&bv, &cls);
+    let nothing = Subset { full: &bv, resident: HashSet::new() };
+    let params = RenderParams::default();
+    let frame = cameras(&vol)[0].frame(16, 12);
+    let cells = Rect::full(4, 3);
+    let work = view(&nothing, &vis, &cls, &params, &frame, 4).work(cells, PER_CELL);
+    let lengths = cell_costs(&bv, &vis, &frame, 4, cells);
+    assert!(lengths.iter().any(|&l| l > 10.0));
+    for (i, (c, &l)) in work.iter().zip(&lengths).enumerate() {
+        assert_eq!(c.pixels, 16.0);
+        assert!((c.samples * 0.5 - l).abs() <= 1e-3 * l + 1e-3, "cell {i}: {} samples vs length {l}", c.samples);
+        assert_eq!(c.macro_segments, 0.0, "cell {i}: no brick held, no macrocell walked");
+    }
+    // Held, the opaque core stops the rays: fewer samples than the length says.
+    let held = view(&bv, &vis, &cls, &params, &frame, 4).work(cells, PER_CELL);
+    let (a, b): (f32, f32) = (held.iter().map(|c| c.samples).sum(), work.iter().map(|c| c.samples).sum());
+    assert!(a < 0.8 * b, "held {a} vs not held {b}");
+}
+
+#[test]
+fn predicted_costs_are_zero_where_nothing_is_visible_and_count_edge_cells_pixels() {
+    let vol = ball([40, 36, 30]);
+    let bv = BrickedVolume::from_volume(&vol, 6).unwrap();
+    let cls = Classifier::new(&tf(), vol.value_range(), vol.value_scale(), bv.mapping(), 0.5, 1.0);
+    let vis = Visibility::classify(&bv, &cls);
+    let mut none = vis.clone();
+    none.brick_nonempty.fill(false);
+    let params = RenderParams::default();
+    // 18 x 14 pixels in cells of 4: the last column and row of cells are 2 pixels wide.
+    let frame = cameras(&vol)[0].frame(18, 14);
+    let cells = Rect::full(5, 4);
+    assert!(view(&bv, &none, &cls, &params, &frame, 4).predicted(cells).iter().all(|&c| c == 0.0));
+    let work = view(&bv, &vis, &cls, &params, &frame, 4).work(cells, PER_CELL);
+    assert_eq!(work[0].pixels, 16.0);
+    assert_eq!(work[4].pixels, 8.0);
+    assert_eq!(work[19].pixels, 4.0);
+    assert!(view(&bv, &vis, &cls, &params, &frame, 4).predicted(cells).iter().any(|&c| c > 100.0));
+}
+
+#[test]
+fn a_block_of_cells_shares_one_estimate_whoever_asks() {
+    let vol = ball([40, 36, 30]);
+    let bv = BrickedVolume::from_volume(&vol, 6).unwrap();
+    let cls = Classifier::new(&tf(), vol.value_range(), vol.value_scale(), bv.mapping(), 0.5, 1.0);
+    let vis = Visibility::classify(&bv, &cls);
+    let params = RenderParams::default();
+    let frame = cameras(&vol)[0].frame(40, 30);
+    let how = Estimate::DEFAULT;
+    assert_eq!(how.spacing, 2);
+    let all = Rect::full(10, 8);
+    let work = view(&bv, &vis, &cls, &params, &frame, 4).work(all, how);
+    let strip = |c: &sortfirst_render::cost::CellWork| [c.samples, c.brick_segments, c.macro_segments, c.rays];
+    for cy in 0..8 {
+        for cx in 0..10 {
+            let corner = &work[(cy & !1) * 10 + (cx & !1)];
+            assert_eq!(strip(&work[cy * 10 + cx]), strip(corner), "cell ({cx}, {cy}) shares its block's ray");
+        }
+    }
+    assert!(work.iter().any(|c| c.samples > 0.0));
+    // A unit whose region starts inside a block computes that block as the others do.
+    let part = Rect::new(3, 1, 5, 6);
+    let got = view(&bv, &vis, &cls, &params, &frame, 4).work(part, how);
+    for (i, c) in got.iter().enumerate() {
+        let (cx, cy) = (part.x0 + i % part.width, part.y0 + i / part.width);
+        assert_eq!(c, &work[cy * 10 + cx], "cell ({cx}, {cy})");
     }
 }

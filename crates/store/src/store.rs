@@ -190,9 +190,11 @@ impl BrickStore {
                 format!("chunks must be regular {b}x{b}x{b} (sortfirst.brick_size), found shape {chunk_shape:?}"),
             ));
         }
+        check_shards(path, &level.to_string(), &array)?;
         let shells = match ghosts {
             None => None,
             Some(ghosts) => {
+                check_shards(path, &ghost_path(level), &ghosts)?;
                 let [cx, cy, cz] = grid.counts().map(|c| c as u64);
                 let want = [cz, cy, cx, shell_len(b, meta.ghost) as u64];
                 let inner = ghosts.subchunk_grid();
@@ -749,6 +751,28 @@ fn finite_min_max<T: Scalar>(v: &[T]) -> Option<[f32; 2]> {
     }
     let (lo, hi) = v.iter().fold((first, first), |(lo, hi), &x| (lo.min_sample(x), hi.max_sample(x)));
     Some([lo.to_f32(), hi.to_f32()])
+}
+
+/// Refuses an array (`what`, inside the store at `path`) whose shards do not hold a whole
+/// number (at least one) of inner chunks along every axis: the shard index would not describe
+/// them.
+fn check_shards(path: &Path, what: &str, array: &Array<FilesystemStore>) -> Result<(), StoreError> {
+    let zeros = vec![0; array.dimensionality()];
+    let shard = array.chunk_grid().chunk_shape_u64(&zeros).ok().flatten();
+    let inner = array.subchunk_grid().chunk_shape_u64(&zeros).ok().flatten();
+    let whole = match (&shard, &inner) {
+        (Some(s), Some(n)) => s.len() == n.len() && s.iter().zip(n).all(|(&s, &n)| n > 0 && s >= n && s % n == 0),
+        _ => false,
+    };
+    if whole {
+        Ok(())
+    } else {
+        Err(StoreError::metadata(
+            path,
+            format!("{}/zarr.json: chunk_grid", what.trim_start_matches('/')),
+            format!("shards of {shard:?} samples do not hold whole inner chunks of {inner:?}"),
+        ))
+    }
 }
 
 #[cfg(test)]

@@ -154,7 +154,7 @@ class Renderer:
         units: int = 1,
         cluster: Literal["threads", "sequential"] = "threads",
         distribution: Optional[Literal["single", "sort-first", "sort-last", "shadows"]] = None,
-        balance: Optional[Literal["cost", "performance", "static"]] = None,
+        balance: Optional[Literal["cost", "ray-length", "performance", "static"]] = None,
         shade: bool = False,
         ert: Optional[float] = None,
         background: _Vec3 = (0.0, 0.0, 0.0),

@@ -41,20 +41,7 @@ impl<'a> MacrocellGrid<'a> {
         assert_eq!(cells.len(), counts.iter().product::<usize>(), "one entry per macrocell");
         let vec = |v: [usize; 3]| Vec3::new(v[0] as f32, v[1] as f32, v[2] as f32);
         // The macrocell index range of the non-empty cells, then their voxel extent.
-        let mut range: Option<([usize; 3], [usize; 3])> = None;
-        let mut cell = cells.distances().iter();
-        for z in 0..counts[2] {
-            for y in 0..counts[1] {
-                for x in 0..counts[0] {
-                    if cell.next() == Some(&0) {
-                        let c = [x, y, z];
-                        let (lo, hi) = range.get_or_insert((c, c));
-                        *lo = std::array::from_fn(|a| lo[a].min(c[a]));
-                        *hi = std::array::from_fn(|a| hi[a].max(c[a]));
-                    }
-                }
-            }
-        }
+        let range = cells.nonempty_box();
         // Widened by a voxel: a sample the brick DDA gives this brick may lie a rounding error
         // outside the brick, where none of its macrocells proves it transparent, so the box
         // must not cut it off.

@@ -22,9 +22,11 @@
 //! The modules, one concept each: `ray` (a ray, its state between passes, the sample lattice),
 //! `march` (the brick march of one ray), `macrocell_walk` (the runs of non-empty macrocells
 //! along a segment of a brick), `field` (trilinear samples and gradients of a brick), `kernel`
-//! (the batched sample kernels and their choice at run time: [`Simd`]). This file: the API and
-//! the tiles threads take, each marched inside its kernel's `Kernel::call`.
+//! (the batched sample kernels and their choice at run time: [`Simd`]), `estimate` (what load
+//! balancing asks of the march: [`crate::cost`]). This file: the API and the tiles threads
+//! take, each marched inside its kernel's `Kernel::call`.
 
+pub(crate) mod estimate;
 mod field;
 mod kernel;
 mod macrocell_walk;
