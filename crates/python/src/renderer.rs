@@ -123,10 +123,9 @@ impl PyRenderer {
             "sort-first" => {
                 let mut sf = SortFirst::default();
                 if let Some(b) = balance {
-                    sf.frame.balancer = Balancer::ALL
-                        .into_iter()
-                        .find(|x| x.name() == b)
-                        .ok_or_else(|| value_error(format!("balance {b:?}: use one of cost, ray-length, performance, static")))?;
+                    sf.frame.balancer = Balancer::ALL.into_iter().find(|x| x.name() == b).ok_or_else(|| {
+                        value_error(format!("balance {b:?}: use one of cost, ray-length, performance, static"))
+                    })?;
                 }
                 sf.cache = CacheChoice { unit_memory, ..CacheChoice::default() };
                 Distribution::SortFirst(sf)
