@@ -92,12 +92,12 @@ def test_two_threads_render_at_once():
     """While one thread is inside a render, the other thread runs Python code: the GIL is
     released. With the GIL held through the render, no tick would fall inside it."""
     arr = ball(96)
-    slow = sf.Renderer(sf.Volume(arr), tf="cloud", ert=1.0, sample_distance=0.05, culling=False)
+    slow = sf.Renderer(sf.Volume(arr), tf="cloud", ert=1.0, sample_distance=0.03, culling=False)
     span = {}
 
     def render():
         span["start"] = time.perf_counter()
-        span["image"] = slow.render(size=(256, 256))
+        span["image"] = slow.render(size=(320, 320))
         span["end"] = time.perf_counter()
 
     t = threading.Thread(target=render)
