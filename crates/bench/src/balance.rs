@@ -48,7 +48,7 @@ pub struct Config {
     #[arg(long, default_value = "1920x1080", value_parser = parse_size)]
     pub size: (usize, usize),
     /// Frames of the exploration path.
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 60)]
     pub frames: usize,
     /// Frames skipped between rendered frames.
     #[arg(long, value_delimiter = ',', default_value = "0,2,4")]
