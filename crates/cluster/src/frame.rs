@@ -116,7 +116,8 @@ pub fn render_frame(
     // Stage 1: the partition for this frame.
     let t = Instant::now();
     let (partition, traffic) = {
-        let cached = state.cache.as_ref().map(|c| {
+        // Only the predicted cost marches through the bricks held.
+        let cached = state.cache.as_ref().filter(|_| opts.balancer == Balancer::Cost).map(|c| {
             let n = scene.volume.grid().n_bricks();
             Resident::new(scene.volume, (0..n).filter_map(|b| c.resident(b).map(|brick| (b, brick))))
         });

@@ -95,8 +95,7 @@ pub fn cell_costs<S: BrickSource + ?Sized>(
     let mut out = Vec::with_capacity(cells.area());
     for cy in cells.y0..cells.y0 + cells.height {
         for cx in cells.x0..cells.x0 + cells.width {
-            let px = estimate::cell_pixels(frame, factor, cx, cy);
-            let ray = frame.ray_through(px.x0 as f32 + 0.5 * px.width as f32, px.y0 as f32 + 0.5 * px.height as f32);
+            let ray = estimate::centre_ray(frame, estimate::cell_pixels(frame, factor, cx, cy));
             out.push(ray_cost(source, vis, ray));
         }
     }

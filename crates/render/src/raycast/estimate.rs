@@ -18,6 +18,7 @@ use crate::image::Rect;
 use crate::visibility::Visibility;
 use rayon::prelude::*;
 use sortfirst_scene::camera::CameraFrame;
+use sortfirst_scene::Ray;
 use sortfirst_volume::BrickSource;
 use std::time::Instant;
 
@@ -62,10 +63,16 @@ pub(crate) fn cell_work<S: BrickSource + ?Sized>(
     out
 }
 
-/// The pixels of cost cell `(cx, cy)`, clipped to the screen.
+/// The pixels of cost cell `(cx, cy)` (cells of `factor` × `factor` pixels), clipped to the
+/// screen.
 pub(crate) fn cell_pixels(frame: &CameraFrame, factor: usize, cx: usize, cy: usize) -> Rect {
     let (x0, y0) = (cx * factor, cy * factor);
     Rect::new(x0, y0, factor.min(frame.width - x0), factor.min(frame.height - y0))
+}
+
+/// The ray through the centre of the pixels `px`: the one ray that stands for them.
+pub(crate) fn centre_ray(frame: &CameraFrame, px: Rect) -> Ray {
+    frame.ray_through(px.x0 as f32 + 0.5 * px.width as f32, px.y0 as f32 + 0.5 * px.height as f32)
 }
 
 /// One row of blocks of `block` × `block` pixels, each estimated from its centre ray inside
@@ -86,14 +93,10 @@ impl KernelFn for BlockRow<'_> {
 
     #[inline(always)]
     fn run<K: Kernel>(self, kernel: K) -> Vec<CellWork> {
-        let y0 = self.by * self.block;
-        let y1 = (y0 + self.block).min(self.frame.height);
         self.bx
             .clone()
             .map(|bx| {
-                let x0 = bx * self.block;
-                let x1 = (x0 + self.block).min(self.frame.width);
-                let ray = self.frame.ray_through(0.5 * (x0 + x1) as f32, 0.5 * (y0 + y1) as f32);
+                let ray = centre_ray(self.frame, cell_pixels(self.frame, self.block, bx, self.by));
                 let mut stats = RenderStats::default();
                 let slot =
                     self.marcher.march::<true, K>(kernel, ray.origin, ray.dir, [0.0; 3], Slot::Fresh, &mut stats);
