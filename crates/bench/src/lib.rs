@@ -36,6 +36,7 @@ pub mod caching;
 pub mod culling;
 pub mod fit;
 pub mod flags;
+pub mod lod;
 mod machine;
 pub mod output;
 mod plot;
@@ -76,6 +77,9 @@ pub enum BenchCommand {
     /// The brick store's data path: convert speed, and brick loads from chunk and shell
     /// against loads assembled from neighbouring chunks, warm and cold page cache.
     Store(store::Config),
+    /// Levels of detail from a multiscale store: the cold first frame, PSNR against the finest
+    /// level, and loads along a rotation, for several `--lod-error` values.
+    Lod(lod::Config),
 }
 
 /// Runs one benchmark.
@@ -88,6 +92,7 @@ pub fn run(cmd: &BenchCommand) -> Result<()> {
         BenchCommand::Culling(c) => culling::run(c),
         BenchCommand::Shadows(c) => shadows::run(c),
         BenchCommand::Store(c) => store::run(c),
+        BenchCommand::Lod(c) => lod::run(c),
     }
 }
 

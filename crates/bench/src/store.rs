@@ -67,7 +67,7 @@ pub fn run(c: &Config) -> Result<()> {
     let dir = match &c.dir {
         Some(d) => d.clone(),
         None => {
-            tmp = tempfile_dir()?;
+            tmp = TempDir::new("store")?;
             tmp.0.clone()
         }
     };
@@ -226,7 +226,7 @@ fn shuffle(v: &mut [usize]) {
 }
 
 /// Every regular file under `dir`.
-fn walk(dir: &Path) -> Result<Vec<PathBuf>> {
+pub(crate) fn walk(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {
@@ -243,7 +243,7 @@ fn walk(dir: &Path) -> Result<Vec<PathBuf>> {
 }
 
 /// Asks the kernel to drop `files` from the page cache (their pages are clean, so it can).
-fn drop_page_cache(files: &[PathBuf]) {
+pub(crate) fn drop_page_cache(files: &[PathBuf]) {
     use std::os::fd::AsRawFd;
     for f in files {
         if let Ok(file) = std::fs::File::open(f) {
@@ -254,16 +254,23 @@ fn drop_page_cache(files: &[PathBuf]) {
 }
 
 /// A temporary directory removed when dropped.
-struct TempDir(PathBuf);
+pub(crate) struct TempDir(PathBuf);
+
+impl TempDir {
+    /// A new directory for the benchmark `name` of this process.
+    pub(crate) fn new(name: &str) -> Result<Self> {
+        let d = std::env::temp_dir().join(format!("sortfirst-bench-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&d)?;
+        Ok(TempDir(d))
+    }
+
+    pub(crate) fn path(&self) -> &Path {
+        &self.0
+    }
+}
 
 impl Drop for TempDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
     }
-}
-
-fn tempfile_dir() -> Result<TempDir> {
-    let d = std::env::temp_dir().join(format!("sortfirst-bench-store-{}", std::process::id()));
-    std::fs::create_dir_all(&d)?;
-    Ok(TempDir(d))
 }

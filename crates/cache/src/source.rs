@@ -12,7 +12,9 @@ use crate::{BrickCache, BrickLayout, CacheConfig, Loader};
 use glam::Vec3;
 use sortfirst_store::{BrickStore, StoreError};
 use sortfirst_volume::bricks::BinMapping;
-use sortfirst_volume::{BinMask, Brick, BrickGrid, BrickSource, BrickedVolume, VolumeHeader};
+use sortfirst_volume::{
+    BinMask, Brick, BrickGrid, BrickSource, BrickedVolume, LevelBricks, LodBrick, LodMap, VolumeError, VolumeHeader,
+};
 use std::sync::Arc;
 
 /// The volume a scene renders. Cheap to clone (the data is shared).
@@ -22,12 +24,16 @@ pub struct VolumeSource {
     spacing: [f32; 3],
     origin: [f32; 3],
     bricks: Bricks,
+    /// Every level's bricks numbered as one list (one level but for a multiscale store opened
+    /// with its levels): the ids caches and requests use.
+    levels: Arc<LevelBricks>,
 }
 
 #[derive(Clone)]
 enum Bricks {
     Memory(Arc<BrickedVolume>),
-    Store(Arc<BrickStore>),
+    /// The store's levels, finest first.
+    Store(Arc<[Arc<BrickStore>]>),
 }
 
 impl VolumeSource {
@@ -36,13 +42,46 @@ impl VolumeSource {
             grid: *volume.grid(),
             spacing: volume.spacing(),
             origin: volume.origin(),
+            levels: Arc::new(LevelBricks::single(*volume.grid())),
             bricks: Bricks::Memory(volume),
         }
     }
 
+    /// One level of a store.
     pub fn store(store: Arc<BrickStore>) -> Self {
-        let header = store.header();
-        Self { grid: store.grid(), spacing: header.spacing, origin: header.origin, bricks: Bricks::Store(store) }
+        Self::store_levels(vec![store]).expect("one level is a pyramid")
+    }
+
+    /// The levels of a multiscale store, finest first (`BrickStore::open_level` of each): what
+    /// levels of detail choose from. Errors if they are not a pyramid of halvings with one
+    /// brick size.
+    pub fn store_levels(stores: Vec<Arc<BrickStore>>) -> Result<Self, VolumeError> {
+        let levels = LevelBricks::new(stores.iter().map(|s| s.grid()).collect())?;
+        let header = stores[0].header();
+        Ok(Self {
+            grid: stores[0].grid(),
+            spacing: header.spacing,
+            origin: header.origin,
+            levels: Arc::new(levels),
+            bricks: Bricks::Store(stores.into()),
+        })
+    }
+
+    /// The bricks of every level, numbered as one list.
+    pub fn levels(&self) -> &LevelBricks {
+        &self.levels
+    }
+
+    /// Every level's bin mapping and its bricks' bin masks, finest first (what
+    /// `Visibility::levels` classifies).
+    pub fn level_bins(&self) -> Vec<(BinMapping, Vec<BinMask>)> {
+        match &self.bricks {
+            Bricks::Memory(v) => vec![(*v.mapping(), self.bins())],
+            Bricks::Store(levels) => levels
+                .iter()
+                .map(|s| (s.bin_mapping(), (0..s.grid().n_bricks()).map(|b| s.brick_bins(b)).collect()))
+                .collect(),
+        }
     }
 
     /// The volume in memory, if it is.
@@ -53,13 +92,15 @@ impl VolumeSource {
         }
     }
 
-    /// Bytes of brick `b`'s stored samples (what a unit's budget counts).
-    pub fn brick_bytes(&self, b: usize) -> usize {
+    /// Bytes of brick `id`'s stored samples (what a unit's budget counts).
+    pub fn brick_bytes(&self, id: usize) -> usize {
         match &self.bricks {
-            Bricks::Memory(v) => v.bricks()[b].size_bytes(),
-            Bricks::Store(s) => {
-                let (_, ext) = self.grid.stored(self.grid.coords(b));
-                ext.iter().product::<usize>() * s.header().scalar_type.size_bytes()
+            Bricks::Memory(v) => v.bricks()[id].size_bytes(),
+            Bricks::Store(levels) => {
+                let (level, b) = self.levels.level_of(id);
+                let grid = self.levels.grid(level);
+                let (_, ext) = grid.stored(grid.coords(b));
+                ext.iter().product::<usize>() * levels[level].header().scalar_type.size_bytes()
             }
         }
     }
@@ -74,26 +115,36 @@ impl VolumeSource {
         BrickCache::new(SourceLoader(self.clone()), self.layout(), config)
     }
 
-    /// Every brick's bin mask, in brick order.
+    /// Every brick's bin mask, in brick order (the finest level).
     pub fn bins(&self) -> Vec<BinMask> {
         match &self.bricks {
             Bricks::Memory(v) => v.bricks().iter().map(|b| b.bins).collect(),
-            Bricks::Store(s) => (0..self.grid.n_bricks()).map(|b| s.brick_bins(b)).collect(),
+            Bricks::Store(s) => (0..self.grid.n_bricks()).map(|b| s[0].brick_bins(b)).collect(),
         }
     }
 
     pub fn mapping(&self) -> BinMapping {
         match &self.bricks {
             Bricks::Memory(v) => *v.mapping(),
-            Bricks::Store(s) => s.bin_mapping(),
+            Bricks::Store(s) => s[0].bin_mapping(),
         }
     }
 
-    /// Brick centres and bounding radii in world space, for the proximity policy.
+    /// Brick centres and bounding radii in world space, for the proximity policy: every id of
+    /// every level.
     pub fn layout(&self) -> BrickLayout {
-        let (centres, radii) = (0..self.grid.n_bricks())
-            .map(|b| {
-                let (lo, hi) = self.grid.world_box(self.grid.coords(b), self.origin, self.spacing, 0.0);
+        let (centres, radii) = (0..self.levels.n_ids())
+            .map(|id| {
+                let (level, b) = self.levels.level_of(id);
+                let (origin, spacing) = match &self.bricks {
+                    Bricks::Store(s) if level > 0 => {
+                        let h = s[level].header();
+                        (h.origin, h.spacing)
+                    }
+                    _ => (self.origin, self.spacing),
+                };
+                let grid = self.levels.grid(level);
+                let (lo, hi) = grid.world_box(grid.coords(b), origin, spacing, 0.0);
                 let (lo, hi) = (Vec3::from(lo), Vec3::from(hi));
                 ((lo + hi) * 0.5, (hi - lo).length() * 0.5)
             })
@@ -106,8 +157,8 @@ impl VolumeSource {
         match &self.bricks {
             Bricks::Memory(v) => format!("{:?} in memory, {} bricks", v.grid().dims(), v.bricks().len()),
             Bricks::Store(s) => {
-                let h: VolumeHeader = s.header();
-                format!("{} ({:?} {}, {} bricks)", s.path().display(), h.dims, h.scalar_type, self.grid.n_bricks())
+                let h: VolumeHeader = s[0].header();
+                format!("{} ({:?} {}, {} bricks)", s[0].path().display(), h.dims, h.scalar_type, self.grid.n_bricks())
             }
         }
     }
@@ -152,7 +203,10 @@ impl Loader<Brick> for SourceLoader {
         let src = &self.0;
         match &src.bricks {
             Bricks::Memory(v) => Ok(Arc::new(v.bricks()[brick].clone())),
-            Bricks::Store(s) => s.load_brick(brick).map(Arc::new),
+            Bricks::Store(s) => {
+                let (level, b) = src.levels.level_of(brick);
+                s[level].load_brick(b).map(Arc::new)
+            }
         }
     }
 }
@@ -164,16 +218,23 @@ impl Loader<Brick> for SourceLoader {
 pub struct Resident<'a> {
     source: &'a VolumeSource,
     held: Vec<Option<&'a Brick>>,
+    /// The frame's levels of detail, if it has any.
+    lod: Option<&'a LodMap>,
 }
 
 impl<'a> Resident<'a> {
-    /// `bricks` with their samples.
+    /// `bricks` (ids of any level) with their samples.
     pub fn new(source: &'a VolumeSource, bricks: impl IntoIterator<Item = (usize, &'a Brick)>) -> Self {
-        let mut held = vec![None; source.grid().n_bricks()];
+        let mut held = vec![None; source.levels().n_ids()];
         for (b, brick) in bricks {
             held[b] = Some(brick);
         }
-        Self { source, held }
+        Self { source, held, lod: None }
+    }
+
+    /// The same bricks, each region sampled from the brick `lod` chooses for it.
+    pub fn with_lod(self, lod: Option<&'a LodMap>) -> Self {
+        Self { lod, ..self }
     }
 
     /// The listed bricks of a volume in memory (none of a store).
@@ -197,5 +258,9 @@ impl BrickSource for Resident<'_> {
 
     fn brick(&self, brick_idx: usize) -> Option<&Brick> {
         self.held[brick_idx]
+    }
+
+    fn lod(&self, region: usize) -> LodBrick {
+        self.lod.map_or(LodBrick::finest(region), |m| m.get(region))
     }
 }

@@ -89,6 +89,11 @@ pub struct LookArgs {
     /// SeriesNumber (`sortfirst info` lists them).
     #[arg(long, value_name = "UID|NUMBER")]
     pub series: Option<String>,
+    /// Levels of detail (a multiscale store, on sort-first units): each brick at the coarsest
+    /// level whose voxels project to at most this many pixels; 0 renders every brick at the
+    /// finest level.
+    #[arg(long, default_value_t = 0.0, value_parser = parse_lod_error, value_name = "PIXELS")]
+    pub lod_error: f32,
 }
 
 impl LookArgs {
@@ -114,6 +119,7 @@ impl LookArgs {
             shading: self.shade.then(Shading::default),
             background: self.background,
             clip: Clip { crop: self.crop, plane: self.clip_plane },
+            lod_error: self.lod_error,
             ..RenderParams::default()
         }
     }
@@ -150,6 +156,13 @@ fn six(s: &str) -> Result<[f32; 6], String> {
 }
 
 /// `--crop X0,X1,Y0,Y1,Z0,Z1`, checked as the renderer checks it.
+pub fn parse_lod_error(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("{s}: pixels, a number 0 or more (0: the finest level everywhere)")),
+    }
+}
+
 pub fn parse_crop(s: &str) -> Result<[[f32; 3]; 2], String> {
     let [x0, x1, y0, y1, z0, z1] = six(s)?;
     let crop = [[x0, y0, z0], [x1, y1, z1]];

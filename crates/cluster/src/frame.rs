@@ -13,6 +13,7 @@ use sortfirst_cache::{BrickCache, CacheConfig};
 use sortfirst_comm::Communicator;
 use sortfirst_composite::{gather_records, GatherError};
 use sortfirst_render::frustum::{frustum_bricks, sort_front_to_back};
+use sortfirst_render::lod::choose_levels;
 use sortfirst_render::{Classifier, RenderParams, Visibility};
 use sortfirst_scene::Camera;
 use sortfirst_volume::{Brick, BrickSource};
@@ -112,14 +113,21 @@ pub fn render_frame(
     let frame = camera.frame(scene.width, scene.height);
     let rank = comm.rank();
     comm.take_stats();
+    // The levels of detail, from the camera alone: the same on every unit.
+    let levels = scene.volume.levels();
+    let lod_error = scene.params.lod_error;
+    let lod = (lod_error > 0.0 && levels.levels() > 1)
+        .then(|| choose_levels(scene.volume, levels, &frame, lod_error))
+        .filter(|m| !m.is_finest());
+    let lod = lod.as_ref();
 
     // Stage 1: the partition for this frame.
     let t = Instant::now();
     let (partition, traffic) = {
         // Only the predicted cost marches through the bricks held.
         let cached = state.cache.as_ref().filter(|_| opts.balancer == Balancer::Cost).map(|c| {
-            let n = scene.volume.grid().n_bricks();
-            Resident::new(scene.volume, (0..n).filter_map(|b| c.resident(b).map(|brick| (b, brick))))
+            let n = levels.n_ids();
+            Resident::new(scene.volume, (0..n).filter_map(|b| c.resident(b).map(|brick| (b, brick)))).with_lod(lod)
         });
         let held: &dyn BrickSource = match &cached {
             Some(r) => r,
@@ -133,7 +141,7 @@ pub fn render_frame(
 
     // Stage 2: the bricks of this unit's sub-frustum, front to back, then its rectangle.
     let region = partition.region(rank);
-    let mut needed = frustum_bricks(scene.volume, scene.visibility, &frame, region);
+    let mut needed = frustum_bricks(&Resident::new(scene.volume, []).with_lod(lod), scene.visibility, &frame, region);
     sort_front_to_back(scene.volume, &frame, &mut needed);
     let (loaded, bytes_loaded) = match &state.cache {
         Some(_) => (0, 0),
@@ -142,7 +150,7 @@ pub fn render_frame(
             fresh.fold((0, 0u64), |(n, bytes), &b| (n + 1, bytes + scene.volume.brick_bytes(b) as u64))
         }
     };
-    let unit = render_unit(scene, &frame, region, &needed, state, opts.occlusion_chunks)?;
+    let unit = render_unit(scene, &frame, region, &needed, state, opts.occlusion_chunks, lod)?;
     let (loaded, bytes_loaded) =
         unit.cache.as_ref().map_or((loaded, bytes_loaded), |c| (c.misses + c.precached, c.bytes_loaded as u64));
     let (pixels, rstats, render_s) = (&unit.pixels, unit.stats, unit.render_s);
@@ -169,7 +177,7 @@ pub fn render_frame(
         balance_comm_ms: balance_comm.comm_time_s * 1e3,
         balance_stage1_bytes: traffic.stage1_bytes,
         balance_stage2_bytes: traffic.stage2_bytes,
-        bricks_needed: needed.len(),
+        bricks_needed: lod.map_or(needed.len(), |m| m.ids(&needed).len()),
         bricks_loaded: loaded,
         bytes_loaded,
         load_ms: unit.load_s * 1e3,

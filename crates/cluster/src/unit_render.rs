@@ -23,7 +23,7 @@ use sortfirst_composite::{Rect, Rgba};
 use sortfirst_render::frustum::{brick_footprint, depth_chunks};
 use sortfirst_render::{render_pass, render_region, RegionRays, RenderStats};
 use sortfirst_scene::camera::CameraFrame;
-use sortfirst_volume::BrickSource;
+use sortfirst_volume::{BrickSource, LodBrick, LodMap};
 use std::time::Instant;
 
 /// Passes per cache request aimed at (more when the budget holds fewer bricks at once): each
@@ -49,7 +49,8 @@ pub(crate) struct UnitRender {
 }
 
 /// Renders `region` from the bricks of `order` (its sub-frustum's non-empty bricks, front to
-/// back). `occlusion_chunks`: test for occlusion before each of that many chunks.
+/// back: regions of the finest level, each sampled from the brick `lod` chooses for it, if it
+/// is given). `occlusion_chunks`: test for occlusion before each of that many chunks.
 pub(crate) fn render_unit(
     scene: &Scene,
     frame: &CameraFrame,
@@ -57,7 +58,10 @@ pub(crate) fn render_unit(
     order: &[usize],
     state: &mut UnitState,
     occlusion_chunks: Option<usize>,
+    lod: Option<&LodMap>,
 ) -> Result<UnitRender, ClusterError> {
+    // The bricks that sample some regions: the regions themselves, or their levels' bricks.
+    let ids = |regions: &[usize]| lod.map_or_else(|| regions.to_vec(), |m| m.ids(regions));
     let source = scene.volume;
     // Rays outside every brick's footprint see only empty space: they are not cast.
     let content = order.iter().fold(Rect::default(), |r, &b| r.bounding(&brick_footprint(source, frame, b)));
@@ -104,8 +108,10 @@ pub(crate) fn render_unit(
     let mut rays = RegionRays::new(content, scene.params.tile_size);
     let bound = view_bound(frame, region);
     // Every brick the transfer function leaves non-empty may be precached.
-    let candidates: Vec<usize> =
-        (0..source.grid().n_bricks()).filter(|&b| scene.visibility.brick_nonempty[b]).collect();
+    let lod_of = |r: usize| lod.map_or(LodBrick::finest(r), |m| m.get(r));
+    let candidates: Vec<usize> = ids(&(0..source.grid().n_bricks())
+        .filter(|&r| scene.visibility.brick_nonempty[lod_of(r).id])
+        .collect::<Vec<_>>());
     let n_chunks = chunks.len();
     for (i, chunk) in chunks.into_iter().enumerate() {
         let (keep, culled): (Vec<usize>, Vec<usize>) = if occlusion_chunks.is_some() && i > 0 {
@@ -116,20 +122,21 @@ pub(crate) fn render_unit(
         };
         out.culled += culled.len();
         if let Some(cache) = &state.cache {
-            out.skipped_loads += culled.iter().filter(|&&b| !cache.is_resident(b)).count();
+            out.skipped_loads += ids(&culled).iter().filter(|&&b| !cache.is_resident(b)).count();
         }
         let last = i + 1 == n_chunks;
         if keep.is_empty() && !(last && state.cache.is_some()) {
             continue;
         }
-        let request = FrameRequest::new(keep).with_bound(bound).with_candidates(candidates.clone());
-        serve(scene, frame, &mut rays, state, if last { request } else { request.without_precache() }, &mut out)?;
+        let request = FrameRequest::new(ids(&keep)).with_bound(bound).with_candidates(candidates.clone());
+        let request = if last { request } else { request.without_precache() };
+        serve(scene, frame, &mut rays, state, request, lod, &mut out)?;
     }
     // A front-to-back order leaves no ray waiting after its last chunk; any other order (or a
     // brick the frustum test missed) is served here, so that the image stays exact regardless.
     while rays.open() > 0 {
-        let awaited = rays.awaited_bricks();
-        serve(scene, frame, &mut rays, state, FrameRequest::new(awaited).without_precache(), &mut out)?;
+        let awaited = ids(&rays.awaited_bricks());
+        serve(scene, frame, &mut rays, state, FrameRequest::new(awaited).without_precache(), lod, &mut out)?;
     }
     out.pixels = around(region, content, rays.into_pixels().expect("no open ray is left"), scene.params.background);
     Ok(out)
@@ -157,9 +164,11 @@ fn serve(
     rays: &mut RegionRays,
     state: &mut UnitState,
     request: FrameRequest,
+    lod: Option<&LodMap>,
     out: &mut UnitRender,
 ) -> Result<(), ClusterError> {
-    let mut pass = |held: &Resident, out: &mut UnitRender| {
+    let mut pass = |held: Resident, out: &mut UnitRender| {
+        let held = &held.with_lod(lod);
         let t = Instant::now();
         let s = render_pass(rays, held, scene.visibility, scene.classifier, frame, &scene.params);
         out.render_s += t.elapsed().as_secs_f64();
@@ -167,7 +176,7 @@ fn serve(
         out.passes += 1;
     };
     let Some(cache) = state.cache.as_mut() else {
-        pass(&Resident::of_memory(scene.volume, &request.bricks), out);
+        pass(Resident::of_memory(scene.volume, &request.bricks), out);
         return Ok(());
     };
     // Passes cost a sweep over the open rays each: at most about this many per request.
@@ -179,7 +188,7 @@ fn serve(
         let t = Instant::now();
         let Some(group) = served.next_batch(min_batch)? else { break };
         waited += t.elapsed().as_secs_f64();
-        pass(&Resident::new(scene.volume, group.iter().map(|s| (s.brick, &*s.value))), out);
+        pass(Resident::new(scene.volume, group.iter().map(|s| (s.brick, &*s.value))), out);
     }
     let stats = served.finish();
     out.load_s += waited;

@@ -72,13 +72,35 @@ impl Classifier {
         };
         let mut cls =
             Self { lut, min, inv_step, visible_prefix, visible_interval, bins: BinMask::default(), sample_distance };
+        cls.bins = cls.bins_for(mapping);
+        cls
+    }
+
+    /// The value bins of `mapping` holding a visible entry: what [`Classifier::bins`] is for
+    /// the mapping the classifier was built with, here for another (a coarser level's).
+    pub fn bins_for(&self, mapping: &BinMapping) -> BinMask {
+        let mut bins = BinMask::default();
         for b in 0..N_BINS {
             let (lo, hi) = mapping.bin_interval(b);
-            if cls.range_visible(lo, hi) {
-                cls.bins.set(b);
+            if self.range_visible(lo, hi) {
+                bins.set(b);
             }
         }
-        cls
+        bins
+    }
+
+    /// The premultiplied colour of entry `e` for a sample standing for `weight` lattice steps
+    /// where the table's stand for one: opacity `1 - (1 - a)^weight`, colour scaled with it.
+    #[inline]
+    pub(crate) fn entry_weighted(&self, e: usize, weight: u32) -> [f32; 4] {
+        let s = self.entry(e);
+        let a = s[3];
+        if weight == 1 || a <= 0.0 || a >= 1.0 {
+            return s;
+        }
+        let corrected = (1.0 - (1.0 - a as f64).powi(weight as i32)) as f32;
+        let scale = corrected / a;
+        [s[0] * scale, s[1] * scale, s[2] * scale, corrected]
     }
 
     /// The same classification for samples `stride` times as far apart: each entry's opacity
@@ -86,13 +108,8 @@ impl Classifier {
     /// the same bins and ranges) are visible. What the cost estimate marches with.
     pub fn coarser(&self, stride: u32) -> Self {
         let mut coarse = self.clone();
-        for e in coarse.lut.iter_mut() {
-            let a = e[3];
-            if a > 0.0 && a < 1.0 {
-                let corrected = (1.0 - (1.0 - a as f64).powi(stride as i32)) as f32;
-                let scale = corrected / a;
-                *e = [e[0] * scale, e[1] * scale, e[2] * scale, corrected];
-            }
+        for (e, entry) in coarse.lut.iter_mut().enumerate() {
+            *entry = self.entry_weighted(e, stride);
         }
         coarse.sample_distance *= stride as f32;
         coarse

@@ -8,7 +8,8 @@ use sortfirst_scene::camera::{CameraFrame, PixelOrder};
 use sortfirst_volume::BrickSource;
 
 /// The non-empty bricks whose box (widened by one voxel, for the ghost layer) meets the
-/// sub-frustum of `rect`, in brick-index order.
+/// sub-frustum of `rect`, in brick-index order: regions of the finest level, each non-empty
+/// if the brick of its level of detail ([`BrickSource::lod`]) is.
 pub fn frustum_bricks<S: BrickSource + ?Sized>(
     source: &S,
     vis: &Visibility,
@@ -21,7 +22,7 @@ pub fn frustum_bricks<S: BrickSource + ?Sized>(
     let planes = frame.sub_frustum(rect.x0, rect.x0 + rect.width, rect.y0, rect.y0 + rect.height);
     let grid = source.grid();
     (0..grid.n_bricks())
-        .filter(|&b| vis.brick_nonempty[b])
+        .filter(|&b| vis.brick_nonempty[source.lod(b).id])
         .filter(|&b| {
             let (lo, hi) = grid.world_box(grid.coords(b), source.origin(), source.spacing(), 1.0);
             let (lo, hi) = (Vec3::from(lo), Vec3::from(hi));

@@ -16,6 +16,7 @@ pub mod cost;
 pub mod dda;
 pub mod frustum;
 pub mod image;
+pub mod lod;
 pub mod passes;
 pub mod raycast;
 pub mod reference;

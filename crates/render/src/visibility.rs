@@ -3,6 +3,7 @@
 
 use crate::classify::Classifier;
 use rayon::prelude::*;
+use sortfirst_volume::bricks::BinMapping;
 use sortfirst_volume::{BinMask, Brick, BrickedVolume};
 use std::sync::OnceLock;
 
@@ -21,6 +22,9 @@ pub struct Visibility {
     macro_cells: Vec<OnceLock<MacroCells>>,
     /// Nothing is culled: every macrocell counts as non-empty.
     cull_nothing: bool,
+    /// Bricks of the finest level (the first ones); the rest are coarser levels' bricks
+    /// ([`sortfirst_volume::LevelBricks`]' ids).
+    n_regions: usize,
 }
 
 impl Visibility {
@@ -38,7 +42,21 @@ impl Visibility {
     pub fn from_bins(bins: impl IntoIterator<Item = BinMask>, cls: &Classifier) -> Self {
         let brick_nonempty: Vec<bool> = bins.into_iter().map(|m| m.intersects(cls.bins())).collect();
         let macro_cells = brick_nonempty.iter().map(|_| OnceLock::new()).collect();
-        Self { brick_nonempty, macro_cells, cull_nothing: false }
+        Self { n_regions: brick_nonempty.len(), brick_nonempty, macro_cells, cull_nothing: false }
+    }
+
+    /// Culling for the bricks of every level of a multiscale volume, in the order of their ids
+    /// ([`sortfirst_volume::LevelBricks`]): per level, its bin mapping and its bricks' masks.
+    /// `cull`: culling by masks and macrocells, else nothing culled.
+    pub fn levels(levels: &[(BinMapping, Vec<BinMask>)], cls: &Classifier, cull: bool) -> Self {
+        let mut brick_nonempty = Vec::new();
+        for (mapping, bins) in levels {
+            let visible = cls.bins_for(mapping);
+            brick_nonempty.extend(bins.iter().map(|m| !cull || m.intersects(&visible)));
+        }
+        let macro_cells = brick_nonempty.iter().map(|_| OnceLock::new()).collect();
+        let n_regions = levels.first().map_or(0, |(_, b)| b.len());
+        Self { brick_nonempty, macro_cells, cull_nothing: !cull, n_regions }
     }
 
     /// Nothing culled among `n_bricks`: every brick and macrocell is marched (to check culling
@@ -48,11 +66,23 @@ impl Visibility {
             brick_nonempty: vec![true; n_bricks],
             macro_cells: (0..n_bricks).map(|_| OnceLock::new()).collect(),
             cull_nothing: true,
+            n_regions: n_bricks,
         }
     }
 
+    /// Non-empty bricks of the finest level.
     pub fn n_nonempty(&self) -> usize {
-        self.brick_nonempty.iter().filter(|&&b| b).count()
+        self.brick_nonempty[..self.n_regions].iter().filter(|&&b| b).count()
+    }
+
+    /// Bricks of the finest level (the volume's brick grid).
+    pub fn n_regions(&self) -> usize {
+        self.n_regions
+    }
+
+    /// Whether coarser levels' bricks are classified too.
+    pub fn has_levels(&self) -> bool {
+        self.brick_nonempty.len() > self.n_regions
     }
 
     /// The macrocells of brick `brick_idx`, whose samples are `brick`, for the classifier this

@@ -6,7 +6,7 @@ use sortfirst_cluster::VolumeSource;
 use sortfirst_render::{Classifier, Clip, Visibility};
 use sortfirst_scene::{Camera, TransferFunction};
 use sortfirst_shadows::LightKind;
-use sortfirst_store::{BrickStore, ZarrInput};
+use sortfirst_store::{BrickStore, StoreError, ZarrInput};
 use sortfirst_volume::bricks::BinMapping;
 use sortfirst_volume::{formats, BrickSource, BrickedVolume, GridToWorld, Space, Volume, VolumeHeader, VolumeView};
 use std::path::Path;
@@ -293,10 +293,21 @@ pub fn prepare_store(path: &Path, tf: &TransferFunction, opts: &PrepareOptions) 
     // The store's decoded-chunk cache (shared by the units of a process, outside their
     // budgets): a brick's ghost layer comes from its neighbours' chunks, so loading neighbours
     // one after another decodes each chunk once rather than up to 27 times.
-    let store =
-        BrickStore::open(path).map_err(|source| Error::OpenStore { path: path.into(), source: source.into() })?;
+    let open = |level| {
+        BrickStore::open_level(path, level, sortfirst_store::DEFAULT_CACHE_BYTES)
+            .map_err(|source| Error::OpenStore { path: path.into(), source: source.into() })
+    };
+    let store = open(0)?;
     let header = store.header();
-    let source = VolumeSource::store(Arc::new(store));
+    // Every level, for levels of detail (a store before format 4 has one).
+    let mut stores = vec![Arc::new(store)];
+    for level in 1..stores[0].levels() {
+        stores.push(Arc::new(open(level)?));
+    }
+    let source = VolumeSource::store_levels(stores).map_err(|e| Error::OpenStore {
+        path: path.into(),
+        source: StoreError::Metadata { path: path.into(), field: "levels".into(), message: e.to_string() }.into(),
+    })?;
     let m = source.mapping();
     sortfirst_volume::volume::check_renderable_range([m.min, m.max])
         .map_err(|source| Error::StoreRange { path: path.into(), source: source.into() })?;
@@ -339,6 +350,7 @@ fn classify(
     let classifier = classifier_for(header, [m.min, m.max], &m, tf, opts)?;
     let n = source.grid().n_bricks();
     let visibility = match (opts.culling, source.in_memory()) {
+        _ if source.levels().levels() > 1 => Visibility::levels(&source.level_bins(), &classifier, opts.culling),
         (false, _) => Visibility::all(n),
         (true, Some(bricked)) => Visibility::classify(bricked, &classifier),
         (true, None) => Visibility::from_bins(source.bins(), &classifier),

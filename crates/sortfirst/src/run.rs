@@ -338,6 +338,20 @@ pub fn run_frames_kept(
                 .into(),
         ));
     }
+    let lod = view.params.lod_error;
+    if !(lod.is_finite() && lod >= 0.0) {
+        return Err(Error::Setting { name: "level-of-detail error", message: format!("{lod}: pixels, 0 or more") });
+    }
+    if lod > 0.0 && !matches!(distribution, Distribution::SortFirst(_)) {
+        return Err(Error::Unsupported("levels of detail render on sort-first units (--units N)".into()));
+    }
+    if lod > 0.0 && prep.source.levels().levels() < 2 {
+        return Err(Error::Unsupported(format!(
+            "levels of detail need a volume with coarser levels, and {} has one: `sortfirst convert` writes a \
+             multiscale store",
+            prep.source.describe()
+        )));
+    }
     let view = &View { params: RenderParams { clip: prep.clip_in_grid(view.params.clip), ..view.params }, ..*view };
     let moved: Vec<Camera>;
     let cameras = if prep.world.is_some() {

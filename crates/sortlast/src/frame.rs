@@ -134,10 +134,10 @@ impl SortLastState {
         if scene.width == 0 || scene.height == 0 {
             return Err(SortLastError::Config(format!("a {}x{} image has no pixels", scene.width, scene.height)));
         }
-        if vis.brick_nonempty.len() != grid.n_bricks() {
+        if vis.n_regions() != grid.n_bricks() {
             return Err(SortLastError::Config(format!(
                 "the visibility covers {} bricks, the volume has {}",
-                vis.brick_nonempty.len(),
+                vis.n_regions(),
                 grid.n_bricks()
             )));
         }

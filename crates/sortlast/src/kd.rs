@@ -87,7 +87,7 @@ impl BrickBox {
 /// The work of every brick (see the module docs): its owned cells if `vis` marks it non-empty,
 /// else 0.
 pub fn brick_work(grid: &BrickGrid, vis: &Visibility) -> Vec<u64> {
-    debug_assert_eq!(vis.brick_nonempty.len(), grid.n_bricks());
+    debug_assert_eq!(vis.n_regions(), grid.n_bricks());
     (0..grid.n_bricks())
         .map(|b| {
             if !vis.brick_nonempty[b] {

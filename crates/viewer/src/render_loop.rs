@@ -6,7 +6,9 @@
 use crate::protocol::{encode_frame, FrameHeader, Quality, RenderRequest, UnitReport};
 use sortfirst::render::Clip;
 use sortfirst::volume::error::chain;
-use sortfirst::{encode_png_rgb, rgb_of, Frame, RenderParams, Renderer, Report, Shading, TransferFunction};
+use sortfirst::{
+    encode_png_rgb, rgb_of, Distribution, Frame, RenderParams, Renderer, Report, Shading, TransferFunction,
+};
 use std::collections::{BTreeMap, HashMap};
 use std::sync::{Condvar, Mutex};
 use std::time::Instant;
@@ -114,6 +116,12 @@ const MAX_SCALE: f64 = 0.5;
 /// JPEG quality of interactive frames.
 const JPEG_QUALITY: u8 = 80;
 
+/// Levels of detail of interactive frames, when the volume has coarser levels (a multiscale
+/// store on sort-first units): each brick at the coarsest level whose voxels project to at most
+/// this many pixels of the reduced frame. Stills keep the server's own setting (`--lod-error`,
+/// 0 by default: the finest level, the bytes `sortfirst render` writes).
+const INTERACTIVE_LOD_ERROR: f32 = 1.5;
+
 /// The renderer and what it was last asked for.
 pub struct Engine {
     renderer: Renderer,
@@ -121,11 +129,17 @@ pub struct Engine {
     tf_key: Option<String>,
     /// Each view's fraction of the full size for interactive frames.
     scales: HashMap<u64, f64>,
+    /// The level-of-detail error of stills, and of interactive frames.
+    lod_error: (f32, f32),
 }
 
 impl Engine {
     pub fn new(renderer: Renderer) -> Self {
-        Self { renderer, tf_key: None, scales: HashMap::new() }
+        let still = renderer.options().params.lod_error;
+        let levels = renderer.prepared().source.levels().levels() > 1
+            && matches!(renderer.options().distribution, Distribution::SortFirst(_));
+        let interactive = if levels { still.max(INTERACTIVE_LOD_ERROR) } else { still };
+        Self { renderer, tf_key: None, scales: HashMap::new(), lod_error: (still, interactive) }
     }
 
     /// Serves the hub's requests until it closes.
@@ -147,6 +161,7 @@ impl Engine {
             shading: r.shade.then(Shading::default),
             background: r.background,
             clip: Clip { crop: r.crop, plane: r.clip_plane },
+            lod_error: if r.interacting { self.lod_error.1 } else { self.lod_error.0 },
             ..self.renderer.options().params
         };
         self.renderer.set_params(params);

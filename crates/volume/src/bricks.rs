@@ -373,8 +373,14 @@ pub trait BrickSource: Sync {
     /// World spacing and origin of the volume.
     fn spacing(&self) -> [f32; 3];
     fn origin(&self) -> [f32; 3];
-    /// Brick `brick_idx` if it is resident.
+    /// Brick `brick_idx` if it is resident: an id of [`crate::lod::LevelBricks`] where the
+    /// source has levels of detail (level 0's ids are its brick indices).
     fn brick(&self, brick_idx: usize) -> Option<&Brick>;
+    /// The brick that samples region `region` of the grid: itself at level 0, unless a level of
+    /// detail is chosen for it.
+    fn lod(&self, region: usize) -> crate::lod::LodBrick {
+        crate::lod::LodBrick::finest(region)
+    }
 }
 
 /// A volume cut into bricks, all resident in memory.

@@ -59,6 +59,10 @@ pub struct RenderParams {
     pub background: [f32; 3],
     /// The part of the volume that is shown: a crop box and a clip plane.
     pub clip: Clip,
+    /// Levels of detail (a volume with levels: a multiscale store): each region of the finest
+    /// brick grid at the coarsest level whose voxels project to at most this many pixels
+    /// ([`crate::lod::choose_levels`]). 0, the default, keeps every region at the finest.
+    pub lod_error: f32,
 }
 
 impl Default for RenderParams {
@@ -69,6 +73,7 @@ impl Default for RenderParams {
             tile_size: 16,
             background: [0.0; 3],
             clip: Clip::default(),
+            lod_error: 0.0,
         }
     }
 }

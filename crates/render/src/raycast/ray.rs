@@ -117,6 +117,9 @@ pub(crate) struct Waiting {
     /// Where the segment in the awaited brick starts, and where the ray leaves the visible box.
     pub(super) t: f32,
     pub(super) t1: f32,
+    /// Where a coarse level's last sample stops standing for the steps after it (the clip's
+    /// end: see `march::Coarse`).
+    pub(super) tw: f32,
 }
 
 impl Waiting {

@@ -1,0 +1,144 @@
+//! Levels of detail on sort-first units, from a multiscale store: the levels are chosen from
+//! the camera alone, so N units give the 1-unit image bit for bit at any `lod_error`, with any
+//! balancer, budget or occlusion culling, and culling never changes the image; coarse levels
+//! load fewer bytes.
+
+use sortfirst_balance::Balancer;
+use sortfirst_cache::{Budget, CacheConfig, Policy};
+use sortfirst_cluster::{render_frame, run_units, Backend, FrameOptions, FrameReport, Scene, UnitState, VolumeSource};
+use sortfirst_render::lod::choose_levels;
+use sortfirst_render::{Classifier, RenderParams, Visibility};
+use sortfirst_scene::{Camera, TransferFunction};
+use sortfirst_store::{convert_volume, BrickStore, Codec};
+use sortfirst_volume::generate::{self, GeneratorKind};
+use sortfirst_volume::{ScalarType, Volume};
+use std::path::Path;
+use std::sync::Arc;
+
+const W: usize = 96;
+const H: usize = 80;
+
+struct Setup {
+    _dir: tempfile::TempDir,
+    vol: Volume,
+    source: VolumeSource,
+    cls: Classifier,
+}
+
+fn setup() -> Setup {
+    let vol = generate::generate(GeneratorKind::SheppLogan, [96, 88, 80], ScalarType::U8).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("v.zarr");
+    convert_volume(&vol, &path, 8, Codec::Zstd, &mut |_, _| {}).unwrap();
+    let levels = BrickStore::open(&path).unwrap().levels();
+    assert!(levels >= 4, "the store has a pyramid: {levels} levels");
+    let stores = (0..levels).map(|l| Arc::new(BrickStore::open_level(&path, l, 0).unwrap())).collect();
+    let source = VolumeSource::store_levels(stores).unwrap();
+    let tf = TransferFunction::from_json_str(
+        r#"{"RGBPoints":[0,0,0,1, 80,1,0.5,0, 255,1,1,1],"Points":[0,0,0.5,0, 40,0,0.5,0, 90,0.03,0.5,0, 255,0.06,0.5,0]}"#,
+        None,
+        Path::new("test tf"),
+    )
+    .unwrap();
+    let m = source.mapping();
+    let cls = Classifier::new(&tf, [m.min, m.max], vol.value_scale(), &m, 0.5, 1.0);
+    Setup { _dir: dir, vol, source, cls }
+}
+
+/// A short orbit and dolly, near enough that the front of the volume stays fine and the back
+/// goes coarse.
+fn cameras(vol: &Volume) -> Vec<Camera> {
+    let (lo, hi) = vol.world_bounds();
+    let c = Camera::looking_at_box(lo, hi, [1.0, 0.6, 0.4], [0.0, 0.0, 1.0], 30.0);
+    (0..3)
+        .map(|i| {
+            let mut k = c.clone();
+            k.azimuth(15.0 * i as f32);
+            k.dolly(1.4 + 0.2 * i as f32);
+            k
+        })
+        .collect()
+}
+
+fn run(
+    s: &Setup,
+    vis: &Visibility,
+    lod_error: f32,
+    n: usize,
+    budget: usize,
+    opts: &FrameOptions,
+) -> Vec<(Vec<u8>, FrameReport)> {
+    let params = RenderParams { lod_error, ..RenderParams::default() };
+    let scene = Scene { volume: &s.source, visibility: vis, classifier: &s.cls, params, width: W, height: H };
+    let cams = cameras(&s.vol);
+    let config = CacheConfig::new(Budget::bytes(budget), Policy::Proximity { precache: 4 });
+    run_units(Backend::Threads, n, |comm| {
+        let mut state = UnitState::with_cache(comm.size(), W, H, &s.source, config);
+        let mut out = Vec::new();
+        for c in &cams {
+            if let Some(f) = render_frame(comm, &scene, c, &mut state, opts)? {
+                out.push((f.image, f.report));
+            }
+        }
+        Ok(out)
+    })
+    .unwrap()
+}
+
+/// Bytes the first (cold) frame loads.
+fn loaded(frames: &[(Vec<u8>, FrameReport)]) -> u64 {
+    frames[0].1.units.iter().map(|u| u.bytes_loaded).sum()
+}
+
+#[test]
+fn n_units_equal_one_unit_at_any_level_of_detail() {
+    let s = setup();
+    let levels = s.source.level_bins();
+    let vis = Visibility::levels(&levels, &s.cls, true);
+    let big = 64 << 20;
+    let lod_error = 1.5;
+    // The levels mix: some regions fine, some coarse, in every frame.
+    for c in cameras(&s.vol) {
+        let counts = choose_levels(&s.source, s.source.levels(), &c.frame(W, H), lod_error).level_counts();
+        eprintln!("levels per region {counts:?}");
+        assert!(counts.len() >= 2 && counts[0] > 0 && counts[1] > 0, "levels per region {counts:?}");
+    }
+    let finest = run(&s, &vis, 0.0, 1, big, &FrameOptions::default());
+    let want = run(&s, &vis, lod_error, 1, big, &FrameOptions::default());
+    for (a, _) in &finest {
+        assert!(a.chunks(4).filter(|p| p[3] > 0).count() > W * H / 8, "the volume is seen");
+    }
+    // Coarse levels change the image, a little: the mean absolute difference of the 8-bit
+    // channels of the frame with the most coarse regions.
+    let (a, b) = (&finest[0].0, &want[0].0);
+    let mean = a.iter().zip(b).map(|(x, y)| x.abs_diff(*y) as f64).sum::<f64>() / a.len() as f64;
+    assert!(mean > 0.0 && mean < 2.0, "mean channel difference {mean}");
+    assert!(
+        loaded(&want) < loaded(&finest) * 3 / 4,
+        "coarse levels load less: {} against {}",
+        loaded(&want),
+        loaded(&finest)
+    );
+    let small = 96 << 10;
+    for n in [2, 3, 5, 8] {
+        for balancer in Balancer::ALL {
+            for (budget, occlusion) in [(big, None), (small, Some(3))] {
+                let opts = FrameOptions { balancer, occlusion_chunks: occlusion, ..FrameOptions::default() };
+                let got = run(&s, &vis, lod_error, n, budget, &opts);
+                for (f, ((g, report), (w, _))) in got.iter().zip(&want).enumerate() {
+                    assert!(
+                        g == w,
+                        "{balancer:?} n={n} budget {budget} occlusion {occlusion:?} frame {f}: image differs"
+                    );
+                    assert!(report.units.iter().all(|u| u.cache.as_ref().unwrap().high_water_bytes <= budget));
+                }
+            }
+        }
+    }
+    // Culling nothing gives the same image.
+    let all = Visibility::levels(&levels, &s.cls, false);
+    let got = run(&s, &all, lod_error, 3, big, &FrameOptions::default());
+    for (f, ((g, _), (w, _))) in got.iter().zip(&want).enumerate() {
+        assert!(g == w, "culling changed frame {f}");
+    }
+}
