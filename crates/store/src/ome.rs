@@ -2,8 +2,9 @@
 //! (napari-ome-zarr), Neuroglancer and zarr-python see the levels as one image pyramid, and
 //! read back from OME-Zarr images other tools wrote.
 //!
-//! Axes are `z`, `y`, `x` (type `space`; no unit: sortfirst's headers keep none), the arrays'
-//! `dimension_names` the same. Each dataset has one `scale` (the level's spacing) and one
+//! Axes are `z`, `y`, `x` (type `space`, unit `millimeter` for a volume whose file placed it in
+//! the scanner's frame: its header's affine is in RAS millimetres; no unit otherwise, since a
+//! raw volume's spacing has none), the arrays' `dimension_names` the same. Each dataset has one `scale` (the level's spacing) and one
 //! `translation` (its origin: the position of sample 0), so voxel centres of every level line
 //! up in the volume's grid coordinates; the file's affine, when it has one, stays in the
 //! sortfirst attributes (OME-Zarr 0.5 has no rotation).
@@ -33,15 +34,22 @@ pub fn multiscales(name: &str, headers: &[VolumeHeader]) -> Value {
             })
         })
         .collect();
+    let mm = headers.first().is_some_and(|h| h.affine.is_some());
+    let axes: Vec<Value> = ["z", "y", "x"]
+        .iter()
+        .map(|n| {
+            if mm {
+                json!({"name": n, "type": "space", "unit": "millimeter"})
+            } else {
+                json!({"name": n, "type": "space"})
+            }
+        })
+        .collect();
     json!({
         "version": OME_VERSION,
         "multiscales": [{
             "name": name,
-            "axes": [
-                {"name": "z", "type": "space"},
-                {"name": "y", "type": "space"},
-                {"name": "x", "type": "space"},
-            ],
+            "axes": axes,
             "datasets": datasets,
             "type": "mean",
             "metadata": {"description": "each level the mean of 2x2x2 blocks of the one before, rounded", "method": "sortfirst convert"},
@@ -167,10 +175,17 @@ mod tests {
         };
         let h1 = crate::pyramid::coarser_header(&h0);
         let v = multiscales("head", &[h0.clone(), h1.clone()]);
-        let attrs = Map::from_iter([("ome".to_string(), v)]);
+        let attrs = Map::from_iter([("ome".to_string(), v.clone())]);
         let d = datasets(Path::new("s"), &attrs).unwrap();
         assert_eq!(d[0], Dataset { path: "0".into(), spacing: h0.spacing, origin: h0.origin });
         assert_eq!(d[1], Dataset { path: "1".into(), spacing: h1.spacing, origin: h1.origin });
+        let units = |v: &Value| {
+            v["multiscales"][0]["axes"].as_array().unwrap().iter().map(|a| a["unit"].clone()).collect::<Vec<_>>()
+        };
+        assert_eq!(units(&v), vec![Value::Null; 3], "no unit without a placement in the scanner's frame");
+        let placed = VolumeHeader { affine: Some(sortfirst_volume::Affine::axis_aligned(h0.spacing, h0.origin)), ..h0 };
+        let v = multiscales("head", &[placed.clone(), crate::pyramid::coarser_header(&placed)]);
+        assert_eq!(units(&v), vec![json!("millimeter"); 3]);
     }
 
     #[test]

@@ -39,6 +39,9 @@ ome = Image.from_zarr(g).attributes.ome.multiscales[0]
 paths = [d.path for d in ome.datasets]
 assert paths == [str(n) for n in range(g.attrs["sortfirst"]["levels"])] and len(paths) >= 2, paths
 assert [a.name for a in ome.axes] == ["z", "y", "x"]
+# A volume placed in the scanner's frame (an affine, RAS millimetres) has axes in millimetres.
+unit = "millimeter" if g["0"].attrs["sortfirst"].get("affine") else None
+assert [a.unit for a in ome.axes] == [unit] * 3, ([a.unit for a in ome.axes], unit)
 a = g["0"]
 assert a.metadata.dimension_names == ("z", "y", "x"), a.metadata.dimension_names
 assert a.shape == (nz, ny, nx), a.shape

@@ -24,7 +24,13 @@ pub const HISTOGRAM_BINS: usize = 256;
 
 /// The histogram of `volume`'s samples in data units, over [`HISTOGRAM_BINS`] bins of its range.
 pub fn histogram(volume: &Volume) -> Histogram {
-    let [lo, hi] = volume.value_range().map(f64::from);
+    histogram_over(volume, volume.value_range())
+}
+
+/// The histogram of `volume`'s samples over [`HISTOGRAM_BINS`] bins of the stored range
+/// `range` (which holds them): a coarse level of a store binned over the finest level's range.
+pub fn histogram_over(volume: &Volume, range: [f32; 2]) -> Histogram {
+    let [lo, hi] = range.map(f64::from);
     let scale = volume.value_scale();
     let mut bins = vec![0u64; HISTOGRAM_BINS];
     let width = (hi - lo).max(f64::MIN_POSITIVE);
@@ -36,6 +42,26 @@ pub fn histogram(volume: &Volume) -> Histogram {
     });
     let (a, b) = (scale.to_data(lo), scale.to_data(hi));
     Histogram { range: [a.min(b), a.max(b)], bins: if a <= b { bins } else { bins.into_iter().rev().collect() } }
+}
+
+/// The most samples of a store's level read whole for its histogram.
+pub const HISTOGRAM_SAMPLES: u64 = 1 << 24;
+
+/// A brick store's histogram: of its finest level of at most `max_samples` samples
+/// ([`HISTOGRAM_SAMPLES`] for the page; each coarser level's sample the mean of 2×2×2 of the one
+/// above: the shape of the finest level's histogram, a little smoothed), binned over the finest
+/// level's value range. Empty for a store of one level larger than that.
+pub fn store_histogram(path: &std::path::Path, max_samples: u64) -> Result<Histogram, sortfirst::store::StoreError> {
+    use sortfirst::store::BrickStore;
+    let finest = BrickStore::open_level(path, 0, 0)?;
+    let range = finest.value_range();
+    for level in 0..finest.levels() {
+        let store = BrickStore::open_level(path, level, 0)?;
+        if store.header().dims.iter().map(|&d| d as u64).product::<u64>() <= max_samples {
+            return Ok(histogram_over(&store.read_volume()?, range));
+        }
+    }
+    Ok(Histogram { range: [0.0, 1.0], bins: Vec::new() })
 }
 
 /// The `hello` message of a viewer of `renderer`: the volume's `name`, its `histogram`, the

@@ -91,7 +91,7 @@ pub struct Hello {
 }
 
 /// Sample counts over equal bins of a value range.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Histogram {
     pub range: [f64; 2],
     pub bins: Vec<u64>,

@@ -12,7 +12,7 @@ use sortfirst::prepare::is_store;
 use sortfirst::volume::generate::{generate, GeneratorKind};
 use sortfirst::volume::{formats, ScalarType};
 use sortfirst::{Backend, Options, Renderer};
-use sortfirst_viewer::{Histogram, TfChoice};
+use sortfirst_viewer::TfChoice;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::path::PathBuf;
 
@@ -52,7 +52,9 @@ pub fn run(args: ViewArgs, matches: &ArgMatches) -> Result<()> {
     let (renderer, name, histogram) = match &args.volume {
         Some(path) if store => {
             let name = path.display().to_string();
-            (Renderer::open(path, tf, options)?, name, Histogram { range: [0.0, 1.0], bins: Vec::new() })
+            let histogram = sortfirst_viewer::store_histogram(path, sortfirst_viewer::HISTOGRAM_SAMPLES)
+                .with_context(|| format!("reading {}", path.display()))?;
+            (Renderer::open(path, tf, options)?, name, histogram)
         }
         Some(path) => {
             let volume =
