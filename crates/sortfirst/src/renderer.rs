@@ -106,6 +106,17 @@ impl Renderer {
         self.options.params = params;
     }
 
+    /// Changes how later frames are split among units (ray casting, or shadowed frames on the
+    /// hybrid partition); the bricks and classification stay. A store renders on units: one
+    /// process becomes one sort-first unit, as in [`Renderer::open`].
+    pub fn set_distribution(&mut self, distribution: Distribution) {
+        self.options.distribution = distribution;
+        if self.prepared.is_store() && self.options.distribution == Distribution::Single {
+            self.options.distribution = Distribution::SortFirst(SortFirst::default());
+            self.options.units = Units::new(Backend::Threads, 1);
+        }
+    }
+
     /// The transfer function frames are classified with.
     pub fn transfer_function(&self) -> &TransferFunction {
         &self.tf

@@ -42,6 +42,10 @@ pub struct RenderRequest {
     /// Blinn–Phong shading with a headlight.
     #[serde(default)]
     pub shade: bool,
+    /// Volumetric shadows by half-angle slicing on the hybrid partition (`--shadows`, its
+    /// default light); not with a crop box or clip plane.
+    #[serde(default)]
+    pub shadows: bool,
     /// Colour behind the volume, r, g, b in [0, 1].
     #[serde(default)]
     pub background: [f32; 3],

@@ -7,7 +7,8 @@ use crate::protocol::{encode_frame, FrameHeader, Quality, RenderRequest, UnitRep
 use sortfirst::render::Clip;
 use sortfirst::volume::error::chain;
 use sortfirst::{
-    encode_png_rgb, rgb_of, Distribution, Frame, RenderParams, Renderer, Report, Shading, TransferFunction,
+    encode_png_rgb, rgb_of, Distribution, Frame, RenderParams, Renderer, Report, Shading, Shadows, SortFirst,
+    TransferFunction,
 };
 use std::collections::{BTreeMap, HashMap};
 use std::sync::{Condvar, Mutex};
@@ -129,17 +130,26 @@ pub struct Engine {
     tf_key: Option<String>,
     /// Each view's fraction of the full size for interactive frames.
     scales: HashMap<u64, f64>,
-    /// The level-of-detail error of stills, and of interactive frames.
+    /// The level-of-detail error of ray-cast stills, and of interactive frames.
     lod_error: (f32, f32),
+    /// How frames are split without and with shadows: the server's own distribution for the
+    /// one it was started with, sort-first units or the shadows' defaults for the other.
+    ray_casting: Distribution,
+    shadowed: Distribution,
 }
 
 impl Engine {
     pub fn new(renderer: Renderer) -> Self {
+        let base = renderer.options().distribution.clone();
+        let (ray_casting, shadowed) = match &base {
+            Distribution::Shadows(_) => (Distribution::SortFirst(SortFirst::default()), base),
+            d => (d.clone(), Distribution::Shadows(Shadows::default())),
+        };
         let still = renderer.options().params.lod_error;
-        let levels = renderer.prepared().source.levels().levels() > 1
-            && matches!(renderer.options().distribution, Distribution::SortFirst(_));
+        let levels =
+            renderer.prepared().source.levels().levels() > 1 && matches!(ray_casting, Distribution::SortFirst(_));
         let interactive = if levels { still.max(INTERACTIVE_LOD_ERROR) } else { still };
-        Self { renderer, tf_key: None, scales: HashMap::new(), lod_error: (still, interactive) }
+        Self { renderer, tf_key: None, scales: HashMap::new(), lod_error: (still, interactive), ray_casting, shadowed }
     }
 
     /// Serves the hub's requests until it closes.
@@ -157,11 +167,20 @@ impl Engine {
     /// Renders and encodes one request of view `id`.
     fn frame(&mut self, id: u64, r: &RenderRequest) -> Result<Vec<u8>, String> {
         self.set_transfer_function(r)?;
+        let distribution = if r.shadows { &self.shadowed } else { &self.ray_casting };
+        if self.renderer.options().distribution != *distribution {
+            self.renderer.set_distribution(distribution.clone());
+        }
+        let lod_error = match (r.shadows, r.interacting) {
+            (true, _) => 0.0,
+            (false, true) => self.lod_error.1,
+            (false, false) => self.lod_error.0,
+        };
         let params = RenderParams {
             shading: r.shade.then(Shading::default),
             background: r.background,
             clip: Clip { crop: r.crop, plane: r.clip_plane },
-            lod_error: if r.interacting { self.lod_error.1 } else { self.lod_error.0 },
+            lod_error,
             ..self.renderer.options().params
         };
         self.renderer.set_params(params);

@@ -242,3 +242,32 @@ async fn a_crop_box_and_clip_plane_from_the_page_are_the_librarys() {
     ws.send(Message::Text(bad.to_string().into())).await.unwrap();
     assert!(next_text(&mut ws).await["message"].as_str().unwrap().contains("crop"));
 }
+
+/// The shadows toggle: a shadowed still is the library's shadowed render (the same units,
+/// the shadows' default light) byte for byte, and turning it off renders by ray casting again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_shadows_toggle_renders_the_librarys_shadowed_frames() {
+    let v = viewer(2).await;
+    let (mut ws, _) = connect(&v).await;
+    let camera = default_camera();
+    let shadowed = |seq: u64, on: bool| {
+        let r = serde_json::json!({"type": "render", "seq": seq, "camera": camera, "width": 72, "height": 60,
+            "tf": {"preset": "ct-bone"}, "shadows": on});
+        Message::Text(r.to_string().into())
+    };
+    ws.send(shadowed(1, true)).await.unwrap();
+    let (h, png) = next_frame(&mut ws).await;
+    assert_eq!((h.seq, h.quality), (1, Quality::Still));
+    let options = Options {
+        distribution: sortfirst::Distribution::Shadows(sortfirst::Shadows::default()),
+        ..Options::sort_first(2)
+    };
+    let want = Renderer::from_volume(&volume(), tf(), options).unwrap().render(&camera, 72, 60).unwrap();
+    assert_eq!(png, encode_png_rgb(72, 60, &want.to_rgb8()).unwrap(), "the library's shadowed frame");
+    let plain =
+        Renderer::from_volume(&volume(), tf(), Options::sort_first(2)).unwrap().render(&camera, 72, 60).unwrap();
+    assert_ne!(want, plain, "shadows change the picture");
+    ws.send(shadowed(2, false)).await.unwrap();
+    let (_, png) = next_frame(&mut ws).await;
+    assert_eq!(png, encode_png_rgb(72, 60, &plain.to_rgb8()).unwrap(), "off again: ray casting");
+}

@@ -13,7 +13,7 @@
   const $ = (id) => document.getElementById(id);
   const state = {
     camera: null, defaultCamera: null, presets: [], tf: { preset: "grey-ramp" }, presetObject: null,
-    shade: false, partition: false, seq: 0, interacting: false, stillTimer: 0, inFlight: false,
+    shade: false, shadows: false, partition: false, seq: 0, interacting: false, stillTimer: 0, inFlight: false,
     queued: false, crop: [[0, 0, 0], [1, 1, 1]], clip: null, lastStill: null, lastUnits: [], lastSize: [1, 1], histogram: null, window: null,
   };
   // The page's state for tests: frames drawn, the last one, the camera, and whether the view
@@ -97,6 +97,9 @@
     if (fromUrl.window) state.window = fromUrl.window;
     state.shade = !!fromUrl.shade;
     $("shade").checked = state.shade;
+    state.shadows = fromUrl.shadows !== undefined ? !!fromUrl.shadows : msg.distribution === "shadows";
+    $("shadows").checked = state.shadows;
+    clipControls();
     drawHistogram();
     request(false);
   }
@@ -138,7 +141,8 @@
     writeHash();
     ws.send(JSON.stringify({
       type: "render", seq: state.seq, camera: state.camera, width: view.width, height: view.height,
-      interacting, tf: tfRequest(), shade: state.shade, crop: cropRequest(), clip_plane: state.clip ? clipPlane() : null,
+      interacting, tf: tfRequest(), shade: state.shade, shadows: state.shadows,
+      crop: state.shadows ? null : cropRequest(), clip_plane: state.clip && !state.shadows ? clipPlane() : null,
     }));
   }
   function input() {
@@ -229,6 +233,12 @@
   // ---- controls
   $("reset").onclick = () => { state.camera = structuredClone(state.defaultCamera); state.window = null; drawHistogram(); request(false); };
   $("shade").onchange = (e) => { state.shade = e.target.checked; request(false); };
+  // Shadowed frames slice the whole volume: no crop box or clip plane meanwhile.
+  function clipControls() {
+    for (const el of $("crop").querySelectorAll("input")) el.disabled = state.shadows;
+    $("clip").disabled = $("clipDepth").disabled = state.shadows;
+  }
+  $("shadows").onchange = (e) => { state.shadows = e.target.checked; clipControls(); request(false); };
   $("partition").onchange = (e) => { state.partition = e.target.checked; drawOverlay(); };
   $("preset").onchange = (e) => {
     if (e.target.value === "__file") return;
@@ -424,7 +434,11 @@
   function drawUnits() {
     const c = $("units"), g = c.getContext("2d"), us = state.lastUnits;
     g.clearRect(0, 0, c.width, c.height);
-    if (!us.length) return;
+    const last = viewer.last;
+    if (!us.length) {
+      $("status").textContent = `${last.quality} ${last.width}×${last.height} · ${last.render_ms.toFixed(1)} ms`;
+      return;
+    }
     const max = Math.max(...us.map((u) => u.render_ms + u.load_ms), 1e-3);
     const bw = c.width / us.length;
     us.forEach((u, i) => {
@@ -437,14 +451,13 @@
       g.font = "10px system-ui";
       g.fillText(`${u.rank}`, i * bw + 3, c.height - 3);
     });
-    const last = viewer.last;
     $("status").textContent = `${us.length} unit(s) · ${last.quality} ${last.width}×${last.height} · ${last.render_ms.toFixed(1)} ms · slowest unit ${max.toFixed(1)} ms` +
       `\nbricks ${us.reduce((a, u) => a + u.bricks, 0)}, loaded ${us.reduce((a, u) => a + u.loaded, 0)}, cache hits ${us.reduce((a, u) => a + u.cache_hits, 0)}, misses ${us.reduce((a, u) => a + u.cache_misses, 0)}`;
   }
 
   // ---- the view's state in the URL (after the token), so a link reproduces it
   function writeHash() {
-    const s = { camera: state.camera, preset: state.tf.preset, window: state.window, shade: state.shade };
+    const s = { camera: state.camera, preset: state.tf.preset, window: state.window, shade: state.shade, shadows: state.shadows };
     history.replaceState(null, "", `${location.pathname}${location.search}#${encodeURIComponent(JSON.stringify(s))}`);
   }
   function readHash() {

@@ -4,7 +4,7 @@ of SORTFIRST_TEST_DATA). SORTFIRST_BIN names the binary (default: target/debug/s
 
 The still on the page must equal `sortfirst render` of the same camera, transfer function and
 size byte for byte; dragging gives reduced interactive frames and its release one full-size
-still; a preset change changes the image; the partition overlay toggles; the screenshot
+still; a preset change changes the image; the partition overlay toggles; shadows toggle; the screenshot
 downloads. The benchmark prints interactive frames per second, request-to-display latency and
 the still's time (1 and 4 units, 1024² canvas) beside their targets (10 frames per second, a
 still within 400 ms); as every benchmark here it reports, it does not fail on a slow machine.
@@ -152,7 +152,19 @@ def test_the_page_shows_the_still_of_render_and_interacts(browser, phantom, tmp_
         assert cropped != before
         page.check("#clip")
         settle(page)
-        assert screenshot_bytes(page) != cropped
+        clipped = screenshot_bytes(page)
+        assert clipped != cropped
+
+        # Shadows: another image, with the crop and clip controls off meanwhile; off again, the
+        # clipped image again.
+        page.check("#shadows")
+        settle(page)
+        assert page.evaluate("document.getElementById('clip').disabled")
+        assert screenshot_bytes(page) != clipped
+        page.uncheck("#shadows")
+        settle(page)
+        assert not page.evaluate("document.getElementById('clip').disabled")
+        assert screenshot_bytes(page) == clipped
         assert page.evaluate("window.sortfirstViewer.errors") == []
     finally:
         v.close()
