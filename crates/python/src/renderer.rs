@@ -266,6 +266,25 @@ impl PyRenderer {
         Ok(())
     }
 
+    /// Levels of detail (a multiscale brick store on sort-first units): each brick at the
+    /// coarsest level whose voxels project to at most this many pixels; 0 (the default)
+    /// renders every brick at the finest level, as the command line's `--lod-error`.
+    #[getter]
+    fn lod_error(&self) -> PyResult<f32> {
+        Ok(self.lock()?.options().params.lod_error)
+    }
+
+    #[setter]
+    fn set_lod_error(&self, pixels: f32) -> PyResult<()> {
+        if !(pixels.is_finite() && pixels >= 0.0) {
+            return Err(value_error(format!("lod_error {pixels}: pixels, 0 or more (0: the finest level everywhere)")));
+        }
+        let mut r = self.lock()?;
+        let p = r.options().params;
+        r.set_params(RenderParams { lod_error: pixels, ..p });
+        Ok(())
+    }
+
     /// The colour behind the volume, r, g, b in [0, 1].
     #[getter]
     fn background(&self) -> PyResult<(f32, f32, f32)> {

@@ -58,6 +58,22 @@ def test_brick_store_equals_the_command_line(cli, phantom, tmp_path):
     assert np.array_equal(img[..., :3], expected)
 
 
+def test_levels_of_detail_equal_the_command_line(cli, phantom, tmp_path):
+    store = tmp_path / "phantom.zarr"
+    cli("convert", phantom, "-o", store, "--brick-size", "8")
+    args = ("--tf", "grey-ramp", "--units", "2", "--unit-memory", "1MiB")
+    finest = cli_render(cli, tmp_path, store, *args)
+    coarse = cli_render(cli, tmp_path, store, *args, "--lod-error", "4")
+    r = sf.Renderer(sf.open(store), units=2, unit_memory="1MiB")
+    assert r.lod_error == 0
+    r.lod_error = 4
+    img = r.render(camera=CAMERA, size=(96, 80))
+    assert np.array_equal(img[..., :3], coarse)
+    assert not np.array_equal(coarse, finest), "coarse levels change the image"
+    with pytest.raises(ValueError, match="lod_error"):
+        r.lod_error = -1
+
+
 def anisotropic_volume():
     rng = np.random.default_rng(7)
     z, y, x = np.meshgrid(np.linspace(-1, 1, 24), np.linspace(-1, 1, 30), np.linspace(-1, 1, 36), indexing="ij")

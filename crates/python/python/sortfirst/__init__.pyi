@@ -146,6 +146,8 @@ class Renderer:
     shade: bool
     ert: float
     background: _Vec3
+    lod_error: float
+    """Levels of detail of a multiscale store on sort-first units (pixels; 0: the finest level)."""
     def __new__(
         cls,
         volume: Volume,
