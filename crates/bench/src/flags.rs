@@ -94,6 +94,11 @@ pub struct SliceArgs {
 impl SliceArgs {
     /// The slicer's parameters, shadows on.
     pub fn params(&self) -> ShadowParams {
-        ShadowParams { slice_spacing: self.slice_spacing, light_resolution: self.light_buffer, shadows: true }
+        ShadowParams {
+            slice_spacing: self.slice_spacing,
+            light_resolution: self.light_buffer,
+            shadows: true,
+            ..ShadowParams::default()
+        }
     }
 }

@@ -154,7 +154,12 @@ mod tests {
         for w in [0.0, 20.0] {
             let shadows = Shadows {
                 light: Some(sortfirst_shadows::LightKind::Directional { dir: [0.2, 0.3, -1.0] }),
-                params: ShadowParams { light_resolution: 32, slice_spacing: Some(1.0), shadows: true },
+                params: ShadowParams {
+                    light_resolution: 32,
+                    slice_spacing: Some(1.0),
+                    shadows: true,
+                    ..ShadowParams::default()
+                },
                 hybrid: HybridParams { piece_weight: w, ..HybridParams::default() },
                 ..Shadows::default()
             };

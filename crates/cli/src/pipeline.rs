@@ -78,11 +78,11 @@ pub struct LookArgs {
     #[arg(long, value_enum, default_value = "world")]
     pub space: Space,
     /// Crop box X0,X1,Y0,Y1,Z0,Z1: fractions (0 to 1) of the volume's extent along each of
-    /// its index axes; only samples inside are shown (ray casting: not with --shadows).
+    /// its index axes; only samples inside are shown (and, with --shadows, cast shadows).
     #[arg(long, value_parser = parse_crop, value_name = "X0,X1,Y0,Y1,Z0,Z1")]
     pub crop: Option<[[f32; 3]; 2]>,
     /// Clip plane PX,PY,PZ,NX,NY,NZ: a point and a normal (in --space); the side the normal
-    /// points to is shown (ray casting: not with --shadows).
+    /// points to is shown (and, with --shadows, casts shadows).
     #[arg(long, value_parser = parse_plane, value_name = "PX,PY,PZ,NX,NY,NZ")]
     pub clip_plane: Option<[[f32; 3]; 2]>,
     /// Which series of a DICOM directory or DICOMDIR to render: its SeriesInstanceUID or

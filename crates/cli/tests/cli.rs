@@ -375,7 +375,7 @@ fn a_mirrored_nrrd_renders_the_world_by_default_and_its_grid_with_space_index() 
 }
 
 #[test]
-fn a_crop_box_and_a_clip_plane_render_the_same_on_units_and_are_refused_for_shadows() {
+fn a_crop_box_and_a_clip_plane_render_the_same_on_units_and_cut_shadowed_frames() {
     let dir = tempfile::tempdir().unwrap();
     let path = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
     run_ok(&["generate", "shepp-logan", "--dims", "32,30,28", "-o", &path("v.nrrd")]);
@@ -391,22 +391,17 @@ fn a_crop_box_and_a_clip_plane_render_the_same_on_units_and_are_refused_for_shad
     assert_ne!(one, render(&[], &path("plain.png")), "the clip cuts the picture");
     let units: Vec<&str> = clip.iter().copied().chain(["--units", "3"]).collect();
     assert_eq!(render(&units, &path("three.png")), one, "3 sort-first units");
-    let out = sortfirst()
-        .args([
-            "render",
-            &path("v.nrrd"),
-            "--tf",
-            "ct-bone",
-            "--shadows",
-            "--crop",
-            "0,0.5,0,1,0,1",
-            "-o",
-            &path("s.png"),
-        ])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("crop box or clip plane"), "{err}");
+    // Shadowed frames cut the same way: the cut shows, and 2 units render it as one does.
+    let shadowed = |extra: &[&str], out: &str| {
+        let args: Vec<&str> = ["--shadows", "--ert", "1"].into_iter().chain(extra.iter().copied()).collect();
+        render(&args, out)
+    };
+    let shadow_one = shadowed(&clip, &path("s-one.png"));
+    assert_ne!(shadow_one, shadowed(&[], &path("s-plain.png")), "the clip cuts the shadowed picture");
+    let two: Vec<&str> = clip.iter().copied().chain(["--units", "2"]).collect();
+    let shadow_two = shadowed(&two, &path("s-two.png"));
+    let most = shadow_two.iter().zip(&shadow_one).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
+    assert!(most <= 1, "2 shadowed units differ from one by {most}/255");
     let out = sortfirst()
         .args(["render", &path("v.nrrd"), "--tf", "ct-bone", "--crop", "0.5,0.4,0,1,0,1", "-o", &path("b.png")])
         .output()

@@ -3,10 +3,11 @@
 //! per-brick traversal does not apply), bricks that the [`Visibility`] marks empty answer
 //! "transparent" without interpolation, and the others interpolate their stored samples (owned
 //! range plus ghost layers, so a point on a brick face interpolates the same neighbours from
-//! either brick).
+//! either brick). Points outside the crop box or behind the clip plane are transparent, as the
+//! ray caster takes no sample there.
 
 use glam::Vec3;
-use sortfirst_render::Visibility;
+use sortfirst_render::{Clip, Visibility};
 use sortfirst_volume::{with_voxels, BrickSource, Scalar};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -21,18 +22,24 @@ pub(crate) struct Sampler<'a, S: ?Sized> {
     last_brick: Vec3,
     /// A non-empty brick a sample fell in that `source` does not hold (`usize::MAX`: none).
     missing: AtomicUsize,
+    /// The crop box in voxel coordinates, and the clip plane (world point, unit normal).
+    crop: Option<(Vec3, Vec3)>,
+    plane: Option<(Vec3, Vec3)>,
 }
 
 impl<'a, S: BrickSource + ?Sized> Sampler<'a, S> {
-    pub fn new(source: &'a S, vis: &'a Visibility) -> Self {
+    pub fn new(source: &'a S, vis: &'a Visibility, clip: &Clip) -> Self {
         let grid = source.grid();
         let v3 = |a: [usize; 3]| Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32);
+        let far = v3(grid.dims()) - 1.0;
         Self {
+            crop: clip.crop.map(|[lo, hi]| (Vec3::from(lo) * far, Vec3::from(hi) * far)),
+            plane: clip.plane.map(|[p, n]| (Vec3::from(p), Vec3::from(n).normalize())),
             source,
             vis,
             origin: Vec3::from(source.origin()),
             inv_spacing: Vec3::from(source.spacing()).recip(),
-            far: v3(grid.dims()) - 1.0,
+            far,
             inv_brick: 1.0 / grid.brick_size() as f32,
             last_brick: v3(grid.counts()) - 1.0,
             missing: AtomicUsize::new(usize::MAX),
@@ -59,6 +66,15 @@ impl<'a, S: BrickSource + ?Sized> Sampler<'a, S> {
     /// afterwards by [`Sampler::missing`]).
     #[inline]
     pub fn value(&self, p: Vec3) -> Option<f32> {
+        if let Some((lo, hi)) = self.crop {
+            let q = (p - self.origin) * self.inv_spacing;
+            if q.cmplt(lo).any() || q.cmpgt(hi).any() {
+                return None;
+            }
+        }
+        if self.plane.is_some_and(|(point, n)| n.dot(p - point) < 0.0) {
+            return None;
+        }
         let (b, q) = self.locate(p);
         if !self.vis.brick_nonempty[b] {
             return None;
@@ -116,7 +132,7 @@ mod tests {
         .unwrap();
         let bv = BrickedVolume::from_volume(&vol, 4).unwrap();
         let vis = Visibility::all(bv.grid().n_bricks());
-        let s = Sampler::new(&bv, &vis);
+        let s = Sampler::new(&bv, &vis, &Clip::default());
         for q in [[0.0, 0.0, 0.0], [4.0, 4.0, 8.0], [3.99, 4.01, 7.5], [12.0, 8.0, 10.0], [6.3, 2.7, 9.9]] {
             let p = Vec3::new(1.0 + 0.5 * q[0], -2.0 + q[1], 3.0 + 2.0 * q[2]);
             let want = q[0] + 2.0 * q[1] + 3.0 * q[2];

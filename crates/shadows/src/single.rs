@@ -16,7 +16,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sortfirst_composite::{over_alpha, Rect};
 use sortfirst_render::frustum::frustum_bricks;
-use sortfirst_render::{Classifier, Image, Visibility};
+use sortfirst_render::{Classifier, Clip, Image, Visibility};
 use sortfirst_scene::camera::{CameraFrame, PixelOrder};
 use sortfirst_volume::BrickSource;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -32,11 +32,15 @@ pub struct ShadowParams {
     /// `false` forces the light transmittance to 1 (no light buffer is computed): the image is
     /// then the unshadowed emission–absorption image lit by `ambient + colour · intensity`.
     pub shadows: bool,
+    /// The part of the volume that is there (the ray caster's crop box and clip plane): what
+    /// lies outside neither shows nor casts a shadow.
+    #[serde(skip)]
+    pub clip: Clip,
 }
 
 impl Default for ShadowParams {
     fn default() -> Self {
-        Self { slice_spacing: None, light_resolution: 512, shadows: true }
+        Self { slice_spacing: None, light_resolution: 512, shadows: true, clip: Clip::default() }
     }
 }
 
@@ -45,6 +49,7 @@ pub const MAX_LIGHT_RESOLUTION: usize = 1 << 14;
 
 impl ShadowParams {
     pub(crate) fn validate(&self) -> Result<(), ShadowError> {
+        self.clip.check().map_err(|message| ShadowError::BadParams { field: "clip", message })?;
         if let Some(s) = self.slice_spacing {
             if !(s > 0.0 && s.is_finite()) {
                 return Err(ShadowError::BadParams { field: "slice_spacing", message: format!("{s} is not positive") });
@@ -273,7 +278,7 @@ impl<'a> Slicer<'a> {
         owner: Option<Rect>,
         ks: std::ops::Range<u32>,
     ) -> Option<usize> {
-        let sampler = Sampler::new(source, self.vis);
+        let sampler = Sampler::new(source, self.vis, &self.geom.clip);
         let res = self.geom.light_frame.width;
         let eye_samples = AtomicU64::new(0);
         let light_samples = AtomicU64::new(0);

@@ -13,7 +13,7 @@ use crate::single::ShadowParams;
 use crate::ShadowError;
 use glam::Vec3;
 use sortfirst_render::dda::intersect_box;
-use sortfirst_render::Classifier;
+use sortfirst_render::{Classifier, Clip};
 use sortfirst_scene::camera::CameraFrame;
 use sortfirst_volume::BrickSource;
 
@@ -42,6 +42,8 @@ pub struct SliceGeometry {
     /// The volume's box in world space.
     pub lo: Vec3,
     pub hi: Vec3,
+    /// The crop box and clip plane of the frame ([`ShadowParams::clip`]).
+    pub clip: Clip,
 }
 
 impl SliceGeometry {
@@ -99,6 +101,7 @@ impl SliceGeometry {
             light_frame: light_frame(light, lo, hi, params.light_resolution)?,
             lo,
             hi,
+            clip: params.clip,
         })
     }
 

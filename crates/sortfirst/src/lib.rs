@@ -57,13 +57,14 @@ pub use prepare::{PrepareOptions, Prepared, DEFAULT_BRICK_SIZE};
 pub use renderer::{Options, Renderer};
 pub use rgba_image::{encode_png_rgb, rgb_of, write_png_rgb, RgbaImage};
 pub use run::{
-    run_frames, run_frames_kept, CacheChoice, Distribution, Frame, KeptUnits, Report, ShadowReport, Shadows,
-    SingleReport, SortFirst, SortLast, UnitMemory, Units, View,
+    run_frames, run_frames_kept, run_frames_on, CacheChoice, Distribution, Frame, Host, KeptUnits, Report,
+    ShadowReport, Shadows, SingleReport, SortFirst, SortLast, UnitMemory, Units, View,
 };
 
 pub use sortfirst_balance::Balancer;
 pub use sortfirst_cache::Policy;
 pub use sortfirst_cluster::{Backend, FrameOptions};
+pub use sortfirst_comm::{CommError, Communicator};
 pub use sortfirst_render::{RenderParams, Shading};
 pub use sortfirst_scene::{Camera, TransferFunction};
 pub use sortfirst_shadows::{HybridParams, LightKind, ShadowParams};

@@ -4,7 +4,7 @@
 use crate::error::{Error, SinkError};
 use crate::prepare::{self, PrepareOptions, Prepared};
 use crate::rgba_image::RgbaImage;
-use crate::run::{run_frames_kept, Distribution, Frame, KeptUnits, Report, SortFirst, Units, View};
+use crate::run::{run_frames_on, Distribution, Frame, Host, KeptUnits, Report, SortFirst, Units, View};
 use sortfirst_cluster::Backend;
 use sortfirst_render::RenderParams;
 use sortfirst_scene::{Camera, TransferFunction};
@@ -163,12 +163,26 @@ impl Renderer {
         cameras: &[Camera],
         width: usize,
         height: usize,
+        sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
+    ) -> Result<(), Error> {
+        self.render_frames_on(Host::Start, cameras, width, height, sink)
+    }
+
+    /// [`Renderer::render_frames`] on `host`: with [`Host::On`], on the communicator this
+    /// process's unit already runs on (a session under `mpirun`: every rank's renderer makes
+    /// the same call with the same settings; `sink` receives the frames at rank 0).
+    pub fn render_frames_on(
+        &mut self,
+        host: Host,
+        cameras: &[Camera],
+        width: usize,
+        height: usize,
         mut sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
     ) -> Result<(), Error> {
         let view = View { width, height, params: self.options.params };
         let mut last = None;
         let (distribution, units) = (&self.options.distribution, self.options.units);
-        run_frames_kept(&self.prepared, &view, cameras, distribution, units, &mut self.kept, |frame| {
+        run_frames_on(&self.prepared, &view, cameras, distribution, units, &mut self.kept, host, |frame| {
             last = Some(frame.report.clone());
             sink(frame)
         })?;

@@ -319,8 +319,47 @@ pub fn run_frames_kept(
     kept: &mut KeptUnits,
     sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
 ) -> Result<(), Error> {
+    run_frames_on(prep, view, cameras, distribution, units, kept, Host::Start, sink)
+}
+
+/// Where a call's units run: started for the call ([`Units::backend`]), or on a communicator
+/// they already run on: a session that renders frame after frame inside one run of its units
+/// (under `mpirun`, whose MPI is started once per process), each rank calling with its own.
+#[derive(Clone, Copy)]
+pub enum Host<'c> {
+    /// Units started for the call and ended after it.
+    Start,
+    /// This process's unit of a communicator already running.
+    On(&'c dyn Communicator),
+}
+
+/// [`run_frames_kept`] on `host`. With [`Host::On`], every unit of the communicator (of
+/// `units.count` units) makes the same call; `sink` receives the frames at the display unit.
+#[allow(clippy::too_many_arguments)]
+pub fn run_frames_on(
+    prep: &Prepared,
+    view: &View,
+    cameras: &[Camera],
+    distribution: &Distribution,
+    units: Units,
+    kept: &mut KeptUnits,
+    host: Host,
+    sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
+) -> Result<(), Error> {
     sortfirst_cluster::check_units(units.backend, units.count, view.width * view.height)
         .map_err(|e| Error::Unsupported(e.to_string()))?;
+    if let Host::On(comm) = host {
+        if comm.size() != units.count {
+            return Err(Error::Unsupported(format!(
+                "{} units asked of a communicator of {}: a session renders on all of its units",
+                units.count,
+                comm.size()
+            )));
+        }
+        if *distribution == Distribution::Single {
+            return Err(Error::Unsupported("a session on units renders on them, not in one process".into()));
+        }
+    }
     let key = KeptKey {
         classifications: prep.classifications,
         size: (view.width, view.height),
@@ -332,12 +371,6 @@ pub fn run_frames_kept(
     }
     let here = units.here();
     view.params.clip.check().map_err(|message| Error::Setting { name: "clip", message })?;
-    if view.params.clip.is_some() && matches!(distribution, Distribution::Shadows(_)) {
-        return Err(Error::Unsupported(
-            "a crop box or clip plane is for ray casting (every other distribution); shadowed frames slice the whole volume"
-                .into(),
-        ));
-    }
     let lod = view.params.lod_error;
     if !(lod.is_finite() && lod >= 0.0) {
         return Err(Error::Setting { name: "level-of-detail error", message: format!("{lod}: pixels, 0 or more") });
@@ -362,9 +395,9 @@ pub fn run_frames_kept(
     };
     let result = match distribution {
         Distribution::Single => run_single(prep, view, cameras, sink),
-        Distribution::SortFirst(s) => run_sort_first(prep, view, cameras, s, units, kept.slots(here), sink),
-        Distribution::SortLast(s) => run_sort_last(prep, view, cameras, s, units, kept.slots(here), sink),
-        Distribution::Shadows(s) => run_shadowed(prep, view, cameras, s, units, kept.slots(here), sink),
+        Distribution::SortFirst(s) => run_sort_first(prep, view, cameras, s, (units, host), kept.slots(here), sink),
+        Distribution::SortLast(s) => run_sort_last(prep, view, cameras, s, (units, host), kept.slots(here), sink),
+        Distribution::Shadows(s) => run_shadowed(prep, view, cameras, s, (units, host), kept.slots(here), sink),
     };
     if result.is_err() {
         // Units that failed kept nothing; the others' states must not meet fresh ones (every
@@ -447,7 +480,7 @@ fn run_sort_first(
     view: &View,
     cameras: &[Camera],
     s: &SortFirst,
-    units: Units,
+    (units, host): (Units, Host),
     kept: &Slots<UnitState>,
     sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
 ) -> Result<(), Error> {
@@ -474,7 +507,7 @@ fn run_sort_first(
         }
         Ok(Some(Rendered { rgba: out.image, report: Report::SortFirst(out.report), partition: Some(out.partition) }))
     };
-    on_units(units, "sort-first", view, cameras, kept, start, frame, sink)
+    on_units((units, host), "sort-first", view, cameras, kept, start, frame, sink)
 }
 
 /// What every unit of a frame of `view` renders.
@@ -501,7 +534,7 @@ struct Rendered {
 /// (`sink` receives them), and puts its state back when every frame succeeded.
 #[allow(clippy::too_many_arguments)]
 fn on_units<S: Send>(
-    units: Units,
+    (units, host): (Units, Host),
     what: &'static str,
     view: &View,
     cameras: &[Camera],
@@ -513,7 +546,7 @@ fn on_units<S: Send>(
     let sink = Mutex::new(sink);
     // Under MPI this process holds one unit, whatever its rank.
     let slot = |comm: &dyn Communicator| if units.backend == Backend::Mpi { 0 } else { comm.rank() };
-    run_units(units.backend, units.count, |comm| {
+    let unit = |comm: &dyn Communicator| {
         let taken = kept.lock().expect("kept states lock")[slot(comm)].take();
         let mut state = match taken {
             Some(state) => state,
@@ -529,7 +562,11 @@ fn on_units<S: Send>(
         }
         kept.lock().expect("kept states lock")[slot(comm)] = Some(state);
         Ok(())
-    })
+    };
+    match host {
+        Host::Start => run_units(units.backend, units.count, unit),
+        Host::On(comm) => unit(comm),
+    }
     .map_err(|source| Error::Units { what, units: units.count, backend: units.backend, source: source.into() })
 }
 
@@ -567,7 +604,7 @@ fn run_sort_last(
     view: &View,
     cameras: &[Camera],
     s: &SortLast,
-    units: Units,
+    (units, host): (Units, Host),
     kept: &Slots<SortLastState>,
     sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
 ) -> Result<(), Error> {
@@ -588,7 +625,7 @@ fn run_sort_last(
         let out = render_frame_sort_last(comm, &scene, state, camera, opts).map_err(sort_last_error)?;
         Ok(out.map(|out| Rendered { rgba: out.image, report: Report::SortLast(out.report), partition: None }))
     };
-    on_units(units, "sort-last", view, cameras, kept, start, frame, sink)
+    on_units((units, host), "sort-last", view, cameras, kept, start, frame, sink)
 }
 
 fn sort_last_error(e: SortLastError) -> ClusterError {
@@ -603,7 +640,7 @@ fn run_shadowed(
     view: &View,
     cameras: &[Camera],
     s: &Shadows,
-    units: Units,
+    (units, host): (Units, Host),
     kept: &Slots<Option<SourceCache>>,
     sink: impl FnMut(Frame) -> Result<(), SinkError> + Send,
 ) -> Result<(), Error> {
@@ -622,13 +659,12 @@ fn run_shadowed(
         let frame = camera.frame(width, height);
         let light = s.light(camera, prep);
         let (vis, cls) = (&prep.visibility, &prep.classifier);
+        let params = ShadowParams { clip: view.params.clip, ..s.params };
         let out = match (cache.as_mut(), prep.in_memory()) {
             (Some(cache), _) => {
-                render_shadowed_unit_cached(comm, &prep.source, cache, vis, cls, &frame, &light, &s.params, &s.hybrid)
+                render_shadowed_unit_cached(comm, &prep.source, cache, vis, cls, &frame, &light, &params, &s.hybrid)
             }
-            (None, Some(bricked)) => {
-                render_shadowed_unit(comm, bricked, vis, cls, &frame, &light, &s.params, &s.hybrid)
-            }
+            (None, Some(bricked)) => render_shadowed_unit(comm, bricked, vis, cls, &frame, &light, &params, &s.hybrid),
             (None, None) => {
                 return Err(ClusterError::Config("a brick store renders through a unit memory budget".into()))
             }
@@ -640,7 +676,7 @@ fn run_shadowed(
         let rgba = over_background(&image, view.params.background);
         Ok(Some(Rendered { rgba, report: Report::Shadows(report), partition: None }))
     };
-    on_units(units, "shadows", view, cameras, kept, start, frame, sink)
+    on_units((units, host), "shadows", view, cameras, kept, start, frame, sink)
 }
 
 /// The shadowed image (premultiplied, transparent where no volume is) over `background`, as

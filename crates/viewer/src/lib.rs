@@ -14,7 +14,8 @@ pub mod render_loop;
 pub mod server;
 
 pub use protocol::{Hello, Histogram, TfChoice};
-pub use server::{start, Running, ViewerError};
+pub use render_loop::{Engine, Hub};
+pub use server::{listen, start, Running, ViewerError};
 
 use sortfirst::volume::{with_voxels, Scalar, Volume};
 use sortfirst::Renderer;

@@ -4,11 +4,12 @@
 //! A view that closes leaves the hub; a frame finished for it afterwards goes nowhere.
 
 use crate::protocol::{encode_frame, FrameHeader, Quality, RenderRequest, UnitReport};
+use serde::{Deserialize, Serialize};
 use sortfirst::render::Clip;
 use sortfirst::volume::error::chain;
 use sortfirst::{
-    encode_png_rgb, rgb_of, Distribution, Frame, RenderParams, Renderer, Report, Shading, Shadows, SortFirst,
-    TransferFunction,
+    encode_png_rgb, rgb_of, CommError, Communicator, Distribution, Frame, Host, RenderParams, Renderer, Report,
+    Shading, Shadows, SortFirst, TransferFunction,
 };
 use std::collections::{BTreeMap, HashMap};
 use std::sync::{Condvar, Mutex};
@@ -123,6 +124,14 @@ const JPEG_QUALITY: u8 = 80;
 /// 0 by default: the finest level, the bytes `sortfirst render` writes).
 const INTERACTIVE_LOD_ERROR: f32 = 1.5;
 
+/// What every rank of a session renders next: a request at the size rank 0 chose for it.
+#[derive(Serialize, Deserialize)]
+struct Order {
+    request: RenderRequest,
+    width: usize,
+    height: usize,
+}
+
 /// The renderer and what it was last asked for.
 pub struct Engine {
     renderer: Renderer,
@@ -152,20 +161,46 @@ impl Engine {
         Self { renderer, tf_key: None, scales: HashMap::new(), lod_error: (still, interactive), ray_casting, shadowed }
     }
 
-    /// Serves the hub's requests until it closes.
-    pub fn run(mut self, hub: &Hub) {
+    /// Serves the hub's requests until it closes, on units started for each frame.
+    pub fn run(self, hub: &Hub) {
+        self.serve(hub, Host::Start)
+    }
+
+    /// Serves the hub's requests until it closes, on `host`: with [`Host::On`], this is rank 0
+    /// of a session whose other ranks [`Engine::follow`] it: each frame's order reaches them
+    /// through the communicator first, and when the hub closes, the end of the session.
+    pub fn serve(mut self, hub: &Hub, host: Host) {
         while let Some((id, request, out)) = hub.next() {
-            let message = match self.frame(id, &request) {
+            let message = match self.frame(id, &request, host) {
                 Ok(bytes) => Outgoing::Frame(bytes),
                 Err(e) => Outgoing::Error(e),
             };
             // A view that closed meanwhile drops the frame: nothing else was spent on it.
             let _ = out.send(message);
         }
+        if let Host::On(comm) = host {
+            let _ = comm.broadcast(Some(&[]), 0);
+        }
     }
 
-    /// Renders and encodes one request of view `id`.
-    fn frame(&mut self, id: u64, r: &RenderRequest) -> Result<Vec<u8>, String> {
+    /// A rank other than 0 of a session: renders its units' share of every frame rank 0
+    /// orders, with the same settings, until rank 0 ends the session. A frame that fails here
+    /// fails alike at rank 0, which answers the page; a failure of the communicator ends it.
+    pub fn follow(mut self, comm: &dyn Communicator) -> Result<(), CommError> {
+        loop {
+            let bytes = comm.broadcast(None, 0)?;
+            if bytes.is_empty() {
+                return Ok(());
+            }
+            let order: Order = serde_json::from_slice(&bytes).expect("rank 0 sends orders it serialised");
+            // Rank 0 fails alike and says why; a broken communicator fails the next order.
+            let _ = self.render(&order.request, order.width, order.height, Host::On(comm));
+        }
+    }
+
+    /// Takes the settings of request `r` (transfer function, shadows, render parameters) and
+    /// renders its camera at `w` × `h` on `host`: the frame at the display unit.
+    fn render(&mut self, r: &RenderRequest, w: usize, h: usize, host: Host) -> Result<Option<Frame>, String> {
         self.set_transfer_function(r)?;
         let distribution = if r.shadows { &self.shadowed } else { &self.ray_casting };
         if self.renderer.options().distribution != *distribution {
@@ -184,18 +219,28 @@ impl Engine {
             ..self.renderer.options().params
         };
         self.renderer.set_params(params);
-        let (full_w, full_h) = (r.width as usize, r.height as usize);
-        let scale = if r.interacting { *self.scales.entry(id).or_insert(MAX_SCALE) } else { 1.0 };
-        let (w, h) = (scaled(full_w, scale), scaled(full_h, scale));
-        let t = Instant::now();
         let mut rendered: Option<Frame> = None;
         self.renderer
-            .render_frames(std::slice::from_ref(&r.camera), w, h, |f| {
+            .render_frames_on(host, std::slice::from_ref(&r.camera), w, h, |f| {
                 rendered = Some(f);
                 Ok(())
             })
             .map_err(|e| chain(&e))?;
-        let frame = rendered.ok_or("the units returned no frame")?;
+        Ok(rendered)
+    }
+
+    /// Renders and encodes one request of view `id`.
+    fn frame(&mut self, id: u64, r: &RenderRequest, host: Host) -> Result<Vec<u8>, String> {
+        let (full_w, full_h) = (r.width as usize, r.height as usize);
+        let scale = if r.interacting { *self.scales.entry(id).or_insert(MAX_SCALE) } else { 1.0 };
+        let (w, h) = (scaled(full_w, scale), scaled(full_h, scale));
+        if let Host::On(comm) = host {
+            let order =
+                serde_json::to_vec(&Order { request: r.clone(), width: w, height: h }).expect("orders serialise");
+            comm.broadcast(Some(&order), 0).map_err(|e| format!("sending the frame to the ranks: {e}"))?;
+        }
+        let t = Instant::now();
+        let frame = self.render(r, w, h, host)?.ok_or("the units returned no frame")?;
         let render_ms = t.elapsed().as_secs_f64() * 1e3;
         let t = Instant::now();
         let rgb = rgb_of(&frame.rgba);

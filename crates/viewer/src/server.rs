@@ -48,6 +48,11 @@ pub struct Running {
 }
 
 impl Running {
+    /// The views' requests, for a caller that renders them itself ([`listen`]).
+    pub fn hub(&self) -> Arc<Hub> {
+        self.hub.clone()
+    }
+
     /// The URL of the page, token included.
     pub fn url(&self) -> String {
         format!("http://{}/?token={}", self.addr, self.token)
@@ -82,18 +87,25 @@ impl Drop for Running {
 /// Starts the viewer of `renderer` on `addr` (port 0: any free one), its render thread, and
 /// the server task on the current tokio runtime.
 pub async fn start(renderer: Renderer, hello: Hello, addr: SocketAddr) -> Result<Running, ViewerError> {
+    let mut running = listen(hello, addr).await?;
+    let hub = running.hub.clone();
+    let engine = Engine::new(renderer);
+    let render = std::thread::Builder::new()
+        .name("sortfirst-viewer-render".into())
+        .spawn(move || engine.run(&hub))
+        .map_err(|e| ViewerError::Serve(std::io::Error::other(e)))?;
+    running.render = Some(render);
+    Ok(running)
+}
+
+/// The server alone, on `addr` with the current tokio runtime: the caller renders the hub's
+/// requests on a thread of its own ([`Running::hub`] to [`Engine::serve`]). What rank 0 of a
+/// session under `mpirun` does, whose MPI calls must come from the thread that started MPI.
+pub async fn listen(hello: Hello, addr: SocketAddr) -> Result<Running, ViewerError> {
     let listener = tokio::net::TcpListener::bind(addr).await.map_err(|source| ViewerError::Bind { addr, source })?;
     let addr = listener.local_addr().map_err(|source| ViewerError::Bind { addr, source })?;
     let token = random_token()?;
     let hub = Arc::new(Hub::default());
-    let render = {
-        let hub = hub.clone();
-        let engine = Engine::new(renderer);
-        std::thread::Builder::new()
-            .name("sortfirst-viewer-render".into())
-            .spawn(move || engine.run(&hub))
-            .map_err(|e| ViewerError::Serve(std::io::Error::other(e)))?
-    };
     let app = Arc::new(App {
         hub: hub.clone(),
         token: token.clone(),
@@ -106,7 +118,7 @@ pub async fn start(renderer: Renderer, hello: Hello, addr: SocketAddr) -> Result
         .route("/favicon.ico", get(|| async { StatusCode::NO_CONTENT }))
         .with_state(app);
     let server = tokio::spawn(async move { axum::serve(listener, router).await });
-    Ok(Running { addr, token, hub, server, render: Some(render) })
+    Ok(Running { addr, token, hub, server, render: None })
 }
 
 /// 128 random bits as hex.

@@ -6,15 +6,17 @@ use crate::cluster_run::ClusterArgs;
 use crate::mode::{mode, Fallback};
 use crate::pipeline::LookArgs;
 use crate::shadow_run::ShadowArgs;
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::{ArgMatches, Args};
+use sortfirst::cluster::ClusterError;
 use sortfirst::prepare::is_store;
 use sortfirst::volume::generate::{generate, GeneratorKind};
 use sortfirst::volume::{formats, ScalarType};
-use sortfirst::{Backend, Options, Renderer};
-use sortfirst_viewer::TfChoice;
+use sortfirst::{Backend, Host, Options, Renderer};
+use sortfirst_viewer::{Engine, Hello, TfChoice};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::path::PathBuf;
+use std::sync::Mutex;
 
 #[derive(Args)]
 pub struct ViewArgs {
@@ -36,9 +38,6 @@ pub struct ViewArgs {
 }
 
 pub fn run(args: ViewArgs, matches: &ArgMatches) -> Result<()> {
-    if args.cluster.cluster == Backend::Mpi {
-        bail!("--cluster mpi: the viewer renders on units of this process (threads or sequential); render under mpirun with `sortfirst render`/`animate`");
-    }
     let size = (1024, 1024);
     let store = args.volume.as_deref().is_some_and(is_store);
     let mode = mode(matches, &args.look, &args.cluster, &args.shadow, (store, Fallback::SortFirst), size)?;
@@ -70,11 +69,10 @@ pub fn run(args: ViewArgs, matches: &ArgMatches) -> Result<()> {
     };
     let hello = sortfirst_viewer::hello(&renderer, &name, histogram, initial_tf(&args.look)?);
     let addr = SocketAddr::new(args.bind, args.port);
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("starting the server's runtime")?;
+    if mode.units.backend == Backend::Mpi {
+        return serve_on_ranks(renderer, hello, addr, &name, mode.units.count);
+    }
+    let runtime = server_runtime()?;
     runtime.block_on(async move {
         let running = sortfirst_viewer::start(renderer, hello, addr).await?;
         println!("sortfirst viewer of {name}: open {}", running.url());
@@ -82,6 +80,39 @@ pub fn run(args: ViewArgs, matches: &ArgMatches) -> Result<()> {
         running.wait().await?;
         Ok(())
     })
+}
+
+/// The tokio runtime of the server: the page and its sockets (rendering has threads of its own).
+fn server_runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the server's runtime")
+}
+
+/// Under `mpirun` (`--cluster mpi`): every rank renders its unit's share of each frame; rank 0
+/// also serves the page and orders each frame to the other ranks through the communicator
+/// (the requests it takes from the views, at the sizes it chooses). Runs until stopped.
+fn serve_on_ranks(renderer: Renderer, hello: Hello, addr: SocketAddr, name: &str, n: usize) -> Result<()> {
+    let renderer = Mutex::new(Some(renderer));
+    let hello = Mutex::new(Some(hello));
+    let session = sortfirst::cluster::run_units(Backend::Mpi, n, |comm| {
+        let taken = renderer.lock().unwrap_or_else(|e| e.into_inner()).take();
+        let engine = Engine::new(taken.expect("one session per process"));
+        if comm.rank() != 0 {
+            return Ok(engine.follow(comm)?);
+        }
+        let hello = hello.lock().unwrap_or_else(|e| e.into_inner()).take().expect("one session per process");
+        let config = |e: &dyn std::fmt::Display| ClusterError::Config(format!("{e:#}"));
+        let runtime = server_runtime().map_err(|e| config(&e))?;
+        let running = runtime.block_on(sortfirst_viewer::listen(hello, addr)).map_err(|e| config(&e))?;
+        println!("sortfirst viewer of {name} on {n} MPI ranks: open {}", running.url());
+        println!("(Ctrl-C stops it)");
+        engine.serve(&running.hub(), Host::On(comm));
+        Ok(())
+    });
+    session.context("serving on the MPI ranks")
 }
 
 /// The page's first transfer function: the built-in preset `--tf` names, or the preset of the

@@ -7,7 +7,7 @@ use sortfirst_volume::Volume;
 const SPACINGS: [f32; 4] = [2.0, 1.0, 0.5, 0.25];
 
 fn params(spacing: f32, light_resolution: usize) -> ShadowParams {
-    ShadowParams { slice_spacing: Some(spacing), light_resolution, shadows: true }
+    ShadowParams { slice_spacing: Some(spacing), light_resolution, shadows: true, ..ShadowParams::default() }
 }
 
 /// Errors must shrink with the spacing (allowing 5% noise between neighbours) and end below

@@ -32,7 +32,8 @@ fn a_store_sweeps_through_a_tight_budget_and_renders_the_same_image_bit_for_bit(
     let memory = VolumeSource::memory(Arc::new(bv.clone()));
     let cam = Camera::looking_at_box(lo, hi, [0.4, -1.0, 0.5], [0.0, 0.0, 1.0], 30.0);
     let frame = cam.frame(48, 40);
-    let params = ShadowParams { slice_spacing: Some(0.75), light_resolution: 64, shadows: true };
+    let params =
+        ShadowParams { slice_spacing: Some(0.75), light_resolution: 64, shadows: true, ..ShadowParams::default() };
     let hybrid = HybridParams::default();
     let lights = [Light::directional([0.6, 0.7, -0.4]), Light::point([-20.0, 110.0, 60.0])];
     let brick = memory.largest_brick_bytes();

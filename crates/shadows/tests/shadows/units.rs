@@ -1,5 +1,6 @@
 use crate::common::{blobs, bounds, linear_extinction_tf, prepare};
 use sortfirst_comm::{run_sequential, run_threads, CommError, Communicator};
+use sortfirst_render::Clip;
 use sortfirst_scene::Camera;
 use sortfirst_shadows::{
     light_costs, render_shadowed, render_shadowed_unit, HybridParams, Light, ShadowError, ShadowParams, SliceGeometry,
@@ -19,7 +20,8 @@ fn n_units_equal_one_unit() {
     let (lo, hi) = bounds(&bv);
     let cam = Camera::looking_at_box(lo, hi, [0.4, -1.0, 0.5], [0.0, 0.0, 1.0], 30.0);
     let frame = cam.frame(48, 40);
-    let params = ShadowParams { slice_spacing: Some(0.75), light_resolution: 64, shadows: true };
+    let params =
+        ShadowParams { slice_spacing: Some(0.75), light_resolution: 64, shadows: true, ..ShadowParams::default() };
     let lights = [Light::directional([0.6, 0.7, -0.4]), Light::point([-20.0, 110.0, 60.0])];
     for (li, light) in lights.iter().enumerate() {
         let (want, one) = render_shadowed(&bv, &vis, &cls, &frame, light, &params).unwrap();
@@ -88,7 +90,8 @@ fn a_bad_peer_is_an_error() {
     let (bv, cls, vis) = prepare(&vol, &tf, 8, 0.5);
     let (lo, hi) = bounds(&bv);
     let frame = Camera::looking_at_box(lo, hi, [0.0, -1.0, 0.2], [0.0, 0.0, 1.0], 30.0).frame(16, 16);
-    let params = ShadowParams { light_resolution: 32, slice_spacing: Some(1.0), shadows: true };
+    let params =
+        ShadowParams { light_resolution: 32, slice_spacing: Some(1.0), shadows: true, ..ShadowParams::default() };
     let light = Light::directional([0.2, 0.3, -1.0]);
     let outcomes = run_threads(2, |comm: &dyn Communicator| -> Result<(), ShadowError> {
         if comm.rank() == 1 {
@@ -101,4 +104,40 @@ fn a_bad_peer_is_an_error() {
         render_shadowed_unit(comm, &bv, &vis, &cls, &frame, &light, &params, &HybridParams::default()).map(|_| ())
     });
     assert!(outcomes.iter().all(|o| o.result.is_err()));
+}
+
+/// A crop box and a clip plane cut the volume for the eye and the light alike (what lies
+/// outside neither shows nor casts a shadow): they change the image, N units equal one unit
+/// with them (within 1/255, every eye sample taken once), and a plane that cuts nothing leaves
+/// the image as it is, bit for bit.
+#[test]
+fn crop_and_clip_cut_the_shadowed_volume_on_any_units() {
+    let vol = blobs(40);
+    let tf = linear_extinction_tf(0.7, 255.0, [0.9, 0.3, 0.2]);
+    let (bv, cls, vis) = prepare(&vol, &tf, 8, 0.5);
+    let (lo, hi) = bounds(&bv);
+    let cam = Camera::looking_at_box(lo, hi, [0.4, -1.0, 0.5], [0.0, 0.0, 1.0], 30.0);
+    let frame = cam.frame(48, 40);
+    let light = Light::directional([0.6, 0.7, -0.4]);
+    let params = ShadowParams { slice_spacing: Some(0.75), light_resolution: 64, ..ShadowParams::default() };
+    let (plain, _) = render_shadowed(&bv, &vis, &cls, &frame, &light, &params).unwrap();
+    let centre = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, (lo[2] + hi[2]) / 2.0];
+    let clip = Clip { crop: Some([[0.0, 0.1, 0.0], [0.7, 1.0, 1.0]]), plane: Some([centre, [0.2, 0.3, 1.0]]) };
+    let cut_params = ShadowParams { clip, ..params };
+    let (cut, one) = render_shadowed(&bv, &vis, &cls, &frame, &light, &cut_params).unwrap();
+    assert!(cut.max_diff_8bit(&plain) > 20, "the cut shows");
+    let behind = [lo[0] - 1e3, lo[1] - 1e3, lo[2] - 1e3];
+    let nothing = ShadowParams { clip: Clip { crop: None, plane: Some([behind, [1.0, 1.0, 1.0]]) }, ..params };
+    let (uncut, _) = render_shadowed(&bv, &vis, &cls, &frame, &light, &nothing).unwrap();
+    assert_eq!(uncut.pixels, plain.pixels, "a plane behind the volume cuts nothing");
+    for n in [2usize, 3, 5] {
+        let unit = |comm: &dyn Communicator| {
+            render_shadowed_unit(comm, &bv, &vis, &cls, &frame, &light, &cut_params, &HybridParams::default())
+        };
+        let frames: Vec<UnitFrame> = run_threads(n, unit).into_iter().map(|o| o.result.unwrap()).collect();
+        let d = frames[0].image.as_ref().unwrap().max_diff_8bit(&cut);
+        assert!(d <= 1, "{n} units: differ by {d}/255");
+        let samples: u64 = frames.iter().map(|f| f.stats.slicing.eye_samples).sum();
+        assert_eq!(samples, one.eye_samples, "{n} units: eye samples");
+    }
 }

@@ -99,7 +99,6 @@
     $("shade").checked = state.shade;
     state.shadows = fromUrl.shadows !== undefined ? !!fromUrl.shadows : msg.distribution === "shadows";
     $("shadows").checked = state.shadows;
-    clipControls();
     drawHistogram();
     request(false);
   }
@@ -142,7 +141,7 @@
     ws.send(JSON.stringify({
       type: "render", seq: state.seq, camera: state.camera, width: view.width, height: view.height,
       interacting, tf: tfRequest(), shade: state.shade, shadows: state.shadows,
-      crop: state.shadows ? null : cropRequest(), clip_plane: state.clip && !state.shadows ? clipPlane() : null,
+      crop: cropRequest(), clip_plane: state.clip ? clipPlane() : null,
     }));
   }
   function input() {
@@ -233,12 +232,7 @@
   // ---- controls
   $("reset").onclick = () => { state.camera = structuredClone(state.defaultCamera); state.window = null; drawHistogram(); request(false); };
   $("shade").onchange = (e) => { state.shade = e.target.checked; request(false); };
-  // Shadowed frames slice the whole volume: no crop box or clip plane meanwhile.
-  function clipControls() {
-    for (const el of $("crop").querySelectorAll("input")) el.disabled = state.shadows;
-    $("clip").disabled = $("clipDepth").disabled = state.shadows;
-  }
-  $("shadows").onchange = (e) => { state.shadows = e.target.checked; clipControls(); request(false); };
+  $("shadows").onchange = (e) => { state.shadows = e.target.checked; request(false); };
   $("partition").onchange = (e) => { state.partition = e.target.checked; drawOverlay(); };
   $("preset").onchange = (e) => {
     if (e.target.value === "__file") return;

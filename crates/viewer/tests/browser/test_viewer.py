@@ -155,15 +155,12 @@ def test_the_page_shows_the_still_of_render_and_interacts(browser, phantom, tmp_
         clipped = screenshot_bytes(page)
         assert clipped != cropped
 
-        # Shadows: another image, with the crop and clip controls off meanwhile; off again, the
-        # clipped image again.
+        # Shadows (of the clipped volume): another image; off again, the clipped image again.
         page.check("#shadows")
         settle(page)
-        assert page.evaluate("document.getElementById('clip').disabled")
         assert screenshot_bytes(page) != clipped
         page.uncheck("#shadows")
         settle(page)
-        assert not page.evaluate("document.getElementById('clip').disabled")
         assert screenshot_bytes(page) == clipped
         assert page.evaluate("window.sortfirstViewer.errors") == []
     finally:
