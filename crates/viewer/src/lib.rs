@@ -80,5 +80,9 @@ pub fn hello(renderer: &Renderer, name: &str, histogram: Histogram, tf: TfChoice
         units: o.units.count,
         cluster: o.units.backend.to_string(),
         distribution: o.distribution.name().into(),
+        balance: match &o.distribution {
+            sortfirst::Distribution::SortFirst(s) => Some(s.frame.balancer.to_string()),
+            _ => None,
+        },
     }
 }

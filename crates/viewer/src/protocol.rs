@@ -88,10 +88,13 @@ pub struct Hello {
     pub tf: TfChoice,
     /// The histogram of the samples in data units: `bins` counts over `[lo, hi]`.
     pub histogram: Histogram,
-    /// The units that render: how many, where, and how the screen is balanced among them.
+    /// The units that render: how many, where, and how the screen is balanced among them
+    /// (`balance`: sort-first's balancer, `cost`, `ray-length`, `performance` or `static`).
     pub units: usize,
     pub cluster: String,
     pub distribution: String,
+    #[serde(default)]
+    pub balance: Option<String>,
 }
 
 /// Sample counts over equal bins of a value range.

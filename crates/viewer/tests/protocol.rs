@@ -80,6 +80,7 @@ async fn the_still_is_the_librarys_png_byte_for_byte_and_interaction_is_reduced_
     assert_eq!(camera, default_camera());
     assert!(hello["presets"].as_array().unwrap().iter().any(|p| p["Name"] == "ct-bone"));
     assert_eq!(hello["histogram"]["bins"].as_array().unwrap().len(), 256);
+    assert_eq!((hello["units"].as_u64(), hello["balance"].as_str()), (Some(3), Some("cost")));
     ws.send(request(1, &camera, (120, 90), false)).await.unwrap();
     let (h, png) = next_frame(&mut ws).await;
     assert_eq!((h.seq, h.width, h.height, h.quality, h.format.as_str()), (1, 120, 90, Quality::Still, "png"));

@@ -13,7 +13,7 @@
   const $ = (id) => document.getElementById(id);
   const state = {
     camera: null, defaultCamera: null, presets: [], tf: { preset: "grey-ramp" }, presetObject: null,
-    shade: false, shadows: false, partition: false, seq: 0, interacting: false, stillTimer: 0, inFlight: false,
+    shade: false, shadows: false, balance: "", partition: false, seq: 0, interacting: false, stillTimer: 0, inFlight: false,
     queued: false, crop: [[0, 0, 0], [1, 1, 1]], clip: null, lastStill: null, lastUnits: [], lastSize: [1, 1], histogram: null, window: null,
   };
   // The page's state for tests: frames drawn, the last one, the camera, and whether the view
@@ -86,7 +86,8 @@
     state.presets = msg.presets;
     state.histogram = msg.histogram;
     $("volume").textContent = `${msg.volume} (${msg.dims.join("×")})`;
-    $("status").textContent = `${msg.units} unit(s), ${msg.distribution} on ${msg.cluster}`;
+    state.balance = msg.balance ? `, ${msg.balance} balance` : "";
+    $("status").textContent = `${msg.units} unit(s), ${msg.distribution}${state.balance} on ${msg.cluster}`;
     const sel = $("preset");
     for (const p of msg.presets) sel.add(new Option(p.Name, p.Name));
     sel.add(new Option("(loaded file)", "__file"));
@@ -445,7 +446,7 @@
       g.font = "10px system-ui";
       g.fillText(`${u.rank}`, i * bw + 3, c.height - 3);
     });
-    $("status").textContent = `${us.length} unit(s) · ${last.quality} ${last.width}×${last.height} · ${last.render_ms.toFixed(1)} ms · slowest unit ${max.toFixed(1)} ms` +
+    $("status").textContent = `${us.length} unit(s)${state.balance} · ${last.quality} ${last.width}×${last.height} · ${last.render_ms.toFixed(1)} ms · slowest unit ${max.toFixed(1)} ms` +
       `\nbricks ${us.reduce((a, u) => a + u.bricks, 0)}, loaded ${us.reduce((a, u) => a + u.loaded, 0)}, cache hits ${us.reduce((a, u) => a + u.cache_hits, 0)}, misses ${us.reduce((a, u) => a + u.cache_misses, 0)}`;
   }
 
