@@ -43,7 +43,7 @@ pub struct RenderRequest {
     #[serde(default)]
     pub shade: bool,
     /// Volumetric shadows by half-angle slicing on the hybrid partition (`--shadows`, its
-    /// default light).
+    /// default light), which is what lights them: `shade` is then not used.
     #[serde(default)]
     pub shadows: bool,
     /// Colour behind the volume, r, g, b in [0, 1].

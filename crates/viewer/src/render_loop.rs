@@ -212,7 +212,8 @@ impl Engine {
             (false, false) => self.lod_error.0,
         };
         let params = RenderParams {
-            shading: r.shade.then(Shading::default),
+            // Shadowed frames are lit by their light; the headlight is ray casting's.
+            shading: (r.shade && !r.shadows).then(Shading::default),
             background: r.background,
             clip: Clip { crop: r.crop, plane: r.clip_plane },
             lod_error,

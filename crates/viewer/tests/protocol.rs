@@ -245,7 +245,8 @@ async fn a_crop_box_and_clip_plane_from_the_page_are_the_librarys() {
 }
 
 /// The shadows toggle: a shadowed still is the library's shadowed render (the same units,
-/// the shadows' default light) byte for byte, and turning it off renders by ray casting again.
+/// the shadows' default light; the headlight's shading, asked for too, left out) byte for
+/// byte, and turning it off renders by (shaded) ray casting again.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_shadows_toggle_renders_the_librarys_shadowed_frames() {
     let v = viewer(2).await;
@@ -253,7 +254,7 @@ async fn the_shadows_toggle_renders_the_librarys_shadowed_frames() {
     let camera = default_camera();
     let shadowed = |seq: u64, on: bool| {
         let r = serde_json::json!({"type": "render", "seq": seq, "camera": camera, "width": 72, "height": 60,
-            "tf": {"preset": "ct-bone"}, "shadows": on});
+            "tf": {"preset": "ct-bone"}, "shadows": on, "shade": true});
         Message::Text(r.to_string().into())
     };
     ws.send(shadowed(1, true)).await.unwrap();
@@ -265,10 +266,11 @@ async fn the_shadows_toggle_renders_the_librarys_shadowed_frames() {
     };
     let want = Renderer::from_volume(&volume(), tf(), options).unwrap().render(&camera, 72, 60).unwrap();
     assert_eq!(png, encode_png_rgb(72, 60, &want.to_rgb8()).unwrap(), "the library's shadowed frame");
-    let plain =
-        Renderer::from_volume(&volume(), tf(), Options::sort_first(2)).unwrap().render(&camera, 72, 60).unwrap();
+    let mut shaded = Options::sort_first(2);
+    shaded.params.shading = Some(sortfirst::Shading::default());
+    let plain = Renderer::from_volume(&volume(), tf(), shaded).unwrap().render(&camera, 72, 60).unwrap();
     assert_ne!(want, plain, "shadows change the picture");
     ws.send(shadowed(2, false)).await.unwrap();
     let (_, png) = next_frame(&mut ws).await;
-    assert_eq!(png, encode_png_rgb(72, 60, &plain.to_rgb8()).unwrap(), "off again: ray casting");
+    assert_eq!(png, encode_png_rgb(72, 60, &plain.to_rgb8()).unwrap(), "off again: shaded ray casting");
 }

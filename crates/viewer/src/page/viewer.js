@@ -100,6 +100,7 @@
     $("shade").checked = state.shade;
     state.shadows = fromUrl.shadows !== undefined ? !!fromUrl.shadows : msg.distribution === "shadows";
     $("shadows").checked = state.shadows;
+    $("shade").disabled = state.shadows;
     drawHistogram();
     request(false);
   }
@@ -233,7 +234,8 @@
   // ---- controls
   $("reset").onclick = () => { state.camera = structuredClone(state.defaultCamera); state.window = null; drawHistogram(); request(false); };
   $("shade").onchange = (e) => { state.shade = e.target.checked; request(false); };
-  $("shadows").onchange = (e) => { state.shadows = e.target.checked; request(false); };
+  // Shadowed frames are lit by their light, not by the headlight.
+  $("shadows").onchange = (e) => { state.shadows = e.target.checked; $("shade").disabled = state.shadows; request(false); };
   $("partition").onchange = (e) => { state.partition = e.target.checked; drawOverlay(); };
   $("preset").onchange = (e) => {
     if (e.target.value === "__file") return;
