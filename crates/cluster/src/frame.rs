@@ -76,6 +76,16 @@ impl UnitState {
         }
     }
 
+    /// Fits a unit kept from frames of another size to frames of `width` × `height` on
+    /// `n_units`: the uniform mesh again, the bricks it holds (its cache) kept.
+    pub fn fit(&mut self, n_units: usize, width: usize, height: usize) {
+        let p = &self.partition;
+        if (p.width(), p.height(), p.n_units()) != (width, height, n_units) {
+            self.partition = Partition::uniform(width, height, &mesh_shape(n_units, width, height));
+            self.last_render_s = 0.0;
+        }
+    }
+
     /// A unit whose bricks come from `source` through a cache of `config`.
     pub fn with_cache(n_units: usize, width: usize, height: usize, source: &VolumeSource, config: CacheConfig) -> Self {
         let cache = BrickCache::new(SourceLoader(source.clone()), source.layout(), config);

@@ -362,7 +362,7 @@ pub fn run_frames_on(
     }
     let key = KeptKey {
         classifications: prep.classifications,
-        size: (view.width, view.height),
+        size: (!matches!(distribution, Distribution::SortFirst(_))).then_some((view.width, view.height)),
         distribution: distribution.clone(),
         units,
     };
@@ -429,7 +429,10 @@ impl KeptUnits {
 #[derive(PartialEq)]
 struct KeptKey {
     classifications: usize,
-    size: (usize, usize),
+    /// The image size, but for sort-first units, which fit themselves to a new size
+    /// (`UnitState::fit`) and keep their brick caches: a viewer's interactive frames change
+    /// size from frame to frame.
+    size: Option<(usize, usize)>,
     distribution: Distribution,
     units: Units,
 }
@@ -499,6 +502,8 @@ fn run_sort_first(
         })
     };
     let frame = |comm: &dyn Communicator, state: &mut UnitState, camera: &Camera| {
+        // A unit kept from frames of another size keeps its bricks.
+        state.fit(comm.size(), width, height);
         let Some(mut out) = sortfirst_cluster::render_frame(comm, &scene, camera, state, &s.frame)? else {
             return Ok(None);
         };

@@ -174,7 +174,7 @@ fn units_keep_their_partitions_and_caches_from_call_to_call() {
     assert_eq!(r.render(&camera, 64, 48).unwrap(), want);
     let (balanced, _) = regions_and_loads(&r);
     assert_ne!(balanced, uniform, "the second call balances by the first call's times");
-    // Another size starts afresh (the uniform split of that size).
+    // Another size starts from the uniform split of that size.
     r.render(&camera, 32, 24).unwrap();
     let mut fresh = Renderer::from_volume(&vol, tf("ct-bone"), r.options().clone()).unwrap();
     fresh.render(&camera, 32, 24).unwrap();
@@ -194,6 +194,14 @@ fn units_keep_their_partitions_and_caches_from_call_to_call() {
     // (A brick precached ahead during the first call may still arrive during the second.)
     let again = regions_and_loads(&r).1;
     assert!(again * 4 <= loads, "the second call finds them in the units' caches: {again} loads after {loads}");
+    // And at another size (a viewer's interactive frames), the units keep their caches too:
+    // the uniform split of that size, the image of a fresh renderer, no brick loaded again.
+    let small = r.render(&camera, 30, 22).unwrap();
+    let (regions, reloads) = regions_and_loads(&r);
+    let mut fresh = Renderer::open(&store, tf("ct-bone"), r.options().clone()).unwrap();
+    assert_eq!(fresh.render(&camera, 30, 22).unwrap(), small);
+    assert_eq!(regions, regions_and_loads(&fresh).0);
+    assert!(reloads * 4 <= loads, "another size finds the bricks in the caches: {reloads} loads after {loads}");
     // A new transfer function classifies again, and the units start afresh with it.
     r.set_transfer_function(tf("ct-skin")).unwrap();
     let skin = r.render(&camera, 45, 33).unwrap();
