@@ -433,8 +433,17 @@ fn a_world_clip_plane_and_a_crop_box_keep_every_invariant() {
     let one = Renderer::from_volume(&vol, tf(), clipped(options(Space::World))).unwrap().render(&cam, 61, 47).unwrap();
     let got = Renderer::from_volume(&vol, tf(), sl).unwrap().render(&cam, 61, 47).unwrap();
     assert!(max_diff(&got, &one) <= 1, "sort-last, clipped: {}", max_diff(&got, &one));
-    let mut sh = clipped(Options::default());
-    sh.distribution = Distribution::Shadows(Shadows::default());
-    let err = Renderer::from_volume(&vol, tf(), sh).unwrap().render(&cam, 30, 20).expect_err("shadows refuse clipping");
-    assert!(err.to_string().contains("clip"), "{err}");
+    // Shadowed frames cut the same (world) volume: the cut shows, and 3 units equal one.
+    let shadowed = |options: Options, n: usize| {
+        let o = Options {
+            distribution: Distribution::Shadows(Shadows::default()),
+            units: Units::new(Backend::Threads, n),
+            ..options
+        };
+        Renderer::from_volume(&vol, tf(), o).unwrap().render(&cam, 30, 20).unwrap()
+    };
+    let cut = shadowed(clipped(options(Space::World)), 1);
+    assert!(max_diff(&cut, &shadowed(options(Space::World), 1)) > 20, "the cut shows in shadowed frames");
+    let three = shadowed(clipped(options(Space::World)), 3);
+    assert!(max_diff(&three, &cut) <= 1, "3 shadowed units, clipped: {}", max_diff(&three, &cut));
 }
