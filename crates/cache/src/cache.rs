@@ -93,11 +93,19 @@ pub struct FrameRequest {
     /// Precache nothing after this request: it is not the frame's last (a unit that requests its
     /// bricks chunk by chunk, culling occluded ones in between, precaches after the last chunk).
     pub skip_precache: bool,
+    /// Bricks to load in the background once the requested ones are issued, in this order,
+    /// beyond the policy's precache limit but within the budget (evicting only bricks farther
+    /// from the bound): what a unit that shows what it holds lacked this frame, for the next.
+    pub ahead: Vec<usize>,
 }
 
 impl FrameRequest {
     pub fn new(bricks: Vec<usize>) -> Self {
-        FrameRequest { bricks, bound: None, candidates: None, skip_precache: false }
+        FrameRequest { bricks, bound: None, candidates: None, skip_precache: false, ahead: Vec::new() }
+    }
+
+    pub fn with_ahead(self, ahead: Vec<usize>) -> Self {
+        FrameRequest { ahead, ..self }
     }
 
     pub fn with_bound(self, bound: impl Into<ViewBound>) -> Self {
@@ -181,6 +189,7 @@ struct FrameState<E: std::error::Error + 'static> {
     has_bound: bool,
     skip_precache: bool,
     candidates: Vec<usize>,
+    ahead: Vec<usize>,
     precache_done: bool,
     aborted: bool,
     pending: Option<CacheError<E>>,
@@ -236,6 +245,7 @@ impl<V: Send + Sync + 'static, L: Loader<V>> BrickCache<V, L> {
                 has_bound: false,
                 skip_precache: false,
                 candidates: Vec::new(),
+                ahead: Vec::new(),
                 precache_done: false,
                 aborted: false,
                 pending: None,
@@ -324,7 +334,7 @@ impl<V: Send + Sync + 'static, L: Loader<V>> BrickCache<V, L> {
                 return Err(CacheError::BrickTooLarge { brick, bytes: self.sizes[brick], budget });
             }
         }
-        if let Some(&brick) = request.candidates.iter().flatten().find(|&&b| b >= n) {
+        if let Some(&brick) = request.candidates.iter().flatten().chain(&request.ahead).find(|&&b| b >= n) {
             return Err(CacheError::UnknownBrick { brick, bricks: n });
         }
         // A frame whose handle was leaked (`mem::forget`) is ended here.
@@ -342,6 +352,7 @@ impl<V: Send + Sync + 'static, L: Loader<V>> BrickCache<V, L> {
         f.has_bound = false;
         f.skip_precache = request.skip_precache;
         f.candidates.clear();
+        f.ahead.clone_from(&request.ahead);
         for &b in &request.bricks {
             if self.pos[b] == NONE {
                 self.pos[b] = f.order.len();
@@ -359,7 +370,7 @@ impl<V: Send + Sync + 'static, L: Loader<V>> BrickCache<V, L> {
                     Some(c) => f.candidates.extend_from_slice(c),
                     None => f.candidates.extend(0..n),
                 }
-                for &b in f.candidates.iter().chain(&f.order) {
+                for &b in f.candidates.iter().chain(&f.order).chain(&f.ahead) {
                     self.dist[b] = self.layout.distance(bound, b);
                 }
             }
@@ -534,8 +545,20 @@ impl<V: Send + Sync + 'static, L: Loader<V>> BrickCache<V, L> {
     /// resident nor loading, at most the policy's limit, each only if it fits after evicting
     /// bricks farther than itself.
     fn precache(&mut self) -> Result<(), CacheError<L::Error>> {
+        if self.frame.skip_precache {
+            return Ok(());
+        }
+        for i in 0..self.frame.ahead.len() {
+            let b = self.frame.ahead[i];
+            if self.pos[b] != NONE || !matches!(self.entries[b].state, State::Absent) || self.sizes[b] > self.budget() {
+                continue;
+            }
+            if self.make_room(self.sizes[b], Room::Precache(self.dist[b])) {
+                self.start_load(b, Priority::Precache)?;
+            }
+        }
         let limit = self.policy.precache_limit();
-        if limit == 0 || !self.frame.has_bound || self.frame.skip_precache {
+        if limit == 0 || !self.frame.has_bound {
             return Ok(());
         }
         let mut candidates: Vec<(usize, f32)> = self

@@ -168,7 +168,12 @@ impl ClusterArgs {
             CachePolicy::Lru => Policy::Lru,
             CachePolicy::Proximity => Policy::Proximity { precache: self.precache },
         };
-        let cache = CacheChoice { unit_memory: self.unit_memory, policy, loader_threads: self.loader_threads };
+        let cache = CacheChoice {
+            unit_memory: self.unit_memory,
+            policy,
+            loader_threads: self.loader_threads,
+            ..CacheChoice::default()
+        };
         Ok(SortFirst { frame, cache, show_partition: self.show_partition })
     }
 

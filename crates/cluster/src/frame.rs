@@ -7,16 +7,17 @@ use crate::image_gather::{encode, paste};
 use crate::resident::Resident;
 use crate::source::{SourceLoader, VolumeSource};
 use crate::stats::{CacheRecord, FrameReport, UnitFrameStats};
-use crate::unit_render::render_unit;
+use crate::unit_render::{render_unit, Extra};
 use sortfirst_balance::{mesh_shape, Balancer, Partition, DEFAULT_COST_FACTOR};
-use sortfirst_cache::{BrickCache, CacheConfig};
+use sortfirst_cache::{BrickCache, Budget, CacheConfig, CacheError, Loader};
 use sortfirst_comm::Communicator;
 use sortfirst_composite::{gather_records, GatherError};
 use sortfirst_render::frustum::{frustum_bricks, sort_front_to_back};
 use sortfirst_render::lod::choose_levels;
 use sortfirst_render::{Classifier, RenderParams, Visibility};
 use sortfirst_scene::Camera;
-use sortfirst_volume::{Brick, BrickSource};
+use sortfirst_volume::{Brick, BrickSource, LodBrick, LodMap};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// A unit's brick cache: bricks loaded from the scene's volume source into a budget.
@@ -62,6 +63,16 @@ pub struct UnitState {
     /// The previous frame's render time (for performance-based balancing).
     last_render_s: f64,
     frame: usize,
+    /// A level of a multiscale store held whole, outside the cache (its bytes taken from the
+    /// unit's budget): what a frame that shows what the unit holds (`RenderParams::
+    /// show_resident`) draws where a brick of its level of detail has not arrived.
+    pinned: Option<Pinned>,
+}
+
+/// A level's non-empty bricks, held for the unit's lifetime.
+struct Pinned {
+    level: usize,
+    bricks: Vec<(usize, Arc<Brick>)>,
 }
 
 impl UnitState {
@@ -73,6 +84,7 @@ impl UnitState {
             cache: None,
             last_render_s: 0.0,
             frame: 0,
+            pinned: None,
         }
     }
 
@@ -90,6 +102,50 @@ impl UnitState {
     pub fn with_cache(n_units: usize, width: usize, height: usize, source: &VolumeSource, config: CacheConfig) -> Self {
         let cache = BrickCache::new(SourceLoader(source.clone()), source.layout(), config);
         Self { cache: Some(cache), ..Self::new(n_units, width, height) }
+    }
+
+    /// [`UnitState::with_cache`], with every brick of `level` that `vis` leaves non-empty
+    /// loaded now and held for good, its bytes taken from the budget of `config`. Errors if
+    /// the source has no such level or the level leaves the cache no room for a brick.
+    pub fn with_pinned_level(
+        n_units: usize,
+        width: usize,
+        height: usize,
+        source: &VolumeSource,
+        vis: &Visibility,
+        config: CacheConfig,
+        level: usize,
+    ) -> Result<Self, ClusterError> {
+        let levels = source.levels();
+        if level >= levels.levels() {
+            return Err(ClusterError::Config(format!(
+                "pinned level {level}: {} has levels 0 to {}",
+                source.describe(),
+                levels.levels() - 1
+            )));
+        }
+        let ids: Vec<usize> = levels.ids(level).filter(|&id| vis.brick_nonempty[id]).collect();
+        let bytes: usize = ids.iter().map(|&id| source.brick_bytes(id)).sum();
+        let budget = config.budget.get();
+        if bytes + source.largest_brick_bytes() > budget {
+            return Err(ClusterError::Config(format!(
+                "pinned level {level}: its {} bytes and a brick of the finest level exceed the unit's budget of {budget} \
+                 bytes; pin a coarser level or give more --unit-memory",
+                bytes
+            )));
+        }
+        let loader = SourceLoader(source.clone());
+        let bricks = ids
+            .into_iter()
+            .map(|id| {
+                loader
+                    .load(id)
+                    .map(|b| (id, b))
+                    .map_err(|source| ClusterError::from(CacheError::Load { brick: id, source }))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let config = CacheConfig { budget: Budget::bytes(budget - bytes), ..config };
+        Ok(Self { pinned: Some(Pinned { level, bricks }), ..Self::with_cache(n_units, width, height, source, config) })
     }
 }
 
@@ -153,6 +209,27 @@ pub fn render_frame(
     let region = partition.region(rank);
     let mut needed = frustum_bricks(&Resident::new(scene.volume, []).with_lod(lod), scene.visibility, &frame, region);
     sort_front_to_back(scene.volume, &frame, &mut needed);
+    // A frame that shows what the unit holds: regions whose bricks have not arrived are drawn
+    // from the pinned level, and those bricks load in the background.
+    let shown;
+    let (lod, pinned, ahead) = match (&state.pinned, &state.cache) {
+        (Some(pin), Some(cache)) if scene.params.show_resident => {
+            let chosen = |r: usize| lod.map_or(LodBrick::finest(r), |m| m.get(r));
+            let held = |id: usize| cache.is_resident(id) || levels.level_of(id).0 == pin.level;
+            let chosen_ids = lod.map_or_else(|| needed.clone(), |m| m.ids(&needed));
+            let ahead: Vec<usize> = chosen_ids.into_iter().filter(|&id| !held(id)).collect();
+            shown = LodMap::new(levels, |r| {
+                let c = chosen(r);
+                if held(c.id) {
+                    c.level
+                } else {
+                    pin.level as u8
+                }
+            });
+            (Some(&shown), pin.bricks.clone(), ahead)
+        }
+        _ => (lod, Vec::new(), Vec::new()),
+    };
     let (loaded, bytes_loaded) = match &state.cache {
         Some(_) => (0, 0),
         None => {
@@ -160,7 +237,8 @@ pub fn render_frame(
             fresh.fold((0, 0u64), |(n, bytes), &b| (n + 1, bytes + scene.volume.brick_bytes(b) as u64))
         }
     };
-    let unit = render_unit(scene, &frame, region, &needed, state, opts.occlusion_chunks, lod)?;
+    let extra = Extra { lod, pinned, ahead };
+    let unit = render_unit(scene, &frame, region, &needed, state, opts.occlusion_chunks, &extra)?;
     let (loaded, bytes_loaded) =
         unit.cache.as_ref().map_or((loaded, bytes_loaded), |c| (c.misses + c.precached, c.bytes_loaded as u64));
     let (pixels, rstats, render_s) = (&unit.pixels, unit.stats, unit.render_s);

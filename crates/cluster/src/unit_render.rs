@@ -17,18 +17,29 @@
 use crate::error::ClusterError;
 use crate::frame::{Scene, UnitState};
 use crate::resident::Resident;
-use crate::source::view_bound;
+use crate::source::{view_bound, VolumeSource};
 use sortfirst_cache::{FrameRequest, FrameStats};
 use sortfirst_composite::{Rect, Rgba};
 use sortfirst_render::frustum::{brick_footprint, depth_chunks};
 use sortfirst_render::{render_pass, render_region, RegionRays, RenderStats};
 use sortfirst_scene::camera::CameraFrame;
-use sortfirst_volume::{BrickSource, LodBrick, LodMap};
+use sortfirst_volume::{Brick, BrickSource, LodBrick, LodMap};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// Passes per cache request aimed at (more when the budget holds fewer bricks at once): each
 /// lets the renderer start on bricks that have arrived while later ones load.
 const MAX_PASSES: usize = 16;
+
+/// The frame's levels of detail (each region sampled from the brick they choose, if given),
+/// what the unit holds beyond its cache (a pinned level's bricks), and what it loads beyond
+/// its frame (the bricks a frame that shows what the unit holds lacked, in the background).
+#[derive(Default)]
+pub(crate) struct Extra<'a> {
+    pub lod: Option<&'a LodMap>,
+    pub pinned: Vec<(usize, Arc<Brick>)>,
+    pub ahead: Vec<usize>,
+}
 
 /// What stage 2 did on one unit.
 pub(crate) struct UnitRender {
@@ -49,7 +60,7 @@ pub(crate) struct UnitRender {
 }
 
 /// Renders `region` from the bricks of `order` (its sub-frustum's non-empty bricks, front to
-/// back: regions of the finest level, each sampled from the brick `lod` chooses for it, if it
+/// back: regions of the finest level, each sampled from the brick `extra.lod` chooses for it, if it
 /// is given). `occlusion_chunks`: test for occlusion before each of that many chunks.
 pub(crate) fn render_unit(
     scene: &Scene,
@@ -58,10 +69,20 @@ pub(crate) fn render_unit(
     order: &[usize],
     state: &mut UnitState,
     occlusion_chunks: Option<usize>,
-    lod: Option<&LodMap>,
+    extra: &Extra,
 ) -> Result<UnitRender, ClusterError> {
-    // The bricks that sample some regions: the regions themselves, or their levels' bricks.
-    let ids = |regions: &[usize]| lod.map_or_else(|| regions.to_vec(), |m| m.ids(regions));
+    let lod = extra.lod;
+    // The bricks that sample some regions (the regions themselves, or their levels' bricks)
+    // that the cache serves: all but the pinned ones.
+    let pinned = |id: usize| extra.pinned.iter().any(|&(p, _)| p == id);
+    let ids = |regions: &[usize]| {
+        let all = lod.map_or_else(|| regions.to_vec(), |m| m.ids(regions));
+        if extra.pinned.is_empty() {
+            all
+        } else {
+            all.into_iter().filter(|&id| !pinned(id)).collect()
+        }
+    };
     let source = scene.volume;
     // Rays outside every brick's footprint see only empty space: they are not cast.
     let content = order.iter().fold(Rect::default(), |r, &b| r.bounding(&brick_footprint(source, frame, b)));
@@ -129,14 +150,15 @@ pub(crate) fn render_unit(
             continue;
         }
         let request = FrameRequest::new(ids(&keep)).with_bound(bound).with_candidates(candidates.clone());
-        let request = if last { request } else { request.without_precache() };
-        serve(scene, frame, &mut rays, state, request, lod, &mut out)?;
+        let request = if last { request.with_ahead(extra.ahead.clone()) } else { request.without_precache() };
+        serve(scene, frame, &mut rays, state, request, (lod, &extra.pinned), &mut out)?;
     }
     // A front-to-back order leaves no ray waiting after its last chunk; any other order (or a
     // brick the frustum test missed) is served here, so that the image stays exact regardless.
     while rays.open() > 0 {
         let awaited = ids(&rays.awaited_bricks());
-        serve(scene, frame, &mut rays, state, FrameRequest::new(awaited).without_precache(), lod, &mut out)?;
+        let request = FrameRequest::new(awaited).without_precache();
+        serve(scene, frame, &mut rays, state, request, (lod, &extra.pinned), &mut out)?;
     }
     out.pixels = around(region, content, rays.into_pixels().expect("no open ray is left"), scene.params.background);
     Ok(out)
@@ -164,7 +186,7 @@ fn serve(
     rays: &mut RegionRays,
     state: &mut UnitState,
     request: FrameRequest,
-    lod: Option<&LodMap>,
+    (lod, pinned): (Option<&LodMap>, &[(usize, Arc<Brick>)]),
     out: &mut UnitRender,
 ) -> Result<(), ClusterError> {
     let mut pass = |held: Resident, out: &mut UnitRender| {
@@ -184,11 +206,18 @@ fn serve(
     let t = Instant::now();
     let mut served = cache.begin_frame(&request)?;
     let mut waited = t.elapsed().as_secs_f64();
+    let mut passes = 0;
     loop {
         let t = Instant::now();
         let Some(group) = served.next_batch(min_batch)? else { break };
         waited += t.elapsed().as_secs_f64();
-        pass(Resident::new(scene.volume, group.iter().map(|s| (s.brick, &*s.value))), out);
+        let group: Vec<(usize, &Brick)> = group.iter().map(|s| (s.brick, &*s.value)).collect();
+        pass(with_pinned(scene.volume, &group, pinned), out);
+        passes += 1;
+    }
+    // Regions all drawn from the pinned level: one pass over it.
+    if passes == 0 && !pinned.is_empty() {
+        pass(with_pinned(scene.volume, &[], pinned), out);
     }
     let stats = served.finish();
     out.load_s += waited;
@@ -197,4 +226,13 @@ fn serve(
         None => out.cache = Some(stats),
     }
     Ok(())
+}
+
+/// The bricks of a pass: a group the cache served, and the pinned level's.
+fn with_pinned<'a>(
+    source: &'a VolumeSource,
+    group: &[(usize, &'a Brick)],
+    pinned: &'a [(usize, Arc<Brick>)],
+) -> Resident<'a> {
+    Resident::new(source, group.iter().copied().chain(pinned.iter().map(|(id, b)| (*id, &**b))))
 }

@@ -142,3 +142,53 @@ fn n_units_equal_one_unit_at_any_level_of_detail() {
         assert!(g == w, "culling changed frame {f}");
     }
 }
+
+/// A unit holding the coarsest level whole shows its first frame without a load: every region
+/// drawn from that level (the image of the coarsest level everywhere, bit for bit, with no
+/// cache miss), while the bricks the frame lacked load in the background; frame after frame
+/// it refines, to the finest level's image once they have all arrived.
+#[test]
+fn a_pinned_level_shows_frames_without_waiting_and_refines() {
+    let s = setup();
+    let vis = Visibility::levels(&s.source.level_bins(), &s.cls, true);
+    let big = 64 << 20;
+    let coarsest = s.source.levels().levels() - 1;
+    let finest = run(&s, &vis, 0.0, 2, big, &FrameOptions::default());
+    let coarse = run(&s, &vis, 1e9, 2, big, &FrameOptions::default());
+    let camera = cameras(&s.vol)[0].clone();
+    let params = RenderParams { show_resident: true, ..RenderParams::default() };
+    let scene = Scene { volume: &s.source, visibility: &vis, classifier: &s.cls, params, width: W, height: H };
+    let config = CacheConfig::new(Budget::bytes(big), Policy::Proximity { precache: 4 });
+    let (first, misses, refined, frames) = run_units(Backend::Threads, 2, |comm| {
+        let mut state = UnitState::with_pinned_level(comm.size(), W, H, &s.source, &vis, config, coarsest)?;
+        let opts = FrameOptions::default();
+        let out = render_frame(comm, &scene, &camera, &mut state, &opts)?;
+        let first = out.map(|f| {
+            let misses: usize = f.report.units.iter().map(|u| u.cache.as_ref().unwrap().misses).sum();
+            (f.image, misses)
+        });
+        // Later frames of the same view, until the finest image (the loads run meanwhile).
+        let mut last = None;
+        for n in 1..=400 {
+            let agreed = comm.all_gather(&[u8::from(last.as_ref() == Some(&finest[0].0))])?;
+            if agreed.iter().all(|v| v[0] == 1) {
+                return Ok(first.map(|(image, misses)| (image, misses, last, n)).unwrap_or_default());
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+            let out = render_frame(comm, &scene, &camera, &mut state, &opts)?;
+            last = Some(out.map_or_else(|| finest[0].0.clone(), |f| f.image));
+        }
+        Ok(first.map(|(image, misses)| (image, misses, last, 0)).unwrap_or_default())
+    })
+    .unwrap();
+    eprintln!("refined in {frames} frames");
+    assert_eq!(misses, 0, "the first frame loads nothing before it shows");
+    assert!(first == coarse[0].0, "the first frame is the coarsest level everywhere");
+    assert!(first != finest[0].0);
+    assert!(frames > 0 && refined.as_ref() == Some(&finest[0].0), "refined to the finest image ({frames} frames)");
+    // The bricks a frame lacked load behind it, all of them (not the policy's 4 per frame).
+    assert!(frames <= 100, "refined in {frames} frames");
+    // A level the store lacks is a clear error.
+    let err = UnitState::with_pinned_level(1, W, H, &s.source, &vis, config, 99).err().unwrap().to_string();
+    assert!(err.contains("pinned level 99"), "{err}");
+}

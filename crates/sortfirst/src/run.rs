@@ -95,6 +95,10 @@ pub struct CacheChoice {
     pub policy: Policy,
     /// Background threads loading bricks while the unit renders.
     pub loader_threads: usize,
+    /// A level of a multiscale store each unit holds whole (its non-empty bricks, their bytes
+    /// taken from the budget): frames with `RenderParams::show_resident` draw from it where
+    /// a brick has not arrived, and so never wait on a load.
+    pub pin_level: Option<usize>,
 }
 
 impl Default for CacheChoice {
@@ -103,6 +107,7 @@ impl Default for CacheChoice {
             unit_memory: None,
             policy: Policy::Proximity { precache: 8 },
             loader_threads: sortfirst_cache::DEFAULT_THREADS,
+            pin_level: None,
         }
     }
 }
@@ -493,11 +498,23 @@ fn run_sort_first(
         return Err(Error::Setting { name: "occlusion culling chunks", message: "0: must be at least 1".into() });
     }
     let cache = cache_config(prep, s.cache.unit_memory, s.cache.policy, s.cache.loader_threads, units.count)?;
+    if s.cache.pin_level.is_some() && cache.is_none() {
+        return Err(Error::Unsupported(
+            "a pinned level is held beside a unit's brick cache: render a multiscale store, or give the units a memory \
+             budget"
+                .into(),
+        ));
+    }
     let resumable = cache.is_some() || s.frame.occlusion_chunks.is_some();
     check_frame_memory(view, units.count, "sort-first", sortfirst_cluster::frame_bytes(width, height, resumable))?;
     let start = |comm: &dyn Communicator| {
         Ok(match cache {
-            Some(c) => UnitState::with_cache(comm.size(), width, height, &prep.source, c),
+            Some(c) => match s.cache.pin_level {
+                Some(level) => {
+                    UnitState::with_pinned_level(comm.size(), width, height, &prep.source, &prep.visibility, c, level)?
+                }
+                None => UnitState::with_cache(comm.size(), width, height, &prep.source, c),
+            },
             None => UnitState::new(comm.size(), width, height),
         })
     };

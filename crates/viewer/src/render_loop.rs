@@ -217,6 +217,8 @@ impl Engine {
             background: r.background,
             clip: Clip { crop: r.crop, plane: r.clip_plane },
             lod_error,
+            // Interactive frames never wait on a load where the units hold a pinned level.
+            show_resident: r.interacting,
             ..self.renderer.options().params
         };
         self.renderer.set_params(params);

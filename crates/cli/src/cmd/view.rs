@@ -6,7 +6,7 @@ use crate::cluster_run::ClusterArgs;
 use crate::mode::{mode, Fallback};
 use crate::pipeline::LookArgs;
 use crate::shadow_run::ShadowArgs;
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::{ArgMatches, Args};
 use sortfirst::cluster::ClusterError;
 use sortfirst::prepare::is_store;
@@ -35,6 +35,11 @@ pub struct ViewArgs {
     pub cluster: ClusterArgs,
     #[command(flatten)]
     pub shadow: ShadowArgs,
+    /// A level of a multiscale store every sort-first unit holds whole (e.g. the coarsest):
+    /// interactive frames draw from it where a brick has not arrived yet, and never wait on a
+    /// load; the still after them waits for every brick.
+    #[arg(long, value_name = "LEVEL")]
+    pub pin_level: Option<usize>,
 }
 
 pub fn run(args: ViewArgs, matches: &ArgMatches) -> Result<()> {
@@ -42,9 +47,15 @@ pub fn run(args: ViewArgs, matches: &ArgMatches) -> Result<()> {
     let store = args.volume.as_deref().is_some_and(is_store);
     let mode = mode(matches, &args.look, &args.cluster, &args.shadow, (store, Fallback::SortFirst), size)?;
     let tf = args.look.transfer_function()?;
+    let mut distribution = mode.distribution;
+    match (&mut distribution, args.pin_level) {
+        (sortfirst::Distribution::SortFirst(s), level) => s.cache.pin_level = level,
+        (_, Some(_)) => bail!("--pin-level: a pinned level is for sort-first units"),
+        (_, None) => {}
+    }
     let options = Options {
         prepare: args.look.prepare_options(),
-        distribution: mode.distribution,
+        distribution,
         units: mode.units,
         params: args.look.render_params(),
     };

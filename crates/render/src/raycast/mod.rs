@@ -63,6 +63,11 @@ pub struct RenderParams {
     /// brick grid at the coarsest level whose voxels project to at most this many pixels
     /// ([`crate::lod::choose_levels`]). 0, the default, keeps every region at the finest.
     pub lod_error: f32,
+    /// Frames show what each unit holds: where a brick of a region's level of detail has not
+    /// arrived, the region is drawn from the level the unit holds whole (a pinned level), and
+    /// the brick loads in the background for a later frame, so a frame never waits on a load.
+    /// Such a frame depends on what each unit holds; without a pinned level it does nothing.
+    pub show_resident: bool,
 }
 
 impl Default for RenderParams {
@@ -74,6 +79,7 @@ impl Default for RenderParams {
             background: [0.0; 3],
             clip: Clip::default(),
             lod_error: 0.0,
+            show_resident: false,
         }
     }
 }
