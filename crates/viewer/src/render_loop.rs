@@ -328,6 +328,22 @@ fn unit_reports(report: &Report, w: usize, h: usize) -> Vec<UnitReport> {
                 cache_misses: u.cache.as_ref().map_or(0, |c| c.misses),
             })
             .collect(),
+        // A shadowed unit's share is a region of the light buffer, not of the screen: no
+        // rectangle to draw, its times and bricks charted all the same.
+        Report::Shadows(s) => s
+            .units
+            .iter()
+            .map(|u| UnitReport {
+                rank: u.rank,
+                region: [0, 0, 0, 0],
+                render_ms: u.render_ms,
+                load_ms: u.cache.as_ref().map_or(0.0, |c| c.wait_ms),
+                bricks: u.bricks_read,
+                loaded: u.cache.as_ref().map_or(0, |c| c.misses + c.precached),
+                cache_hits: u.cache.as_ref().map_or(0, |c| c.hits),
+                cache_misses: u.cache.as_ref().map_or(0, |c| c.misses),
+            })
+            .collect(),
         Report::Single(s) => vec![UnitReport {
             rank: 0,
             region: [0, 0, w, h],

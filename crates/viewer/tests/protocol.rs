@@ -260,6 +260,8 @@ async fn the_shadows_toggle_renders_the_librarys_shadowed_frames() {
     ws.send(shadowed(1, true)).await.unwrap();
     let (h, png) = next_frame(&mut ws).await;
     assert_eq!((h.seq, h.quality), (1, Quality::Still));
+    assert_eq!(h.units.len(), 2, "both shadowed units are charted");
+    assert!(h.units.iter().all(|u| u.render_ms > 0.0 && u.bricks > 0));
     let options = Options {
         distribution: sortfirst::Distribution::Shadows(sortfirst::Shadows::default()),
         ..Options::sort_first(2)
