@@ -1,11 +1,32 @@
 use crate::common::{blobs, bounds, linear_extinction_tf, prepare};
 use sortfirst_comm::{run_sequential, run_threads, CommError, Communicator};
-use sortfirst_render::Clip;
+use sortfirst_render::{Classifier, Clip, Visibility};
+use sortfirst_scene::camera::CameraFrame;
 use sortfirst_scene::Camera;
 use sortfirst_shadows::{
     light_costs, render_shadowed, render_shadowed_unit, HybridParams, Light, ShadowError, ShadowParams, SliceGeometry,
     UnitFrame,
 };
+use sortfirst_volume::BrickedVolume;
+
+/// The blobs bricked by 8 and classified for a linear extinction, seen from the front right.
+struct Blobs {
+    bv: BrickedVolume,
+    cls: Classifier,
+    vis: Visibility,
+    frame: CameraFrame,
+    lo: [f32; 3],
+    hi: [f32; 3],
+}
+
+fn blobs_scene() -> Blobs {
+    let vol = blobs(40);
+    let tf = linear_extinction_tf(0.7, 255.0, [0.9, 0.3, 0.2]);
+    let (bv, cls, vis) = prepare(&vol, &tf, 8, 0.5);
+    let (lo, hi) = bounds(&bv);
+    let cam = Camera::looking_at_box(lo, hi, [0.4, -1.0, 0.5], [0.0, 0.0, 1.0], 30.0);
+    Blobs { bv, cls, vis, frame: cam.frame(48, 40), lo, hi }
+}
 
 /// The N-unit image equals the one-unit image within 1/255 per channel, for N in
 /// {1, 2, 3, 4, 5, 8}, on both in-process backends, for a light in the same hemisphere
@@ -14,12 +35,7 @@ use sortfirst_shadows::{
 /// unit (the eye sample counts add up), and the units' pieces cover the non-empty bricks.
 #[test]
 fn n_units_equal_one_unit() {
-    let vol = blobs(40);
-    let tf = linear_extinction_tf(0.7, 255.0, [0.9, 0.3, 0.2]);
-    let (bv, cls, vis) = prepare(&vol, &tf, 8, 0.5);
-    let (lo, hi) = bounds(&bv);
-    let cam = Camera::looking_at_box(lo, hi, [0.4, -1.0, 0.5], [0.0, 0.0, 1.0], 30.0);
-    let frame = cam.frame(48, 40);
+    let Blobs { bv, cls, vis, frame, .. } = blobs_scene();
     let params =
         ShadowParams { slice_spacing: Some(0.75), light_resolution: 64, shadows: true, ..ShadowParams::default() };
     let lights = [Light::directional([0.6, 0.7, -0.4]), Light::point([-20.0, 110.0, 60.0])];
@@ -112,12 +128,7 @@ fn a_bad_peer_is_an_error() {
 /// the image as it is, bit for bit.
 #[test]
 fn crop_and_clip_cut_the_shadowed_volume_on_any_units() {
-    let vol = blobs(40);
-    let tf = linear_extinction_tf(0.7, 255.0, [0.9, 0.3, 0.2]);
-    let (bv, cls, vis) = prepare(&vol, &tf, 8, 0.5);
-    let (lo, hi) = bounds(&bv);
-    let cam = Camera::looking_at_box(lo, hi, [0.4, -1.0, 0.5], [0.0, 0.0, 1.0], 30.0);
-    let frame = cam.frame(48, 40);
+    let Blobs { bv, cls, vis, frame, lo, hi } = blobs_scene();
     let light = Light::directional([0.6, 0.7, -0.4]);
     let params = ShadowParams { slice_spacing: Some(0.75), light_resolution: 64, ..ShadowParams::default() };
     let (plain, _) = render_shadowed(&bv, &vis, &cls, &frame, &light, &params).unwrap();
