@@ -311,6 +311,9 @@ impl<'a> Marcher<'a> {
         };
         if ca > ta {
             span(ta, ca, state, stats);
+            if state.done {
+                return;
+            }
         }
         let mut runs = MacrocellRuns::new(&view.cells, ray, ca, cb);
         for (ra, rb) in runs.by_ref() {
