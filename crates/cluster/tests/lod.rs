@@ -169,12 +169,12 @@ fn a_pinned_level_shows_frames_without_waiting_and_refines() {
         });
         // Later frames of the same view, until the finest image (the loads run meanwhile).
         let mut last = None;
-        for n in 1..=400 {
+        for n in 1..=2000 {
             let agreed = comm.all_gather(&[u8::from(last.as_ref() == Some(&finest[0].0))])?;
             if agreed.iter().all(|v| v[0] == 1) {
                 return Ok(first.map(|(image, misses)| (image, misses, last, n)).unwrap_or_default());
             }
-            std::thread::sleep(std::time::Duration::from_millis(5));
+            std::thread::sleep(std::time::Duration::from_millis(10));
             let out = render_frame(comm, &scene, &camera, &mut state, &opts)?;
             last = Some(out.map_or_else(|| finest[0].0.clone(), |f| f.image));
         }
@@ -186,8 +186,10 @@ fn a_pinned_level_shows_frames_without_waiting_and_refines() {
     assert!(first == coarse[0].0, "the first frame is the coarsest level everywhere");
     assert!(first != finest[0].0);
     assert!(frames > 0 && refined.as_ref() == Some(&finest[0].0), "refined to the finest image ({frames} frames)");
-    // The bricks a frame lacked load behind it, all of them (not the policy's 4 per frame).
-    assert!(frames <= 100, "refined in {frames} frames");
+    // The bricks a frame lacked load behind it (3 frames here; the bound leaves a slow machine
+    // 2.5 s of frames for the loads to land): with the policy's precaches alone the frames did
+    // not refine within 2,000.
+    assert!(frames <= 250, "refined in {frames} frames");
     // A level the store lacks is a clear error.
     let err = UnitState::with_pinned_level(1, W, H, &s.source, &vis, config, 99).err().unwrap().to_string();
     assert!(err.contains("pinned level 99"), "{err}");
