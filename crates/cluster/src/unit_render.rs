@@ -74,13 +74,13 @@ pub(crate) fn render_unit(
     let lod = extra.lod;
     // The bricks that sample some regions (the regions themselves, or their levels' bricks)
     // that the cache serves: all but the pinned ones.
-    let pinned = |id: usize| extra.pinned.iter().any(|&(p, _)| p == id);
+    let levels = scene.volume.levels();
+    let pinned_level = extra.pinned.first().map(|&(id, _)| levels.level_of(id).0);
     let ids = |regions: &[usize]| {
         let all = lod.map_or_else(|| regions.to_vec(), |m| m.ids(regions));
-        if extra.pinned.is_empty() {
-            all
-        } else {
-            all.into_iter().filter(|&id| !pinned(id)).collect()
+        match pinned_level {
+            None => all,
+            Some(level) => all.into_iter().filter(|&id| levels.level_of(id).0 != level).collect(),
         }
     };
     let source = scene.volume;

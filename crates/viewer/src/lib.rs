@@ -56,11 +56,13 @@ pub fn store_histogram(path: &std::path::Path, max_samples: u64) -> Result<Histo
     use sortfirst::store::BrickStore;
     let finest = BrickStore::open_level(path, 0, 0)?;
     let range = finest.value_range();
+    let mut dims = finest.header().dims;
     for level in 0..finest.levels() {
-        let store = BrickStore::open_level(path, level, 0)?;
-        if store.header().dims.iter().map(|&d| d as u64).product::<u64>() <= max_samples {
+        if dims.iter().map(|&d| d as u64).product::<u64>() <= max_samples {
+            let store = if level == 0 { finest } else { BrickStore::open_level(path, level, 0)? };
             return Ok(histogram_over(&store.read_volume()?, range));
         }
+        dims = sortfirst::store::pyramid::coarser_dims(dims);
     }
     Ok(Histogram { range: [0.0, 1.0], bins: Vec::new() })
 }
